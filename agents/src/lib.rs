@@ -1,0 +1,5 @@
+//! Learning for ocirl: the autopilot expert, demonstration datasets, networks on tch (libtorch),
+//! BC, A2C, prioritized replay, A2CfD and A2CfDoC, and evaluation.
+#![warn(missing_docs)]
+
+pub mod torch_check;

@@ -1,0 +1,35 @@
+//! Command-line flags. Raw clap structs live here; each subcommand turns them into library
+//! configs before any work starts.
+
+use clap::{Args, Parser, Subcommand};
+
+/// ocirl: a physics-based driving research platform reproducing Fenjiro & Benbrahim (2019).
+#[derive(Debug, Parser)]
+#[command(name = "ocirl", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Check the installation: versions, libtorch, device, and a tiny training run.
+    Doctor(DoctorArgs),
+    /// Towns: statistics, PNG maps, generated layouts, layout validation.
+    Town(crate::town::TownArgs),
+    /// Benchmarks (simulator speed).
+    Bench(crate::bench::BenchArgs),
+}
+
+/// Flags of `ocirl doctor`.
+#[derive(Debug, Args)]
+pub struct DoctorArgs {
+    /// Print the report as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Adam updates of the probe network.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub steps: u32,
+}

@@ -1,0 +1,32 @@
+//! The `ocirl` command-line program. `main` only runs [`run`] and reports its error chain.
+
+mod bench;
+mod cli;
+mod doctor;
+mod town;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let args = cli::Cli::parse();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err}");
+            for cause in err.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: cli::Cli) -> anyhow::Result<()> {
+    match args.command {
+        cli::Command::Doctor(doctor_args) => doctor::run(&doctor_args),
+        cli::Command::Town(town_args) => town::run(&town_args),
+        cli::Command::Bench(bench_args) => bench::run(&bench_args),
+    }
+}

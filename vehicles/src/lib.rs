@@ -1,0 +1,2 @@
+//! URDF vehicle descriptions and their conversion to Rapier ray-cast vehicles.
+#![warn(missing_docs)]
