@@ -1,0 +1,458 @@
+//! The procedural town generator: CARLA-like grid-ish plans.
+//!
+//! A plan starts as a grid of blocks with random column widths and row heights inside an
+//! outer ring road. Interior streets are then removed at random (merging blocks into
+//! irregular ones), most 4-way crossings are turned into T-junctions by dropping one of
+//! their streets, and streets are removed until the plan is near the target length. A
+//! removal is only made when it leaves no dead end and keeps the plan connected. Grid
+//! nodes where three or four streets meet become junctions; where a street turns a corner
+//! it bends with a rounded curve (the outer ring's corners too). Everything is drawn from
+//! `ChaCha8Rng` seeded with the seed, so a seed always gives the same town.
+
+use rand::seq::SliceRandom;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::layout::{Defaults, JunctionDef, Layout, RoadDef, Scenery};
+use crate::town::Town;
+use crate::{TownError, Vec2};
+
+/// Generator settings. `Default` gives towns of about 2 km.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GenParams {
+    /// Target drivable length (sum of road centerlines), km [2.0]; 0.5 to 20. The result
+    /// lands within about 15 % of it.
+    pub target_km: f64,
+    /// Smallest block side, metres [60]; at least 45.
+    pub min_block: f64,
+    /// Largest block side, metres [130]; at least `min_block`.
+    pub max_block: f64,
+    /// Lanes per direction [1].
+    pub lanes: u8,
+    /// Lane width, metres [3.5].
+    pub lane_width: f64,
+    /// Sidewalk width, metres [2.0].
+    pub sidewalk_width: f64,
+    /// Radius of rounded street corners, metres [20].
+    pub curve_radius: f64,
+    /// Fraction of interior streets removed at random before the length is trimmed [0.15];
+    /// higher gives larger, more irregular blocks.
+    pub removal: f64,
+    /// Probability that a 4-way crossing becomes a T-junction [0.6].
+    pub t_bias: f64,
+    /// Place buildings, poles and a perimeter wall [true].
+    pub scenery: bool,
+}
+
+impl Default for GenParams {
+    fn default() -> Self {
+        GenParams {
+            target_km: 2.0,
+            min_block: 60.0,
+            max_block: 130.0,
+            lanes: 1,
+            lane_width: 3.5,
+            sidewalk_width: 2.0,
+            curve_radius: 20.0,
+            removal: 0.15,
+            t_bias: 0.6,
+            scenery: true,
+        }
+    }
+}
+
+impl GenParams {
+    /// Checks the ranges.
+    pub fn check(&self) -> Result<(), TownError> {
+        let bad = |m: String| Err(TownError::BadParams(m));
+        if !(self.target_km >= 0.5 && self.target_km <= 20.0) {
+            return bad(format!("target_km = {} (0.5 to 20)", self.target_km));
+        }
+        if !(self.min_block >= 45.0 && self.min_block <= 1000.0) {
+            return bad(format!("min_block = {} m (45 to 1000)", self.min_block));
+        }
+        if !(self.max_block >= self.min_block && self.max_block <= 1000.0) {
+            return bad(format!(
+                "max_block = {} m (min_block to 1000)",
+                self.max_block
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.removal) || !(0.0..=1.0).contains(&self.t_bias) {
+            return bad(format!(
+                "removal = {}, t_bias = {} (both 0 to 1)",
+                self.removal, self.t_bias
+            ));
+        }
+        let max_half = self.lanes as f64 * self.lane_width + self.sidewalk_width;
+        if !(self.curve_radius > max_half + 0.5 && self.curve_radius <= self.min_block / 2.0 - 10.0)
+        {
+            return bad(format!(
+                "curve_radius = {} m (more than {:.1}, at most min_block / 2 - 10)",
+                self.curve_radius,
+                max_half + 0.5
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Street plan on a grid of `(nx + 1) x (ny + 1)` nodes.
+struct Plan {
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    /// Horizontal edge (i, j)-(i+1, j) present.
+    h: Vec<Vec<bool>>,
+    /// Vertical edge (i, j)-(i, j+1) present.
+    v: Vec<Vec<bool>>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Edge {
+    H(usize, usize),
+    V(usize, usize),
+}
+
+impl Plan {
+    fn nx(&self) -> usize {
+        self.xs.len() - 1
+    }
+    fn ny(&self) -> usize {
+        self.ys.len() - 1
+    }
+    fn pos(&self, i: usize, j: usize) -> Vec2 {
+        [self.xs[i], self.ys[j]]
+    }
+    fn has(&self, e: Edge) -> bool {
+        match e {
+            Edge::H(i, j) => self.h[i][j],
+            Edge::V(i, j) => self.v[i][j],
+        }
+    }
+    fn set(&mut self, e: Edge, on: bool) {
+        match e {
+            Edge::H(i, j) => self.h[i][j] = on,
+            Edge::V(i, j) => self.v[i][j] = on,
+        }
+    }
+    fn ends(e: Edge) -> [(usize, usize); 2] {
+        match e {
+            Edge::H(i, j) => [(i, j), (i + 1, j)],
+            Edge::V(i, j) => [(i, j), (i, j + 1)],
+        }
+    }
+    fn len(&self, e: Edge) -> f64 {
+        match e {
+            Edge::H(i, _) => self.xs[i + 1] - self.xs[i],
+            Edge::V(_, j) => self.ys[j + 1] - self.ys[j],
+        }
+    }
+    /// Edges at a node (present or not): east, north, west, south.
+    fn incident(&self, i: usize, j: usize) -> Vec<Edge> {
+        let mut out = Vec::new();
+        if i < self.nx() {
+            out.push(Edge::H(i, j));
+        }
+        if j < self.ny() {
+            out.push(Edge::V(i, j));
+        }
+        if i > 0 {
+            out.push(Edge::H(i - 1, j));
+        }
+        if j > 0 {
+            out.push(Edge::V(i, j - 1));
+        }
+        out
+    }
+    fn degree(&self, i: usize, j: usize) -> usize {
+        self.incident(i, j)
+            .into_iter()
+            .filter(|&e| self.has(e))
+            .count()
+    }
+    fn is_ring(&self, e: Edge) -> bool {
+        match e {
+            Edge::H(_, j) => j == 0 || j == self.ny(),
+            Edge::V(i, _) => i == 0 || i == self.nx(),
+        }
+    }
+    fn interior_edges(&self) -> Vec<Edge> {
+        let mut out = Vec::new();
+        for j in 1..self.ny() {
+            for i in 0..self.nx() {
+                out.push(Edge::H(i, j));
+            }
+        }
+        for i in 1..self.nx() {
+            for j in 0..self.ny() {
+                out.push(Edge::V(i, j));
+            }
+        }
+        out
+    }
+    fn total_len(&self) -> f64 {
+        let mut t = 0.0;
+        for i in 0..self.nx() {
+            for j in 0..=self.ny() {
+                if self.h[i][j] {
+                    t += self.len(Edge::H(i, j));
+                }
+            }
+        }
+        for i in 0..=self.nx() {
+            for j in 0..self.ny() {
+                if self.v[i][j] {
+                    t += self.len(Edge::V(i, j));
+                }
+            }
+        }
+        t
+    }
+    /// Whether the present edges form one connected piece.
+    fn connected(&self) -> bool {
+        let (w, hh) = (self.nx() + 1, self.ny() + 1);
+        let mut seen = vec![false; w * hh];
+        let mut stack = vec![(0usize, 0usize)];
+        seen[0] = true;
+        while let Some((i, j)) = stack.pop() {
+            for e in self.incident(i, j) {
+                if !self.has(e) {
+                    continue;
+                }
+                for (a, b) in Plan::ends(e) {
+                    if !seen[a * hh + b] {
+                        seen[a * hh + b] = true;
+                        stack.push((a, b));
+                    }
+                }
+            }
+        }
+        (0..w).all(|i| (0..hh).all(|j| seen[i * hh + j] || self.degree(i, j) == 0))
+    }
+    /// Removes `e` if that leaves no dead end and keeps the plan connected.
+    fn try_remove(&mut self, e: Edge) -> bool {
+        if !self.has(e) || self.is_ring(e) {
+            return false;
+        }
+        self.set(e, false);
+        let ok = Plan::ends(e).iter().all(|&(i, j)| self.degree(i, j) != 1) && self.connected();
+        if !ok {
+            self.set(e, true);
+        }
+        ok
+    }
+}
+
+fn sizes(rng: &mut ChaCha8Rng, n: usize, lo: f64, hi: f64) -> Vec<f64> {
+    let mut out = vec![0.0];
+    for _ in 0..n {
+        let w: f64 = rng.random_range(lo..=hi);
+        // Whole metres keep layout files readable.
+        out.push(out.last().copied().unwrap_or(0.0) + w.round());
+    }
+    out
+}
+
+/// One attempt at a plan; `None` when it has too few junctions.
+fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<Plan> {
+    let target = p.target_km * 1000.0;
+    let b = (p.min_block + p.max_block) / 2.0;
+    let aspect: f64 = rng.random_range(0.75..1.35);
+    // Full grid of nx x ny blocks: about (nx + 1) ny b + (ny + 1) nx b metres; aim above
+    // the target so that removals have room.
+    let mut nx = 1usize;
+    let mut ny = 1usize;
+    loop {
+        let full = ((nx + 1) * ny + (ny + 1) * nx) as f64 * b;
+        if full * (1.0 - p.removal * 0.5) * 0.9 >= target || nx * ny > 400 {
+            break;
+        }
+        if (nx as f64) < (ny as f64) * aspect {
+            nx += 1;
+        } else {
+            ny += 1;
+        }
+    }
+    if nx * ny < 2 {
+        nx = 2;
+    }
+    let xs = sizes(rng, nx, p.min_block, p.max_block);
+    let ys = sizes(rng, ny, p.min_block, p.max_block);
+    let mut plan = Plan {
+        h: vec![vec![true; ny + 1]; nx],
+        v: vec![vec![true; ny]; nx + 1],
+        xs,
+        ys,
+    };
+    // Random removals: irregular blocks.
+    let mut edges = plan.interior_edges();
+    edges.shuffle(rng);
+    let n_remove = (edges.len() as f64 * p.removal).round() as usize;
+    let mut removed = 0;
+    for &e in &edges {
+        if removed >= n_remove {
+            break;
+        }
+        if plan.try_remove(e) {
+            removed += 1;
+        }
+    }
+    // Stagger crossings into T-junctions.
+    let mut nodes: Vec<(usize, usize)> =
+        (1..nx).flat_map(|i| (1..ny).map(move |j| (i, j))).collect();
+    nodes.shuffle(rng);
+    for (i, j) in nodes {
+        if plan.degree(i, j) == 4 && rng.random_bool(p.t_bias) {
+            let mut inc = plan.incident(i, j);
+            inc.shuffle(rng);
+            for e in inc {
+                if plan.try_remove(e) {
+                    break;
+                }
+            }
+        }
+    }
+    // Trim towards the target length.
+    let mut edges = plan.interior_edges();
+    edges.shuffle(rng);
+    for &e in &edges {
+        if plan.total_len() <= target * 1.04 {
+            break;
+        }
+        plan.try_remove(e);
+    }
+    let junctions = (0..=nx)
+        .flat_map(|i| (0..=ny).map(move |j| (i, j)))
+        .filter(|&(i, j)| plan.degree(i, j) >= 3)
+        .count();
+    (junctions >= 2).then_some(plan)
+}
+
+/// Turns a plan into a layout: junctions where 3+ streets meet, one road per chain between
+/// them with its corners as `via` points.
+fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
+    let (nx, ny) = (plan.nx(), plan.ny());
+    let hh = ny + 1;
+    let is_j = |i: usize, j: usize| plan.degree(i, j) >= 3;
+    let jname = |i: usize, j: usize| format!("j{i}_{j}");
+    let mut layout = Layout::new(&format!("generated-{seed}"));
+    layout.defaults = Defaults {
+        lane_width: p.lane_width,
+        lanes: p.lanes,
+        sidewalk_width: p.sidewalk_width,
+        curve_radius: p.curve_radius,
+        ..Defaults::default()
+    };
+    for i in 0..=nx {
+        for j in 0..=ny {
+            if is_j(i, j) {
+                layout.junctions.push(JunctionDef {
+                    id: jname(i, j),
+                    pos: plan.pos(i, j),
+                });
+            }
+        }
+    }
+    let mut used_h = vec![vec![false; hh]; nx];
+    let mut used_v = vec![vec![false; ny]; nx + 1];
+    let other = |e: Edge, (i, j): (usize, usize)| {
+        let [a, b] = Plan::ends(e);
+        if a == (i, j) { b } else { a }
+    };
+    for i in 0..=nx {
+        for j in 0..=ny {
+            if !is_j(i, j) {
+                continue;
+            }
+            for e0 in plan.incident(i, j) {
+                let used_e = |e: Edge, uh: &Vec<Vec<bool>>, uv: &Vec<Vec<bool>>| match e {
+                    Edge::H(a, b) => uh[a][b],
+                    Edge::V(a, b) => uv[a][b],
+                };
+                if !plan.has(e0) || used_e(e0, &used_h, &used_v) {
+                    continue;
+                }
+                // Walk the chain.
+                let mut via = Vec::new();
+                let mut e = e0;
+                let mut at = (i, j);
+                let end;
+                loop {
+                    match e {
+                        Edge::H(a, b) => used_h[a][b] = true,
+                        Edge::V(a, b) => used_v[a][b] = true,
+                    }
+                    let next = other(e, at);
+                    if is_j(next.0, next.1) {
+                        end = next;
+                        break;
+                    }
+                    // Degree-2 node: continue on its other edge; a corner becomes a via point.
+                    let e2 = plan
+                        .incident(next.0, next.1)
+                        .into_iter()
+                        .find(|&x| x != e && plan.has(x))
+                        .unwrap_or(e);
+                    let straight = matches!(
+                        (e, e2),
+                        (Edge::H(..), Edge::H(..)) | (Edge::V(..), Edge::V(..))
+                    );
+                    if !straight {
+                        via.push(plan.pos(next.0, next.1));
+                    }
+                    at = next;
+                    e = e2;
+                }
+                let k = layout.roads.len();
+                layout.roads.push(RoadDef {
+                    id: format!("r{k}"),
+                    from: jname(i, j),
+                    to: jname(end.0, end.1),
+                    via,
+                    lanes: None,
+                    lane_width: None,
+                    sidewalk_width: None,
+                    curve_radius: None,
+                });
+            }
+        }
+    }
+    if p.scenery {
+        layout.scenery = Some(Scenery {
+            seed,
+            ..Scenery::default()
+        });
+    }
+    layout
+}
+
+/// The layout of a generated town: deterministic in `(params, seed)`.
+pub fn generate_layout(params: &GenParams, seed: u64) -> Result<Layout, TownError> {
+    Ok(generate(params, seed)?.layout().clone())
+}
+
+/// Generates a valid town. Retries a few plans (from seeds derived from `seed`) if one is
+/// unusable; every town returned has passed the same validation as a layout file.
+pub(crate) fn generate(params: &GenParams, seed: u64) -> Result<Town, TownError> {
+    params.check()?;
+    let mut last_err = None;
+    for attempt in 0..16u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            seed.wrapping_add(attempt.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+        );
+        let Some(plan) = plan(params, &mut rng) else {
+            continue;
+        };
+        let layout = to_layout(&plan, params, seed);
+        match Town::from_layout(&layout) {
+            Ok(t) => return Ok(t),
+            Err(e) => last_err = Some(e),
+        }
+    }
+    Err(last_err.unwrap_or_else(|| {
+        TownError::BadParams(format!(
+            "no usable plan for seed {seed} with these parameters"
+        ))
+    }))
+}
