@@ -75,6 +75,9 @@ impl Vehicle {
                 .friction(0.3),
         );
         let collider = colliders.insert_with_parent(collider, chassis, bodies);
+        // Rapier computes mass properties at the first step; the wheel controller runs before
+        // it and divides by them, so compute them now.
+        bodies[chassis].recompute_mass_properties_from_colliders(colliders);
 
         let s = &spec.suspension;
         let tuning = WheelTuning {
