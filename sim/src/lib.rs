@@ -1,14 +1,39 @@
 //! The ocirl world: Rapier physics, town colliders, sensors, rewards, `Env` and `VecEnv`.
+//!
+//! - [`World`]: the Rapier physics of one env (ground, curbs, props, the car).
+//! - [`Env`]: one env with a Gymnasium-like contract (`reset(seed) -> Obs`,
+//!   `step(Action) -> Step`), built from an [`EnvConfig`] (serde, TOML).
+//! - [`VecEnv`]: N envs with auto-reset, stepped in parallel with rayon, filling contiguous
+//!   `f32` buffers.
+//! - [`reward()`]: the paper's eq. (10) and eq. (9) as one pure function.
+//! - [`check_env`]: a port of Gymnasium's env checker.
+//!
+//! Conventions: ROS REP 103 (x forward, y left, z up; metres, seconds, radians).
 #![warn(missing_docs)]
 
 mod action;
+mod check;
+mod env;
 mod error;
 mod measure;
+mod obs;
+pub mod raster;
 pub mod reward;
+pub mod sensors;
+mod vec_env;
 pub mod world;
 
 pub use action::Action;
+
+pub use env::{
+    CostProfile, EndReason, Env, EnvAssets, EnvConfig, EpisodeConfig, EpisodeKind, Info, Obs,
+    START_YAW_TILT, SensorConfig, Step, StepOutcome, static_scene,
+};
 pub use error::SimError;
 pub use measure::Measurements;
+pub use obs::{OBS_LAYOUT_VERSION, ObsField, obs_dim, obs_layout};
+pub use raster::{RasterChannel, RasterConfig, TownRaster};
 pub use reward::{RewardConfig, RewardKind, RewardTerms, reward};
-pub use world::{ContactReport, Pose2, PropBox, StaticScene, World, WorldConfig};
+pub use sensors::{RayFan, RayScene, RaySensor};
+
+pub use world::{ContactReport, Pose2, PropBox, StaticScene, StaticWorld, World, WorldConfig};

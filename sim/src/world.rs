@@ -113,7 +113,7 @@ pub struct StaticScene {
 }
 
 /// What the car touched during one control step.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ContactReport {
     /// Sum over the sub-steps of the contact impulses between the chassis and anything but
     /// the ground, N·s (CARLA's collision intensity, integrated over the control step).
@@ -135,7 +135,7 @@ impl ContactReport {
 
 /// The clonable Rapier state of the static scene.
 #[derive(Clone)]
-struct Template {
+struct Sets {
     islands: IslandManager,
     broad_phase: BroadPhaseBvh,
     narrow_phase: NarrowPhase,
@@ -146,11 +146,29 @@ struct Template {
     ccd_solver: CCDSolver,
 }
 
+/// The static part of a world (ground, curbs, props) built once, stepped once so its broad
+/// phase is filled, and shared (`Arc`) by every [`World`] of the same scene: each world
+/// starts from a copy of it.
+pub struct StaticWorld {
+    config: WorldConfig,
+    sets: Sets,
+    ground: ColliderHandle,
+}
+
+impl std::fmt::Debug for StaticWorld {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StaticWorld")
+            .field("config", &self.config)
+            .field("colliders", &self.sets.colliders.len())
+            .finish_non_exhaustive()
+    }
+}
+
 /// The Rapier world of one environment.
 pub struct World {
     config: WorldConfig,
     physics: PhysicsWorld,
-    template: Arc<Template>,
+    template: Arc<StaticWorld>,
     spec: VehicleSpec,
     vehicle: Vehicle,
     ground: ColliderHandle,
@@ -166,18 +184,18 @@ impl std::fmt::Debug for World {
     }
 }
 
-impl World {
-    /// Builds the static scene and spawns the car at `start`.
-    pub fn new(
-        spec: &VehicleSpec,
-        scene: &StaticScene,
-        config: &WorldConfig,
-        start: Pose2,
-    ) -> Result<Self, SimError> {
+fn empty_physics(config: &WorldConfig) -> PhysicsWorld {
+    let mut physics = PhysicsWorld::new();
+    physics.gravity = Vector::new(0.0, 0.0, -9.81);
+    physics.integration_parameters.dt = config.physics_dt() as f32;
+    physics
+}
+
+impl StaticWorld {
+    /// Builds the ground (covering `scene.bounds` with a 500 m margin), curbs and props.
+    pub fn new(scene: &StaticScene, config: &WorldConfig) -> Result<Self, SimError> {
         config.validate()?;
-        let mut physics = PhysicsWorld::new();
-        physics.gravity = Vector::new(0.0, 0.0, -9.81);
-        physics.integration_parameters.dt = config.physics_dt() as f32;
+        let mut physics = empty_physics(config);
 
         // Ground: a finite box (an infinite half-space would spoil the broad phase's tree),
         // its top face at z = 0, covering the scene with a wide margin.
@@ -243,39 +261,88 @@ impl World {
         }
         // One step fills the broad phase with the static colliders.
         physics.step();
-        let template = Arc::new(Template {
-            islands: physics.islands.clone(),
-            broad_phase: physics.broad_phase.clone(),
-            narrow_phase: physics.narrow_phase.clone(),
-            bodies: physics.bodies.clone(),
-            colliders: physics.colliders.clone(),
-            impulse_joints: physics.impulse_joints.clone(),
-            multibody_joints: physics.multibody_joints.clone(),
-            ccd_solver: physics.ccd_solver.clone(),
-        });
-        let vehicle = spawn(spec, &mut physics, start);
+        let PhysicsWorld {
+            islands,
+            broad_phase,
+            narrow_phase,
+            bodies,
+            colliders,
+            impulse_joints,
+            multibody_joints,
+            ccd_solver,
+            ..
+        } = physics;
         Ok(Self {
             config: config.clone(),
-            physics,
-            template,
-            spec: spec.clone(),
-            vehicle,
+            sets: Sets {
+                islands,
+                broad_phase,
+                narrow_phase,
+                bodies,
+                colliders,
+                impulse_joints,
+                multibody_joints,
+                ccd_solver,
+            },
             ground,
         })
     }
 
+    /// The settings it was built with.
+    pub fn config(&self) -> &WorldConfig {
+        &self.config
+    }
+
+    /// Number of static colliders (ground included).
+    pub fn collider_count(&self) -> usize {
+        self.sets.colliders.len()
+    }
+
+    fn restore_into(&self, physics: &mut PhysicsWorld) {
+        let t = &self.sets;
+        physics.islands = t.islands.clone();
+        physics.broad_phase = t.broad_phase.clone();
+        physics.narrow_phase = t.narrow_phase.clone();
+        physics.bodies = t.bodies.clone();
+        physics.colliders = t.colliders.clone();
+        physics.impulse_joints = t.impulse_joints.clone();
+        physics.multibody_joints = t.multibody_joints.clone();
+        physics.ccd_solver = t.ccd_solver.clone();
+        physics.physics_pipeline = PhysicsPipeline::new();
+    }
+}
+
+impl World {
+    /// Builds the static scene and spawns the car at `start` (a convenience for
+    /// [`StaticWorld::new`] then [`World::from_static`]).
+    pub fn new(
+        spec: &VehicleSpec,
+        scene: &StaticScene,
+        config: &WorldConfig,
+        start: Pose2,
+    ) -> Result<Self, SimError> {
+        let statics = Arc::new(StaticWorld::new(scene, config)?);
+        Ok(Self::from_static(statics, spec, start))
+    }
+
+    /// A world on a shared static scene, with the car spawned at `start`.
+    pub fn from_static(statics: Arc<StaticWorld>, spec: &VehicleSpec, start: Pose2) -> Self {
+        let mut physics = empty_physics(&statics.config);
+        statics.restore_into(&mut physics);
+        let vehicle = spawn(spec, &mut physics, start);
+        Self {
+            config: statics.config.clone(),
+            physics,
+            ground: statics.ground,
+            template: statics,
+            spec: spec.clone(),
+            vehicle,
+        }
+    }
+
     /// Restores the static scene exactly as built and spawns a fresh car at `start`.
     pub fn reset(&mut self, start: Pose2) {
-        let t = &*self.template;
-        self.physics.islands = t.islands.clone();
-        self.physics.broad_phase = t.broad_phase.clone();
-        self.physics.narrow_phase = t.narrow_phase.clone();
-        self.physics.bodies = t.bodies.clone();
-        self.physics.colliders = t.colliders.clone();
-        self.physics.impulse_joints = t.impulse_joints.clone();
-        self.physics.multibody_joints = t.multibody_joints.clone();
-        self.physics.ccd_solver = t.ccd_solver.clone();
-        self.physics.physics_pipeline = PhysicsPipeline::new();
+        self.template.restore_into(&mut self.physics);
         self.vehicle = spawn(&self.spec, &mut self.physics, start);
     }
 

@@ -1,0 +1,1024 @@
+//! [`Env`]: one driving environment with a Gymnasium-like contract.
+//!
+//! `Env::reset(seed)` samples a route (or a fixed-duration drive) in the town with that seed,
+//! spawns the car at its start and returns the first observation; `Env::step(action)`
+//! advances one control step (20 Hz by default) and returns [`Step`] `{ obs, reward,
+//! terminated, truncated, info }`.
+//!
+//! - `terminated`: the MDP ended — a blocking collision, off the drivable area longer than the
+//!   grace period, driving backwards, leaving the route, or the goal reached.
+//! - `truncated`: something outside the MDP stopped the episode — the time limit (in duration
+//!   mode, the fixed duration). Bootstrap from the final observation of a truncated episode.
+//! - `info` holds diagnostics — every reward term, every measurement, the contacts, success
+//!   and why the episode ended — never agent inputs.
+
+use std::collections::VecDeque;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use ocirl_towns::{Area, Route, RouteKind, Town, Vec2};
+use ocirl_vehicles::{Vehicle, VehicleSpec};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::obs::{SCALARS, write_scalars};
+use crate::raster::{RasterConfig, RasterRenderer, TownRaster};
+use crate::sensors::{RayFan, RayScene, RaySensor};
+use crate::world::{ContactReport, Pose2, PropBox, StaticScene, StaticWorld, World, WorldConfig};
+use crate::{
+    Action, Measurements, ObsField, RewardConfig, RewardTerms, SimError, obs_dim, obs_layout,
+    reward,
+};
+
+/// Yaw added to every start pose, rad: exactly axis-aligned poses make parry's ray casts
+/// 15-20 times slower (STACK-NOTES), and grid towns start many routes axis-aligned.
+pub const START_YAW_TILT: f64 = 1.3e-3;
+
+/// Sensor settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorConfig {
+    /// Lane sensor: rays against lane boundaries and road edges (default 16 rays over 180°,
+    /// 20 m).
+    pub lane: RayFan,
+    /// Obstacle sensor: rays against curbs and props (default 16 rays around the car, 40 m).
+    pub obstacle: RayFan,
+    /// The bird's-eye raster; absent (default) = off. `[sensors.raster]` in TOML enables it.
+    pub raster: Option<RasterConfig>,
+    /// Footprint sample grid for the opposite-lane and off-road fractions: points along and
+    /// across the chassis box (default [5, 3]).
+    pub footprint_samples: [usize; 2],
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        Self {
+            lane: RayFan {
+                count: 16,
+                fov_deg: 180.0,
+                range: 20.0,
+            },
+            obstacle: RayFan {
+                count: 16,
+                fov_deg: 360.0,
+                range: 40.0,
+            },
+            raster: None,
+            footprint_samples: [5, 3],
+        }
+    }
+}
+
+/// How an episode is specified.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EpisodeKind {
+    /// Drive a sampled route to its goal (CoRL2017-like); success = goal reached.
+    #[default]
+    Route,
+    /// Drive for a fixed duration along a long sampled route (as in the paper); success = the
+    /// duration elapsed (truncated) without a blocking collision or other failure.
+    Duration,
+}
+
+/// Episode settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EpisodeConfig {
+    /// Route or fixed duration (default route).
+    pub kind: EpisodeKind,
+    /// The route task (default `Navigation`: at least two turns).
+    pub route_kind: RouteKind,
+    /// Shortest route, m (default 200). In duration mode the route is at least long enough
+    /// to drive `duration_s` at the reward's speed cap.
+    pub min_route_length: f64,
+    /// Duration of a duration-mode episode, s (default 60).
+    pub duration_s: f64,
+    /// Time limit, s; absent (default): route length at `time_limit_speed_kmh` plus 10 s in
+    /// route mode (CARLA's CoRL2017 rule), `duration_s` in duration mode.
+    pub time_limit_s: Option<f64>,
+    /// Speed the default route time limit allows, km/h (default 10).
+    pub time_limit_speed_kmh: f64,
+    /// Footprint fraction off the drivable area that counts as "off the drivable area"
+    /// (default 0.5).
+    pub off_road_threshold: f64,
+    /// Time off the drivable area after which the episode ends, s (default 1).
+    pub off_road_grace_s: f64,
+    /// Chassis contact impulse within `blocking_window_s` that makes a collision blocking,
+    /// N·s (default 3000: about a 7 km/h speed change of the 1500 kg sedan, e.g. hitting a
+    /// curb at 30° at 18 km/h; scraping along a curb stays below it).
+    pub blocking_impulse: f64,
+    /// A collision is also blocking when the car stays in contact (curb or prop) below
+    /// 0.5 m/s for this long, s (default 1: stuck against a wall).
+    pub stuck_time_s: f64,
+    /// Window over which contact impulses are summed, s (default 0.25; rapier's impulse can
+    /// read 0 on the first contact step).
+    pub blocking_window_s: f64,
+    /// Distance from the route's path beyond which the car has left the route, m (default 10).
+    pub max_route_deviation: f64,
+    /// The goal is reached within this distance of the route's end, m (default 2).
+    pub goal_tolerance: f64,
+    /// Start pose noise: uniform lateral offset up to ± this, m (default 0).
+    pub start_lateral_noise: f64,
+    /// Start pose noise: uniform yaw offset up to ± this, rad (default 0).
+    pub start_yaw_noise: f64,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self {
+            kind: EpisodeKind::Route,
+            route_kind: RouteKind::Navigation,
+            min_route_length: 200.0,
+            duration_s: 60.0,
+            time_limit_s: None,
+            time_limit_speed_kmh: 10.0,
+            off_road_threshold: 0.5,
+            off_road_grace_s: 1.0,
+            blocking_impulse: 3000.0,
+            stuck_time_s: 1.0,
+            blocking_window_s: 0.25,
+            max_route_deviation: 10.0,
+            goal_tolerance: 2.0,
+            start_lateral_noise: 0.0,
+            start_yaw_noise: 0.0,
+        }
+    }
+}
+
+/// Everything an env is built from. Serde (TOML): every field has a default, unknown keys
+/// are errors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    /// The town: "town1" | "town2" | "seed:N" | a layout file path (`Town::from_spec`;
+    /// default "town1").
+    pub town: String,
+    /// The vehicle: "sedan" | "van" | a `.urdf` path (default "sedan").
+    pub vehicle: String,
+    /// Physics.
+    pub world: WorldConfig,
+    /// Sensors.
+    pub sensors: SensorConfig,
+    /// Reward.
+    pub reward: RewardConfig,
+    /// Episodes.
+    pub episode: EpisodeConfig,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            town: "town1".into(),
+            vehicle: "sedan".into(),
+            world: WorldConfig::default(),
+            sensors: SensorConfig::default(),
+            reward: RewardConfig::default(),
+            episode: EpisodeConfig::default(),
+        }
+    }
+}
+
+impl EnvConfig {
+    /// Parses a TOML text; `file` names it in errors.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Self, SimError> {
+        let c: Self = toml::from_str(text).map_err(|e| SimError::ConfigFile {
+            file: file.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Reads a TOML file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, SimError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| SimError::ConfigFile {
+            file: path.display().to_string(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The config as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("an EnvConfig serialises")
+    }
+
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), SimError> {
+        self.world.validate()?;
+        self.sensors.lane.validate("lane")?;
+        self.sensors.obstacle.validate("obstacle")?;
+        if let Some(r) = &self.sensors.raster {
+            r.validate()?;
+        }
+        let [a, b] = self.sensors.footprint_samples;
+        if !(1..=32).contains(&a) || !(1..=32).contains(&b) {
+            return Err(SimError::Config(format!(
+                "sensors.footprint_samples: each between 1 and 32 (got {:?})",
+                self.sensors.footprint_samples
+            )));
+        }
+        let e = &self.episode;
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        let checks = [
+            ("episode.min_route_length", nonneg(e.min_route_length)),
+            ("episode.duration_s", pos(e.duration_s)),
+            ("episode.time_limit_s", e.time_limit_s.is_none_or(pos)),
+            ("episode.time_limit_speed_kmh", pos(e.time_limit_speed_kmh)),
+            (
+                "episode.off_road_threshold",
+                e.off_road_threshold > 0.0 && e.off_road_threshold <= 1.0,
+            ),
+            ("episode.off_road_grace_s", nonneg(e.off_road_grace_s)),
+            ("episode.blocking_impulse", pos(e.blocking_impulse)),
+            ("episode.blocking_window_s", pos(e.blocking_window_s)),
+            ("episode.stuck_time_s", pos(e.stuck_time_s)),
+            ("episode.max_route_deviation", pos(e.max_route_deviation)),
+            ("episode.goal_tolerance", nonneg(e.goal_tolerance)),
+            ("episode.start_lateral_noise", nonneg(e.start_lateral_noise)),
+            (
+                "episode.start_yaw_noise",
+                nonneg(e.start_yaw_noise) && e.start_yaw_noise < 1.0,
+            ),
+            (
+                "reward.carla.speed_cap_kmh",
+                pos(self.reward.carla.speed_cap_kmh),
+            ),
+            (
+                "reward.carla.intensity_scale",
+                pos(self.reward.carla.intensity_scale),
+            ),
+        ];
+        for (key, ok) in checks {
+            if !ok {
+                return Err(SimError::Config(format!("`{key}` is out of range")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndReason {
+    /// A blocking collision (terminated).
+    Collision,
+    /// Off the drivable area longer than the grace period (terminated).
+    OffRoad,
+    /// Heading more than 90° against the route (terminated).
+    Backwards,
+    /// Farther from the route than `max_route_deviation` (terminated).
+    LeftRoute,
+    /// The route's goal reached (terminated; success).
+    GoalReached,
+    /// The time limit (truncated; in duration mode this is the end of the duration and a
+    /// success).
+    TimeLimit,
+}
+
+impl EndReason {
+    /// Whether this end is a termination of the MDP (else a truncation).
+    pub fn is_termination(self) -> bool {
+        self != EndReason::TimeLimit
+    }
+
+    /// Lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            EndReason::Collision => "collision",
+            EndReason::OffRoad => "off_road",
+            EndReason::Backwards => "backwards",
+            EndReason::LeftRoute => "left_route",
+            EndReason::GoalReached => "goal_reached",
+            EndReason::TimeLimit => "time_limit",
+        }
+    }
+}
+
+/// Diagnostics of one step (never agent inputs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Info {
+    /// Every term of both rewards.
+    pub terms: RewardTerms,
+    /// Every measurement.
+    pub measurements: Measurements,
+    /// The chassis contacts of this step.
+    pub contact: ContactReport,
+    /// Contact impulse summed over the blocking window, N·s.
+    pub window_impulse: f64,
+    /// Whether this step's collision is blocking (it ends the episode).
+    pub blocking_collision: bool,
+    /// Why the episode ended, on its last step.
+    pub end: Option<EndReason>,
+    /// Paper §6.3: the route (or the duration) done without a blocking collision. Set on the
+    /// last step.
+    pub success: bool,
+    /// Episode time after this step, s.
+    pub time: f64,
+    /// Steps in this episode so far.
+    pub steps: u32,
+    /// The seed of this episode's reset.
+    pub seed: u64,
+}
+
+/// An observation: the flat vector and, when enabled, the raster (C × H × W, row-major).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Obs {
+    /// The flat vector ([`crate::obs_layout`]).
+    pub vector: Vec<f32>,
+    /// The raster, if enabled.
+    pub raster: Option<Vec<f32>>,
+}
+
+/// The result of [`Env::step`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    /// The observation after the step (on the last step: the final observation).
+    pub obs: Obs,
+    /// The reward ([`RewardConfig::kind`]).
+    pub reward: f64,
+    /// The MDP ended (collision, off road, backwards, left the route, goal).
+    pub terminated: bool,
+    /// Stopped from outside the MDP (the time limit).
+    pub truncated: bool,
+    /// Diagnostics.
+    pub info: Info,
+}
+
+/// The scalar results of [`Env::step_into`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutcome {
+    /// The reward.
+    pub reward: f64,
+    /// The MDP ended.
+    pub terminated: bool,
+    /// The time limit stopped it.
+    pub truncated: bool,
+}
+
+/// What an env is built on, shared (`Arc`) by every env of the same town and config: the
+/// town, the vehicle, the physics template, the ray meshes and the town raster.
+#[derive(Debug)]
+pub struct EnvAssets {
+    town: Arc<Town>,
+    vehicle: VehicleSpec,
+    statics: Arc<StaticWorld>,
+    rays: RayScene,
+    map: Option<TownRaster>,
+    config: EnvConfig,
+}
+
+impl EnvAssets {
+    /// Loads the town and vehicle and builds the shared geometry for `config`.
+    pub fn new(config: &EnvConfig) -> Result<Self, SimError> {
+        config.validate()?;
+        let town = Town::from_spec(&config.town).map_err(|e| SimError::Town(e.to_string()))?;
+        Self::with_town(config, Arc::new(town))
+    }
+
+    /// Like [`EnvAssets::new`] with a town already built (`config.town` is then only a label).
+    pub fn with_town(config: &EnvConfig, town: Arc<Town>) -> Result<Self, SimError> {
+        config.validate()?;
+        let vehicle = VehicleSpec::from_spec(&config.vehicle)?;
+        let statics = Arc::new(StaticWorld::new(&static_scene(&town), &config.world)?);
+        let rays = RayScene::from_town(&town);
+        let map = config
+            .sensors
+            .raster
+            .as_ref()
+            .map(|r| TownRaster::new(&town, 0.5 * r.resolution, r.resolution));
+        Ok(Self {
+            town,
+            vehicle,
+            statics,
+            rays,
+            map,
+            config: config.clone(),
+        })
+    }
+
+    /// The town.
+    pub fn town(&self) -> &Arc<Town> {
+        &self.town
+    }
+
+    /// The vehicle.
+    pub fn vehicle(&self) -> &VehicleSpec {
+        &self.vehicle
+    }
+
+    /// The config they were built for.
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+}
+
+/// The physics scene of a town: curbs along every road edge, every prop.
+pub fn static_scene(town: &Town) -> StaticScene {
+    StaticScene {
+        curbs: town.road_edges().iter().map(|s| [s.a, s.b]).collect(),
+        props: town
+            .props()
+            .iter()
+            .map(|p| PropBox {
+                center: p.center,
+                half_extents: p.half_extents,
+                yaw: p.yaw,
+                height: p.height,
+            })
+            .collect(),
+        bounds: town.bounds(),
+    }
+}
+
+/// Time spent in each part of `step`, summed (see [`Env::set_profiling`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct CostProfile {
+    /// Steps measured.
+    pub steps: u64,
+    /// Physics: the vehicle controller and the Rapier sub-steps.
+    pub physics: Duration,
+    /// Measurements: route projection, footprint fractions, commands, episode ends.
+    pub measurements: Duration,
+    /// Ray sensors.
+    pub rays: Duration,
+    /// The raster.
+    pub raster: Duration,
+    /// Reward and the observation vector.
+    pub reward: Duration,
+}
+
+/// One driving environment (see the module docs).
+pub struct Env {
+    config: EnvConfig,
+    assets: Arc<EnvAssets>,
+    world: World,
+    renderer: Option<RasterRenderer>,
+    lane_angles: Vec<f64>,
+    obstacle_angles: Vec<f64>,
+    /// Footprint sample points in the chassis frame.
+    footprint: Vec<Vec2>,
+    route: Route,
+    route_s: f64,
+    time_limit: f64,
+    started: bool,
+    ended: Option<EndReason>,
+    off_road_time: f64,
+    stuck_time: f64,
+    impulses: VecDeque<f64>,
+    window_len: usize,
+    info: Info,
+    obs: Vec<f32>,
+    raster: Vec<f32>,
+    profile: Option<CostProfile>,
+}
+
+impl std::fmt::Debug for Env {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Env")
+            .field("town", &self.assets.town.name())
+            .field("vehicle", &self.assets.vehicle.name)
+            .field("time", &self.info.time)
+            .field("ended", &self.ended)
+            .finish_non_exhaustive()
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    let mut a = a % std::f64::consts::TAU;
+    if a > std::f64::consts::PI {
+        a -= std::f64::consts::TAU;
+    } else if a <= -std::f64::consts::PI {
+        a += std::f64::consts::TAU;
+    }
+    a
+}
+
+impl Env {
+    /// Builds an env: loads the town and vehicle and builds the physics and sensor geometry.
+    /// Call [`Env::reset`] before the first step.
+    pub fn new(config: EnvConfig) -> Result<Self, SimError> {
+        let assets = Arc::new(EnvAssets::new(&config)?);
+        Self::with_assets(assets)
+    }
+
+    /// An env on shared assets (cheap: no town or geometry is rebuilt).
+    pub fn with_assets(assets: Arc<EnvAssets>) -> Result<Self, SimError> {
+        let config = assets.config.clone();
+        let spec = &assets.vehicle;
+        let route = sample_route(&assets.town, &config.episode, &config.reward, 0)?;
+        let start = start_pose(&assets.town, &route, &config.episode, 0);
+        let world = World::from_static(assets.statics.clone(), spec, start);
+        let c = &spec.chassis;
+        let box_cx = c.box_center[0];
+        let (hl, hw) = (c.half_extents[0], c.half_extents[1]);
+        let renderer = config
+            .sensors
+            .raster
+            .as_ref()
+            .map(|r| RasterRenderer::new(r, (box_cx, hl, hw)));
+        let [na, nc] = config.sensors.footprint_samples;
+        let mut footprint = Vec::with_capacity(na * nc);
+        for i in 0..na {
+            for j in 0..nc {
+                let u = -1.0 + (2 * i + 1) as f64 / na as f64;
+                let v = -1.0 + (2 * j + 1) as f64 / nc as f64;
+                footprint.push([box_cx + u * hl, v * hw]);
+            }
+        }
+        let window_len = (config.episode.blocking_window_s / config.world.control_dt)
+            .ceil()
+            .max(1.0) as usize;
+        let raster_len = config.sensors.raster.as_ref().map_or(0, RasterConfig::len);
+        Ok(Self {
+            lane_angles: config.sensors.lane.angles(),
+            obstacle_angles: config.sensors.obstacle.angles(),
+            obs: vec![0.0; obs_dim(&config.sensors)],
+            raster: vec![0.0; raster_len],
+            config,
+            world,
+            renderer,
+            footprint,
+            route,
+            route_s: 0.0,
+            time_limit: 0.0,
+            started: false,
+            ended: None,
+            off_road_time: 0.0,
+            stuck_time: 0.0,
+            impulses: VecDeque::with_capacity(window_len),
+            window_len,
+            info: Info::default(),
+            profile: None,
+            assets,
+        })
+    }
+
+    /// Starts an episode: samples its route with `seed`, spawns the car at rest at the route's
+    /// start and returns the first observation. The same seed gives the same episode.
+    ///
+    /// # Panics
+    /// If the town cannot produce a route for this seed (the sampler tries 2000 starts, and
+    /// [`Env::new`] checked that the town produces one).
+    pub fn reset(&mut self, seed: u64) -> Obs {
+        self.reset_in_place(seed);
+        self.obs()
+    }
+
+    /// [`Env::reset`] without building an [`Obs`]: the observation stays in the env
+    /// ([`Env::obs_vector`], [`Env::raster`]).
+    pub fn reset_in_place(&mut self, seed: u64) {
+        let e = &self.config.episode;
+        let route = sample_route(&self.assets.town, e, &self.config.reward, seed)
+            .unwrap_or_else(|err| panic!("reset({seed}): {err}"));
+        let start = start_pose(&self.assets.town, &route, e, seed);
+        self.time_limit = match (e.time_limit_s, e.kind) {
+            (Some(t), _) => t,
+            (None, EpisodeKind::Duration) => e.duration_s,
+            (None, EpisodeKind::Route) => route.length() / (e.time_limit_speed_kmh / 3.6) + 10.0,
+        };
+        self.route = route;
+        self.world.reset(start);
+        self.route_s = self.route.project([start.x, start.y], None).s;
+        self.started = true;
+        self.ended = None;
+        self.off_road_time = 0.0;
+        self.stuck_time = 0.0;
+        self.impulses.clear();
+        self.info = Info {
+            seed,
+            ..Info::default()
+        };
+        self.measure(ContactReport::default(), Action::default(), 0.0);
+        self.info.terms = reward(&self.info.measurements, &self.config.reward);
+        self.write_obs();
+    }
+
+    /// Advances one control step with `action` (clipped to [-1, 1]²). A NaN or infinite
+    /// action, a step before the first reset or after the episode ended is an error, and
+    /// changes nothing.
+    pub fn step(&mut self, action: Action) -> Result<Step, SimError> {
+        let out = self.step_in_place(action)?;
+        Ok(Step {
+            obs: self.obs(),
+            reward: out.reward,
+            terminated: out.terminated,
+            truncated: out.truncated,
+            info: self.info,
+        })
+    }
+
+    /// [`Env::step`] that writes the observation into `obs` (`obs_dim` long) and, when the
+    /// raster is enabled, `raster` (its length), without allocating. The info is
+    /// [`Env::info`].
+    pub fn step_into(
+        &mut self,
+        action: Action,
+        obs: &mut [f32],
+        raster: &mut [f32],
+    ) -> Result<StepOutcome, SimError> {
+        let out = self.step_in_place(action)?;
+        obs.copy_from_slice(&self.obs);
+        if !self.raster.is_empty() {
+            raster.copy_from_slice(&self.raster);
+        }
+        Ok(out)
+    }
+
+    /// [`Env::step`] that leaves the observation in the env.
+    pub fn step_in_place(&mut self, action: Action) -> Result<StepOutcome, SimError> {
+        let a = action.validated()?;
+        if !self.started {
+            return Err(SimError::NotReset);
+        }
+        if let Some(end) = self.ended {
+            return Err(SimError::EpisodeOver(end.name().to_owned()));
+        }
+        let t0 = self.profile.map(|_| Instant::now());
+        let contact = self
+            .world
+            .step(f64::from(a.steer), f64::from(a.throttle_brake));
+        let t1 = self.profile.map(|_| Instant::now());
+        let dt = self.config.world.control_dt;
+        self.info.steps += 1;
+        self.info.time = f64::from(self.info.steps) * dt;
+        self.measure(contact, a, dt);
+        let t2 = self.profile.map(|_| Instant::now());
+        self.info.terms = reward(&self.info.measurements, &self.config.reward);
+        let t3 = self.profile.map(|_| Instant::now());
+        let (rays, raster) = self.write_obs();
+        if let (Some(p), Some(t0), Some(t1), Some(t2), Some(t3)) =
+            (self.profile.as_mut(), t0, t1, t2, t3)
+        {
+            p.steps += 1;
+            p.physics += t1 - t0;
+            p.measurements += t2 - t1;
+            p.reward += t3 - t2;
+            p.rays += rays;
+            p.raster += raster;
+        }
+        let end = self.ended;
+        Ok(StepOutcome {
+            reward: self.info.terms.total,
+            terminated: end.is_some_and(EndReason::is_termination),
+            truncated: end == Some(EndReason::TimeLimit),
+        })
+    }
+
+    /// Measurements, episode ends and success for the state after a step.
+    fn measure(&mut self, contact: ContactReport, a: Action, dt: f64) {
+        let town = &*self.assets.town;
+        let e = &self.config.episode;
+        let pose = self.world.pose();
+        let [v_fwd, v_left] = self.world.local_velocity();
+        let p = [pose.x, pose.y];
+        let rp = self.route.project(p, Some(self.route_s));
+        self.route_s = rp.s;
+        let heading_error = wrap(pose.yaw - rp.heading);
+        let half_lane_width = 0.5 * town.lane(rp.lane).width;
+
+        // Footprint fractions.
+        let (s, c) = pose.yaw.sin_cos();
+        let (mut other, mut off) = (0usize, 0usize);
+        for q in &self.footprint {
+            let w = [pose.x + c * q[0] - s * q[1], pose.y + s * q[0] + c * q[1]];
+            match town.area(w) {
+                Area::Lane { heading, .. } => {
+                    if (heading - rp.heading).cos() < 0.0 {
+                        other += 1;
+                    }
+                }
+                Area::Junction(_) => {}
+                Area::Sidewalk | Area::Offroad => off += 1,
+            }
+        }
+        let n = self.footprint.len() as f64;
+        let other_lane_fraction = other as f64 / n;
+        let off_road_fraction = off as f64 / n;
+
+        // Collisions over the window.
+        if self.impulses.len() == self.window_len {
+            self.impulses.pop_front();
+        }
+        self.impulses.push_back(contact.impulse);
+        let window_impulse: f64 = self.impulses.iter().sum();
+        if contact.any() && v_fwd.abs() < 0.5 {
+            self.stuck_time += dt;
+        } else {
+            self.stuck_time = 0.0;
+        }
+        let blocking = contact.any()
+            && (window_impulse >= e.blocking_impulse || self.stuck_time >= e.stuck_time_s - 1e-9);
+
+        if off_road_fraction >= e.off_road_threshold {
+            self.off_road_time += dt;
+        } else {
+            self.off_road_time = 0.0;
+        }
+        let backwards = heading_error.abs() > std::f64::consts::FRAC_PI_2;
+        let length = self.route.length();
+        let goal = rp.s >= length - e.goal_tolerance;
+        let started = dt > 0.0;
+        let end = if !started {
+            None
+        } else if blocking {
+            Some(EndReason::Collision)
+        } else if self.off_road_time > e.off_road_grace_s {
+            Some(EndReason::OffRoad)
+        } else if backwards {
+            Some(EndReason::Backwards)
+        } else if rp.distance > e.max_route_deviation {
+            Some(EndReason::LeftRoute)
+        } else if goal {
+            Some(EndReason::GoalReached)
+        } else if self.info.time >= self.time_limit - 1e-9 {
+            Some(EndReason::TimeLimit)
+        } else {
+            None
+        };
+        let off_track = matches!(
+            end,
+            Some(EndReason::OffRoad | EndReason::Backwards | EndReason::LeftRoute)
+        );
+        let (command, command_distance) = self.route.next_command(rp.s);
+        self.info.measurements = Measurements {
+            speed: v_fwd,
+            lateral_speed: v_left,
+            yaw_rate: self.world.yaw_rate(),
+            heading_error,
+            lateral_offset: rp.lateral,
+            half_lane_width,
+            other_lane_fraction,
+            off_road_fraction,
+            collision: contact.any(),
+            collision_impulse: contact.impulse,
+            steer: f64::from(a.steer),
+            throttle_brake: f64::from(a.throttle_brake),
+            off_track,
+            backwards,
+            route_s: rp.s,
+            route_progress: (rp.s / length).clamp(0.0, 1.0),
+            distance_to_goal: (length - rp.s).max(0.0),
+            command,
+            command_distance,
+        };
+        self.info.contact = contact;
+        self.info.window_impulse = window_impulse;
+        self.info.blocking_collision = blocking;
+        self.info.end = end;
+        self.info.success = match (end, e.kind) {
+            (Some(EndReason::GoalReached), _) => true,
+            (Some(EndReason::TimeLimit), EpisodeKind::Duration) => true,
+            _ => false,
+        };
+        self.ended = end;
+    }
+
+    /// Fills the observation vector and raster; returns the time spent on rays and raster
+    /// when profiling.
+    fn write_obs(&mut self) -> (Duration, Duration) {
+        let t0 = self.profile.map(|_| Instant::now());
+        let pose = self.world.pose();
+        let origin = [pose.x, pose.y];
+        let sensors = &self.config.sensors;
+        let (nl, no) = (sensors.lane.count, sensors.obstacle.count);
+        let rays = &self.assets.rays;
+        rays.cast(
+            RaySensor::Lane,
+            origin,
+            pose.yaw,
+            &sensors.lane,
+            &self.lane_angles,
+            &mut self.obs[..nl],
+        );
+        rays.cast(
+            RaySensor::Obstacle,
+            origin,
+            pose.yaw,
+            &sensors.obstacle,
+            &self.obstacle_angles,
+            &mut self.obs[nl..nl + no],
+        );
+        let t1 = self.profile.map(|_| Instant::now());
+        let steer_angle = self.world.vehicle().steering_angle() / self.assets.vehicle.max_steer;
+        write_scalars(
+            &self.info.measurements,
+            steer_angle,
+            &mut self.obs[nl + no..nl + no + SCALARS],
+        );
+        let t2 = self.profile.map(|_| Instant::now());
+        if let (Some(renderer), Some(map)) = (&self.renderer, &self.assets.map) {
+            let r = sensors
+                .raster
+                .as_ref()
+                .expect("renderer implies raster config");
+            // The route ahead (and a little behind) within the window's reach.
+            let reach = r.size as f64 * r.resolution * 1.5;
+            let path = self.route.path();
+            let cum = path.cumulative();
+            let i0 = cum
+                .partition_point(|&x| x < self.route_s - reach)
+                .saturating_sub(1);
+            let i1 = (cum.partition_point(|&x| x <= self.route_s + reach) + 1).min(cum.len());
+            let width = 2.0 * self.info.measurements.half_lane_width;
+            renderer.render(
+                map,
+                (pose.x, pose.y, pose.yaw),
+                &path.points()[i0..i1],
+                width,
+                &mut self.raster,
+            );
+        }
+        let t3 = self.profile.map(|_| Instant::now());
+        match (t0, t1, t2, t3) {
+            (Some(t0), Some(t1), Some(t2), Some(t3)) => (t1 - t0, t3 - t2),
+            _ => (Duration::ZERO, Duration::ZERO),
+        }
+    }
+
+    /// The current observation, copied.
+    pub fn obs(&self) -> Obs {
+        Obs {
+            vector: self.obs.clone(),
+            raster: self.renderer.as_ref().map(|_| self.raster.clone()),
+        }
+    }
+
+    /// The current observation vector.
+    pub fn obs_vector(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// The current raster (empty when disabled).
+    pub fn raster(&self) -> &[f32] {
+        &self.raster
+    }
+
+    /// Shape of the raster, `[channels, height, width]`, when enabled.
+    pub fn raster_shape(&self) -> Option<[usize; 3]> {
+        self.config
+            .sensors
+            .raster
+            .as_ref()
+            .map(|r| [r.channels.len(), r.size, r.size])
+    }
+
+    /// Length of the observation vector.
+    pub fn obs_dim(&self) -> usize {
+        self.obs.len()
+    }
+
+    /// The observation vector's layout.
+    pub fn obs_layout(&self) -> Vec<ObsField> {
+        obs_layout(&self.config.sensors)
+    }
+
+    /// The last step's (or the reset's) diagnostics.
+    pub fn info(&self) -> &Info {
+        &self.info
+    }
+
+    /// The last measurements.
+    pub fn measurements(&self) -> &Measurements {
+        &self.info.measurements
+    }
+
+    /// The config.
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+
+    /// The shared assets (town, vehicle, geometry).
+    pub fn assets(&self) -> &Arc<EnvAssets> {
+        &self.assets
+    }
+
+    /// The town.
+    pub fn town(&self) -> &Town {
+        &self.assets.town
+    }
+
+    /// The vehicle's spec.
+    pub fn vehicle_spec(&self) -> &VehicleSpec {
+        &self.assets.vehicle
+    }
+
+    /// The current episode's route.
+    pub fn route(&self) -> &Route {
+        &self.route
+    }
+
+    /// The physics world, read only (the car's pose, velocity, wheels, contacts).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The car's pose on the ground plane.
+    pub fn pose(&self) -> Pose2 {
+        self.world.pose()
+    }
+
+    /// The car's yaw, rad.
+    pub fn yaw(&self) -> f64 {
+        self.world.pose().yaw
+    }
+
+    /// The car's world velocity (x, y, z), m/s.
+    pub fn velocity(&self) -> [f64; 3] {
+        self.world.velocity()
+    }
+
+    /// Yaw rate, rad/s.
+    pub fn yaw_rate(&self) -> f64 {
+        self.world.yaw_rate()
+    }
+
+    /// Forward speed, m/s.
+    pub fn speed(&self) -> f64 {
+        self.world.forward_speed()
+    }
+
+    /// The car's current wheel steering angle, rad.
+    pub fn steering_angle(&self) -> f64 {
+        self.world.vehicle().steering_angle()
+    }
+
+    /// Control period, s.
+    pub fn control_dt(&self) -> f64 {
+        self.config.world.control_dt
+    }
+
+    /// The episode's time limit, s.
+    pub fn time_limit(&self) -> f64 {
+        self.time_limit
+    }
+
+    /// Why the current episode ended, if it did.
+    pub fn ended(&self) -> Option<EndReason> {
+        self.ended
+    }
+
+    /// Turns per-part timing of `step` on or off (off by default; on costs a few clock reads
+    /// per step). Turning it on resets the totals.
+    pub fn set_profiling(&mut self, on: bool) {
+        self.profile = on.then(CostProfile::default);
+    }
+
+    /// The timing totals since profiling was turned on.
+    pub fn profile(&self) -> Option<CostProfile> {
+        self.profile
+    }
+
+    /// The vehicle (read only).
+    pub fn vehicle(&self) -> &Vehicle {
+        self.world.vehicle()
+    }
+}
+
+/// Samples the episode's route for `seed`.
+fn sample_route(
+    town: &Town,
+    e: &EpisodeConfig,
+    reward: &RewardConfig,
+    seed: u64,
+) -> Result<Route, SimError> {
+    let min_length = match e.kind {
+        EpisodeKind::Route => e.min_route_length,
+        EpisodeKind::Duration => e
+            .min_route_length
+            .max(reward.carla.speed_cap_kmh / 3.6 * e.duration_s * 1.2),
+    };
+    town.sample_route(e.route_kind, min_length, seed)
+        .map_err(|err| SimError::Town(err.to_string()))
+}
+
+/// The start pose of a route: its start point on the lane centreline, along the lane, with
+/// the seeded start noise and [`START_YAW_TILT`].
+fn start_pose(town: &Town, route: &Route, e: &EpisodeConfig, seed: u64) -> Pose2 {
+    let lane = town.lane(route.start.lane);
+    let p = lane.centerline.point_at(route.start.s);
+    let heading = lane.centerline.heading_at(route.start.s);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0F_57A2);
+    let lateral = if e.start_lateral_noise > 0.0 {
+        rng.random_range(-e.start_lateral_noise..=e.start_lateral_noise)
+    } else {
+        0.0
+    };
+    let dyaw = if e.start_yaw_noise > 0.0 {
+        rng.random_range(-e.start_yaw_noise..=e.start_yaw_noise)
+    } else {
+        0.0
+    };
+    let (s, c) = heading.sin_cos();
+    Pose2 {
+        x: p[0] - s * lateral,
+        y: p[1] + c * lateral,
+        yaw: heading + dyaw + START_YAW_TILT,
+    }
+}
