@@ -24,6 +24,7 @@ mod vec_env;
 pub mod world;
 
 pub use action::Action;
+pub use check::{CheckReport, check_env};
 
 pub use env::{
     CostProfile, EndReason, Env, EnvAssets, EnvConfig, EpisodeConfig, EpisodeKind, Info, Obs,
@@ -34,6 +35,7 @@ pub use measure::Measurements;
 pub use obs::{OBS_LAYOUT_VERSION, ObsField, obs_dim, obs_layout};
 pub use raster::{RasterChannel, RasterConfig, TownRaster};
 pub use reward::{RewardConfig, RewardKind, RewardTerms, reward};
-pub use sensors::{RayFan, RayScene, RaySensor};
+pub use sensors::{RayBackend, RayFan, RayScene, RaySensor};
+pub use vec_env::VecEnv;
 
 pub use world::{ContactReport, Pose2, PropBox, StaticScene, StaticWorld, World, WorldConfig};

@@ -1,1 +1,254 @@
-//! placeholder
+//! [`VecEnv`]: N environments stepped together (in parallel with rayon), with auto-reset,
+//! filling contiguous `f32` buffers a learner can hand to a tensor library without per-env
+//! copies.
+//!
+//! **Seeds.** Env `i` is reset with `seed + i` by [`VecEnv::reset`]; its `k`-th automatic
+//! reset (k = 1, 2, ...) uses `seed + i + k * N`, so every episode of every env has its own
+//! seed and the whole run is a function of `seed`.
+//!
+//! **Auto-reset ("same step", like Gymnasium's `AutoresetMode.SAME_STEP`).** When env `i`
+//! ends on a step, it is reset at once within that step: row `i` of [`VecEnv::obs`] (and
+//! [`VecEnv::raster`]) holds the first observation of the next episode, and the final
+//! observation of the episode that ended is in row `i` of [`VecEnv::final_obs`] (and
+//! [`VecEnv::final_raster`]), with [`VecEnv::terminated`] or [`VecEnv::truncated`] set
+//! to 1 and [`VecEnv::infos`]`[i]` the info of that last step. Rows of envs that did not end
+//! hold stale data in the `final_*` buffers.
+
+use std::sync::Arc;
+
+use rayon::prelude::*;
+
+use crate::{Action, Env, EnvAssets, EnvConfig, Info, SimError};
+
+/// N environments with auto-reset and contiguous buffers (see the module docs).
+pub struct VecEnv {
+    envs: Vec<Env>,
+    pool: rayon::ThreadPool,
+    threads: usize,
+    seed: u64,
+    episodes: Vec<u64>,
+    obs_dim: usize,
+    raster_len: usize,
+    obs: Vec<f32>,
+    raster: Vec<f32>,
+    final_obs: Vec<f32>,
+    final_raster: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<f32>,
+    truncated: Vec<f32>,
+    infos: Vec<Info>,
+}
+
+impl std::fmt::Debug for VecEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VecEnv")
+            .field("num_envs", &self.envs.len())
+            .field("threads", &self.threads)
+            .finish_non_exhaustive()
+    }
+}
+
+impl VecEnv {
+    /// `n` envs of one config, sharing the town and geometry, stepped on `threads` threads
+    /// (0 = rayon's default, the number of cores). Call [`VecEnv::reset`] first.
+    pub fn new(config: EnvConfig, n: usize, threads: usize) -> Result<Self, SimError> {
+        let assets = Arc::new(EnvAssets::new(&config)?);
+        Self::with_assets(assets, n, threads)
+    }
+
+    /// Like [`VecEnv::new`] on assets already built.
+    pub fn with_assets(assets: Arc<EnvAssets>, n: usize, threads: usize) -> Result<Self, SimError> {
+        if n == 0 {
+            return Err(SimError::Config("a VecEnv needs at least one env".into()));
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| SimError::Config(format!("cannot start {threads} threads: {e}")))?;
+        let threads = pool.current_num_threads();
+        let envs = (0..n)
+            .map(|_| Env::with_assets(assets.clone()))
+            .collect::<Result<Vec<_>, _>>()?;
+        let obs_dim = envs[0].obs_dim();
+        let raster_len = envs[0].raster().len();
+        Ok(Self {
+            envs,
+            pool,
+            threads,
+            seed: 0,
+            episodes: vec![0; n],
+            obs_dim,
+            raster_len,
+            obs: vec![0.0; n * obs_dim],
+            // One dummy float per env when the raster is off, so the parallel zips below
+            // always have N rows.
+            raster: vec![0.0; n * raster_len.max(1)],
+            final_obs: vec![0.0; n * obs_dim],
+            final_raster: vec![0.0; n * raster_len.max(1)],
+            rewards: vec![0.0; n],
+            terminated: vec![0.0; n],
+            truncated: vec![0.0; n],
+            infos: vec![Info::default(); n],
+        })
+    }
+
+    /// Resets env `i` with `seed + i` and fills [`VecEnv::obs`].
+    pub fn reset(&mut self, seed: u64) -> &[f32] {
+        self.seed = seed;
+        self.episodes.fill(0);
+        let (od, rl) = (self.obs_dim, self.raster_len);
+        let envs = &mut self.envs;
+        let obs = &mut self.obs;
+        let raster = &mut self.raster;
+        let infos = &mut self.infos;
+        self.pool.install(|| {
+            envs.par_iter_mut()
+                .zip(obs.par_chunks_mut(od))
+                .zip(raster.par_chunks_mut(rl.max(1)))
+                .zip(infos.par_iter_mut())
+                .enumerate()
+                .for_each(|(i, (((env, o), r), info))| {
+                    env.reset_in_place(seed.wrapping_add(i as u64));
+                    o.copy_from_slice(env.obs_vector());
+                    if rl > 0 {
+                        r.copy_from_slice(env.raster());
+                    }
+                    *info = *env.info();
+                });
+        });
+        self.rewards.fill(0.0);
+        self.terminated.fill(0.0);
+        self.truncated.fill(0.0);
+        &self.obs
+    }
+
+    /// Steps every env with its action: `actions` holds N × [steer, throttle_brake]. All
+    /// actions are validated first; a NaN or infinite one is an error and no env is stepped.
+    pub fn step(&mut self, actions: &[f32]) -> Result<(), SimError> {
+        let n = self.envs.len();
+        if actions.len() != 2 * n {
+            return Err(SimError::ActionLength(actions.len()));
+        }
+        let mut valid = Vec::with_capacity(n);
+        for a in actions.chunks_exact(2) {
+            valid.push(Action::new(a[0], a[1]).validated()?);
+        }
+        let (od, rl) = (self.obs_dim, self.raster_len);
+        let (seed, n64) = (self.seed, n as u64);
+        let envs = &mut self.envs;
+        let pool = &self.pool;
+        let obs = &mut self.obs;
+        let raster = &mut self.raster;
+        let final_obs = &mut self.final_obs;
+        let final_raster = &mut self.final_raster;
+        let rewards = &mut self.rewards;
+        let terminated = &mut self.terminated;
+        let truncated = &mut self.truncated;
+        let infos = &mut self.infos;
+        let episodes = &mut self.episodes;
+        pool.install(|| {
+            envs.par_iter_mut()
+                .zip(valid.par_iter())
+                .zip(obs.par_chunks_mut(od))
+                .zip(raster.par_chunks_mut(rl.max(1)))
+                .zip(final_obs.par_chunks_mut(od))
+                .zip(final_raster.par_chunks_mut(rl.max(1)))
+                .zip(rewards.par_iter_mut())
+                .zip(terminated.par_iter_mut())
+                .zip(truncated.par_iter_mut())
+                .zip(infos.par_iter_mut())
+                .zip(episodes.par_iter_mut())
+                .enumerate()
+                .try_for_each(
+                    |(i, ((((((((((env, a), o), r), fo), fr), rew), term), trunc), info), ep))| {
+                        let out = env.step_in_place(*a)?;
+                        *rew = out.reward as f32;
+                        *term = f32::from(u8::from(out.terminated));
+                        *trunc = f32::from(u8::from(out.truncated));
+                        *info = *env.info();
+                        if out.terminated || out.truncated {
+                            fo.copy_from_slice(env.obs_vector());
+                            if rl > 0 {
+                                fr.copy_from_slice(env.raster());
+                            }
+                            *ep += 1;
+                            let next = seed
+                                .wrapping_add(i as u64)
+                                .wrapping_add(ep.wrapping_mul(n64));
+                            env.reset_in_place(next);
+                        }
+                        o.copy_from_slice(env.obs_vector());
+                        if rl > 0 {
+                            r.copy_from_slice(env.raster());
+                        }
+                        Ok::<(), SimError>(())
+                    },
+                )
+        })
+    }
+
+    /// Number of envs.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Worker threads.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Length of one observation vector.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Length of one raster (0 when disabled).
+    pub fn raster_len(&self) -> usize {
+        self.raster_len
+    }
+
+    /// Observations, N × obs_dim, row-major (after auto-reset: the new episodes' first).
+    pub fn obs(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// Rasters, N × C × H × W (empty when disabled).
+    pub fn raster(&self) -> &[f32] {
+        &self.raster[..self.envs.len() * self.raster_len]
+    }
+
+    /// Final observations of the episodes that ended on the last step (rows of those envs).
+    pub fn final_obs(&self) -> &[f32] {
+        &self.final_obs
+    }
+
+    /// Final rasters of the episodes that ended on the last step.
+    pub fn final_raster(&self) -> &[f32] {
+        &self.final_raster[..self.envs.len() * self.raster_len]
+    }
+
+    /// Rewards of the last step, N.
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+
+    /// 1 where the episode terminated on the last step, else 0.
+    pub fn terminated(&self) -> &[f32] {
+        &self.terminated
+    }
+
+    /// 1 where the episode was truncated (time limit) on the last step, else 0.
+    pub fn truncated(&self) -> &[f32] {
+        &self.truncated
+    }
+
+    /// Infos of the last step (of the ended episode, for envs that ended).
+    pub fn infos(&self) -> &[Info] {
+        &self.infos
+    }
+
+    /// The envs, read only (routes, poses, towns).
+    pub fn envs(&self) -> &[Env] {
+        &self.envs
+    }
+}

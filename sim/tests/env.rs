@@ -1,0 +1,258 @@
+//! The Env contract: Gymnasium's checks, determinism, episode ends, measurements, sensors.
+
+use ocirl_sim::{
+    Action, EndReason, Env, EnvConfig, EpisodeKind, OBS_LAYOUT_VERSION, RasterChannel,
+    RasterConfig, SimError, check_env,
+};
+
+fn config(town: &str) -> EnvConfig {
+    EnvConfig {
+        town: town.into(),
+        ..EnvConfig::default()
+    }
+}
+
+#[test]
+fn check_env_passes_on_presets_and_generated_towns() {
+    for town in ["town1", "town2", "seed:3", "seed:11"] {
+        let report = check_env(&config(town), 5, 400).unwrap_or_else(|e| panic!("{town}: {e}"));
+        assert_eq!(report.steps, 400);
+    }
+    let mut raster = config("town2");
+    raster.sensors.raster = Some(RasterConfig::default());
+    check_env(&raster, 9, 150).unwrap();
+}
+
+/// A fixed action schedule: accelerate, weave, brake.
+fn schedule(i: usize) -> Action {
+    let t = i as f32 * 0.05;
+    Action::new(
+        0.4 * (0.7 * t).sin(),
+        if i % 200 < 150 { 0.6 } else { -0.5 },
+    )
+}
+
+fn trajectory(env: &mut Env, seed: u64, n: usize) -> Vec<u32> {
+    let obs = env.reset(seed);
+    let mut bits: Vec<u32> = obs.vector.iter().map(|v| v.to_bits()).collect();
+    for i in 0..n {
+        let s = env.step(schedule(i)).unwrap();
+        bits.extend(s.obs.vector.iter().map(|v| v.to_bits()));
+        bits.push((s.reward as f32).to_bits());
+        if s.terminated || s.truncated {
+            break;
+        }
+    }
+    bits
+}
+
+#[test]
+fn same_seed_and_actions_give_bit_identical_trajectories() {
+    let mut a = Env::new(config("town1")).unwrap();
+    let mut b = Env::new(config("town1")).unwrap();
+    let ta = trajectory(&mut a, 42, 300);
+    let tb = trajectory(&mut b, 42, 300);
+    assert_eq!(ta, tb);
+    // After a long, unrelated history, a reset env repeats the fresh one exactly.
+    trajectory(&mut a, 7, 500);
+    let again = trajectory(&mut a, 42, 300);
+    assert_eq!(ta, again);
+    // Another seed, another trajectory.
+    assert_ne!(trajectory(&mut b, 43, 300), ta);
+}
+
+#[test]
+fn nan_action_is_an_error_and_changes_nothing() {
+    let mut a = Env::new(config("town2")).unwrap();
+    let mut b = Env::with_assets(a.assets().clone()).unwrap();
+    a.reset(3);
+    b.reset(3);
+    for i in 0..20 {
+        a.step(schedule(i)).unwrap();
+        b.step(schedule(i)).unwrap();
+    }
+    let before = a.obs();
+    let e = a.step(Action::new(0.1, f32::INFINITY)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            SimError::NonFiniteAction {
+                component: "throttle_brake",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert_eq!(a.obs(), before);
+    assert_eq!(a.info().steps, 20);
+    let sa = a.step(schedule(20)).unwrap();
+    let sb = b.step(schedule(20)).unwrap();
+    assert_eq!(sa, sb);
+    // Out of range is clipped, not an error.
+    let sa = a.step(Action::new(5.0, 9.0)).unwrap();
+    let sb = b.step(Action::new(1.0, 1.0)).unwrap();
+    assert_eq!(sa.obs, sb.obs);
+    assert_eq!(sa.info.measurements.steer, 1.0);
+}
+
+#[test]
+fn step_before_reset_and_after_the_end_are_errors() {
+    let mut env = Env::new(EnvConfig {
+        episode: ocirl_sim::EpisodeConfig {
+            time_limit_s: Some(0.5),
+            ..Default::default()
+        },
+        ..config("town2")
+    })
+    .unwrap();
+    assert!(matches!(
+        env.step(Action::default()),
+        Err(SimError::NotReset)
+    ));
+    env.reset(1);
+    let mut last = None;
+    for _ in 0..10 {
+        let s = env.step(Action::default()).unwrap();
+        if s.terminated || s.truncated {
+            last = Some(s);
+            break;
+        }
+    }
+    let last = last.expect("the 0.5 s limit ends it");
+    // The time limit truncates, it does not terminate; a route not driven is no success.
+    assert!(last.truncated && !last.terminated);
+    assert_eq!(last.info.end, Some(EndReason::TimeLimit));
+    assert!(!last.info.success);
+    assert_eq!(last.info.steps, 10);
+    assert!(matches!(
+        env.step(Action::default()),
+        Err(SimError::EpisodeOver(_))
+    ));
+}
+
+#[test]
+fn a_fixed_duration_episode_ends_truncated_and_successful() {
+    let mut cfg = config("town1");
+    cfg.episode.kind = EpisodeKind::Duration;
+    cfg.episode.duration_s = 3.0;
+    let mut env = Env::new(cfg).unwrap();
+    env.reset(2);
+    let mut n = 0;
+    loop {
+        let s = env.step(Action::new(0.0, 0.2)).unwrap();
+        n += 1;
+        if s.terminated || s.truncated {
+            assert!(s.truncated, "{:?}", s.info.end);
+            assert!(s.info.success);
+            break;
+        }
+    }
+    assert_eq!(n, 60);
+    // The route is long enough for the duration at the speed cap.
+    assert!(env.route().length() >= 3.0 * 30.0 / 3.6);
+}
+
+#[test]
+fn driving_into_the_curb_is_a_blocking_collision() {
+    let mut env = Env::new(config("town1")).unwrap();
+    env.reset(11);
+    let mut end = None;
+    let mut touched = false;
+    for _ in 0..400 {
+        let s = env.step(Action::new(-1.0, 1.0)).unwrap();
+        touched |= s.info.measurements.collision;
+        if s.terminated || s.truncated {
+            end = Some(s.info);
+            break;
+        }
+    }
+    let info = end.expect("the episode ends");
+    assert!(touched);
+    assert_eq!(info.end, Some(EndReason::Collision), "{info:?}");
+    assert!(info.blocking_collision && !info.success);
+    assert!(
+        info.terms.collision < 0.0,
+        "collision term {:?}",
+        info.terms
+    );
+}
+
+#[test]
+fn reset_measurements_and_sensors_are_sensible() {
+    let mut env = Env::new(config("town1")).unwrap();
+    let obs = env.reset(4);
+    let m = *env.measurements();
+    assert!(m.lateral_offset.abs() < 1e-3, "{m:?}");
+    assert!(m.heading_error.abs() < 0.01);
+    assert_eq!(m.half_lane_width, 1.75);
+    assert_eq!((m.other_lane_fraction, m.off_road_fraction), (0.0, 0.0));
+    assert!(m.distance_to_goal > 100.0 && m.route_progress < 0.1);
+    assert!(m.speed.abs() < 1e-6);
+    // In the middle of the right lane of a two-lane road: the rightmost lane ray meets the
+    // curb and the leftmost the centre line, both 1.75 m away (20 m range).
+    let layout = env.obs_layout();
+    let lane = &layout[0];
+    assert_eq!((lane.name, lane.len), ("lane_rays", 16));
+    let right = obs.vector[0];
+    let left = obs.vector[15];
+    assert!((right - 1.75 / 20.0).abs() < 0.01, "right ray {right}");
+    assert!((left - 1.75 / 20.0).abs() < 0.01, "left ray {left}");
+    assert_eq!(OBS_LAYOUT_VERSION, 1);
+    // Previous action and steering angle are 0 after reset.
+    let pa = layout.iter().find(|f| f.name == "previous_action").unwrap();
+    assert_eq!(&obs.vector[pa.offset..pa.offset + 2], &[0.0, 0.0]);
+}
+
+#[test]
+fn raster_shows_road_route_and_ego() {
+    let mut cfg = config("town1");
+    cfg.sensors.raster = Some(RasterConfig::default());
+    let mut env = Env::new(cfg).unwrap();
+    let obs = env.reset(4);
+    let raster = obs.raster.expect("enabled");
+    let [c, h, w] = env.raster_shape().unwrap();
+    assert_eq!((c, h, w), (4, 64, 64));
+    let channels = &env.config().sensors.raster.as_ref().unwrap().channels;
+    assert_eq!(channels[0], RasterChannel::Drivable);
+    let px = |ch: usize, row: usize, col: usize| raster[ch * h * w + row * w + col];
+    // The car sits on the road at (row 48, col 32): drivable, ego; the route runs ahead.
+    assert_eq!(px(0, 48, 32), 1.0);
+    assert_eq!(px(3, 48, 32), 1.0);
+    assert_eq!(px(3, 10, 32), 0.0);
+    assert_eq!(px(2, 40, 32), 1.0);
+    // Some of the window is off the road, some on it, and a painted line is visible.
+    let drivable: f32 = raster[..h * w].iter().sum();
+    assert!(
+        drivable > 100.0 && drivable < (h * w) as f32 - 100.0,
+        "{drivable}"
+    );
+    let markings: f32 = raster[h * w..2 * h * w].iter().sum();
+    assert!(markings > 10.0, "{markings}");
+}
+
+#[test]
+fn config_round_trips_through_toml_and_rejects_unknown_keys() {
+    let cfg = EnvConfig {
+        vehicle: "van".into(),
+        ..config("seed:5")
+    };
+    let text = cfg.to_toml();
+    assert_eq!(EnvConfig::from_toml_str(&text, "x.toml").unwrap(), cfg);
+    let e = EnvConfig::from_toml_str("town = \"town2\"\nspeed = 3\n", "bad.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("bad.toml:") && e.contains("speed"), "{e}");
+    let e = EnvConfig::from_toml_str("[episode]\nblocking_impulse = -1.0\n", "neg.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("episode.blocking_impulse"), "{e}");
+    let raster = EnvConfig::from_toml_str("[sensors.raster]\nsize = 32\n", "r.toml").unwrap();
+    assert_eq!(raster.sensors.raster.unwrap().size, 32);
+    let e = Env::new(EnvConfig {
+        vehicle: "tank".into(),
+        ..EnvConfig::default()
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("unknown vehicle `tank`"), "{e}");
+}
