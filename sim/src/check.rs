@@ -102,7 +102,7 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
     if let Err(e) = check_obs(&a, &oa, "reset") {
         return fail(e);
     }
-    if matches!(a.step(Action::default()), Err(_)) {
+    if a.step(Action::default()).is_err() {
         return fail("step after reset failed".into());
     }
     let again = a.reset(seed);

@@ -772,11 +772,10 @@ impl Env {
         self.info.window_impulse = window_impulse;
         self.info.blocking_collision = blocking;
         self.info.end = end;
-        self.info.success = match (end, e.kind) {
-            (Some(EndReason::GoalReached), _) => true,
-            (Some(EndReason::TimeLimit), EpisodeKind::Duration) => true,
-            _ => false,
-        };
+        self.info.success = matches!(
+            (end, e.kind),
+            (Some(EndReason::GoalReached), _) | (Some(EndReason::TimeLimit), EpisodeKind::Duration)
+        );
         self.ended = end;
     }
 
@@ -1004,7 +1003,7 @@ fn start_pose(town: &Town, route: &Route, e: &EpisodeConfig, seed: u64) -> Pose2
     let lane = town.lane(route.start.lane);
     let p = lane.centerline.point_at(route.start.s);
     let heading = lane.centerline.heading_at(route.start.s);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0F_57A2);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x005E_ED0F_57A2);
     let lateral = if e.start_lateral_noise > 0.0 {
         rng.random_range(-e.start_lateral_noise..=e.start_lateral_noise)
     } else {

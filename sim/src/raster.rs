@@ -69,11 +69,12 @@ impl RasterConfig {
 
     /// Checks ranges.
     pub fn validate(&self) -> Result<(), SimError> {
-        if !(1..=512).contains(&self.size)
-            || !(self.resolution.is_finite() && self.resolution > 0.01)
-            || !(0.0..=1.0).contains(&self.ego_row)
-            || self.channels.is_empty()
-        {
+        let ok = (1..=512).contains(&self.size)
+            && self.resolution.is_finite()
+            && self.resolution > 0.01
+            && (0.0..=1.0).contains(&self.ego_row)
+            && !self.channels.is_empty();
+        if !ok {
             return Err(SimError::Config(format!(
                 "sensors.raster: 1 <= size <= 512, resolution > 0.01 m, 0 <= ego_row <= 1 and at least one channel required (got {self:?})"
             )));
@@ -151,7 +152,7 @@ fn fill_polygon(poly: &[Vec2], width: usize, height: usize, mut set: impl FnMut(
 fn segment_quad(a: Vec2, b: Vec2, width: f64, extend: f64) -> Option<[Vec2; 4]> {
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let len = (dx * dx + dy * dy).sqrt();
-    if !(len > 1e-9) {
+    if len.is_nan() || len <= 1e-9 {
         return None;
     }
     let (ux, uy) = (dx / len, dy / len);
