@@ -3,6 +3,7 @@
 mod bench;
 mod cli;
 mod doctor;
+mod render_map;
 mod town;
 
 use std::process::ExitCode;

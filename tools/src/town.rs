@@ -1,11 +1,319 @@
-//! `ocirl town ...` (issue 3: being written).
+//! `ocirl town ...`: statistics, PNG maps, generated layout files, layout validation.
 
-use clap::Args;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use ocirl_towns::{GenParams, JunctionKind, RouteKind, Town, TownError, layout};
+use serde_json::json;
+
+use crate::render_map::{self, MapStyle};
 
 /// Flags of `ocirl town`.
 #[derive(Debug, Args)]
-pub struct TownArgs {}
+pub struct TownArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: TownCommand,
+}
 
-pub fn run(_args: &TownArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`ocirl town` is not implemented yet")
+/// The `ocirl town` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum TownCommand {
+    /// Drivable km, junctions by kind, roads, lanes, bounds, connectivity.
+    Stats(StatsArgs),
+    /// A top-down PNG map, optionally with a sampled route.
+    Render(RenderArgs),
+    /// Write a generated town as a layout file.
+    Generate(GenerateArgs),
+    /// Check a layout file: exit 0 with a one-line summary, or non-zero with every error.
+    Validate(ValidateArgs),
+}
+
+/// Flags of `ocirl town stats`.
+#[derive(Debug, Args)]
+pub struct StatsArgs {
+    /// A preset (town1, town2, figure8), `seed:N` for a generated town, or a layout file.
+    #[arg(long)]
+    pub town: String,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Route kinds on the command line.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum RouteKindArg {
+    /// No turns.
+    Straight,
+    /// One left or right turn.
+    OneTurn,
+    /// Two or more turns.
+    Navigation,
+}
+
+impl From<RouteKindArg> for RouteKind {
+    fn from(k: RouteKindArg) -> RouteKind {
+        match k {
+            RouteKindArg::Straight => RouteKind::Straight,
+            RouteKindArg::OneTurn => RouteKind::OneTurn,
+            RouteKindArg::Navigation => RouteKind::Navigation,
+        }
+    }
+}
+
+/// Flags of `ocirl town render`.
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// A preset (town1, town2, figure8), `seed:N` for a generated town, or a layout file.
+    #[arg(long)]
+    pub town: String,
+    /// The PNG to write.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Draw the route sampled with this seed.
+    #[arg(long)]
+    pub route: Option<u64>,
+    /// Kind of the sampled route.
+    #[arg(long, value_enum, default_value = "navigation")]
+    pub route_kind: RouteKindArg,
+    /// Minimum length of the sampled route, metres.
+    #[arg(long, default_value_t = 300.0)]
+    pub min_length: f64,
+    /// Pixels per metre.
+    #[arg(long, default_value_t = 2.0)]
+    pub scale: f64,
+}
+
+/// Flags of `ocirl town generate`.
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// Generator seed.
+    #[arg(long)]
+    pub seed: u64,
+    /// Target drivable length, km (default: the generator's, 2.0).
+    #[arg(long)]
+    pub target_km: Option<f64>,
+    /// The layout file to write (written to a temporary file, then renamed).
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+/// Flags of `ocirl town validate`.
+#[derive(Debug, Args)]
+pub struct ValidateArgs {
+    /// The layout file.
+    pub file: PathBuf,
+}
+
+/// Runs `ocirl town`.
+pub fn run(args: &TownArgs) -> Result<()> {
+    match &args.command {
+        TownCommand::Stats(a) => stats(a),
+        TownCommand::Render(a) => render(a),
+        TownCommand::Generate(a) => generate(a),
+        TownCommand::Validate(a) => validate(a),
+    }
+}
+
+fn load(spec: &str) -> Result<Town> {
+    Town::from_spec(spec).with_context(|| format!("cannot load town `{spec}`"))
+}
+
+fn kinds_summary(town: &Town) -> String {
+    let mut parts = Vec::new();
+    for k in [
+        JunctionKind::T,
+        JunctionKind::X,
+        JunctionKind::Two,
+        JunctionKind::Multi,
+    ] {
+        let n = town.junction_count(k);
+        if n > 0 {
+            parts.push(format!("{n} {}", k.name()));
+        }
+    }
+    parts.join(", ")
+}
+
+fn summary(town: &Town) -> String {
+    format!(
+        "town `{}`: {:.3} km, {} junctions ({}), {} roads, {} lanes, fingerprint {}",
+        town.name(),
+        town.drivable_length() / 1000.0,
+        town.junctions().len(),
+        kinds_summary(town),
+        town.roads().len(),
+        town.lanes().len(),
+        town.fingerprint()
+    )
+}
+
+fn stats(a: &StatsArgs) -> Result<()> {
+    let town = load(&a.town)?;
+    let (lo, hi) = town.bounds();
+    let connections = town.lanes().iter().filter(|l| l.is_connection()).count();
+    let road_lanes = town.lanes().len() - connections;
+    let connected = town.is_strongly_connected();
+    let count = |k| town.junction_count(k);
+    if a.json {
+        let v = json!({
+            "name": town.name(),
+            "fingerprint": town.fingerprint(),
+            "drivable_km": town.drivable_length() / 1000.0,
+            "junctions": town.junctions().len(),
+            "junctions_by_kind": {
+                "T": count(JunctionKind::T),
+                "X": count(JunctionKind::X),
+                "two_way": count(JunctionKind::Two),
+                "multi": count(JunctionKind::Multi),
+            },
+            "roads": town.roads().len(),
+            "lanes": town.lanes().len(),
+            "road_lanes": road_lanes,
+            "connections": connections,
+            "props": town.props().len(),
+            "bounds": { "min": lo, "max": hi },
+            "strongly_connected": connected,
+        });
+        println!("{v}");
+    } else {
+        println!("{} (fingerprint {})", town.name(), town.fingerprint());
+        println!(
+            "  drivable           {:.3} km",
+            town.drivable_length() / 1000.0
+        );
+        println!(
+            "  junctions          {} ({})",
+            town.junctions().len(),
+            kinds_summary(&town)
+        );
+        println!("  roads              {}", town.roads().len());
+        println!(
+            "  lanes              {} ({road_lanes} road lanes, {connections} junction connections)",
+            town.lanes().len()
+        );
+        println!("  props              {}", town.props().len());
+        println!(
+            "  bounds             ({:.1}, {:.1}) to ({:.1}, {:.1}) m, {:.0} x {:.0} m",
+            lo[0],
+            lo[1],
+            hi[0],
+            hi[1],
+            hi[0] - lo[0],
+            hi[1] - lo[1]
+        );
+        println!(
+            "  strongly connected {}",
+            if connected { "yes" } else { "no" }
+        );
+    }
+    Ok(())
+}
+
+fn render(a: &RenderArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.scale.is_finite() && a.scale > 0.0 && a.scale <= 20.0,
+        "--scale must be in (0, 20] pixels per metre, got {}",
+        a.scale
+    );
+    let town = load(&a.town)?;
+    let route = match a.route {
+        Some(seed) => Some(
+            town.sample_route(a.route_kind.into(), a.min_length, seed)
+                .with_context(|| format!("cannot sample a route with seed {seed}"))?,
+        ),
+        None => None,
+    };
+    let style = MapStyle {
+        scale: a.scale,
+        ..MapStyle::default()
+    };
+    let pixmap = render_map::render(&town, route.as_ref(), &style)?;
+    let png = pixmap.encode_png().context("cannot encode the PNG")?;
+    write_atomically(&a.output, &png)?;
+    print!(
+        "wrote {} ({} x {} px): {}",
+        a.output.display(),
+        pixmap.width(),
+        pixmap.height(),
+        summary(&town)
+    );
+    if let Some(r) = &route {
+        print!(
+            "; route {} {:.0} m, {} turns",
+            r.kind.name(),
+            r.length(),
+            r.turns()
+        );
+    }
+    println!();
+    Ok(())
+}
+
+fn generate(a: &GenerateArgs) -> Result<()> {
+    let mut params = GenParams::default();
+    if let Some(km) = a.target_km {
+        params.target_km = km;
+    }
+    let town = Town::generate(&params, a.seed)
+        .with_context(|| format!("cannot generate a town with seed {}", a.seed))?;
+    let text = town.layout().to_toml();
+    write_atomically(&a.output, text.as_bytes())?;
+    println!("wrote {}: {}", a.output.display(), summary(&town));
+    Ok(())
+}
+
+fn validate(a: &ValidateArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&a.file)
+        .with_context(|| format!("cannot read layout file {}", a.file.display()))?;
+    let name = a.file.display().to_string();
+    let result = layout::parse(&text, &name)
+        .map_err(TownError::from)
+        .and_then(|l| Town::from_layout(&l));
+    match result {
+        Ok(town) => {
+            println!("{name}: ok, {}", summary(&town));
+            Ok(())
+        }
+        Err(TownError::Layout(e)) => {
+            anyhow::bail!(
+                "{name} is not a valid layout ({} problem{}):\n{e}",
+                e.diagnostics.len(),
+                if e.diagnostics.len() == 1 { "" } else { "s" }
+            )
+        }
+        Err(e) => Err(e).with_context(|| format!("{name} is not a valid layout")),
+    }
+}
+
+/// Writes `bytes` to a temporary file beside `path`, then renames it into place, so that a
+/// reader never sees a half-written file.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let file_name = path
+        .file_name()
+        .with_context(|| format!("{} is not a file path", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        file_name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| -> Result<()> {
+        let mut f = std::fs::File::create(&tmp)
+            .with_context(|| format!("cannot create {}", tmp.display()))?;
+        f.write_all(bytes)
+            .and_then(|()| f.sync_all())
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
 }

@@ -39,7 +39,8 @@ pub use geom::{Polyline, Segment};
 pub use layout::{Layout, PropKind};
 pub use route::{Command, LanePos, Route, RouteKind, RouteProjection};
 pub use town::{
-    Area, Junction, JunctionKind, Lane, LaneKind, LaneProjection, Prop, Road, Town, Turn,
+    Area, Junction, JunctionKind, Lane, LaneKind, LaneProjection, Prop, Road, SurfacePatch, Town,
+    Turn,
 };
 
 /// A point or vector in the ground plane, metres: `[x, y]`.

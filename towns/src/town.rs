@@ -241,6 +241,16 @@ impl Area {
     }
 }
 
+/// A piece of the ground surface ([`Town::surface`]): what it is and its outline.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfacePatch<'a> {
+    /// What it is ([`Area::Lane`] with the lane's heading on that piece, [`Area::Junction`]
+    /// or [`Area::Sidewalk`]; never [`Area::Offroad`]).
+    pub area: Area,
+    /// Its outline (a simple polygon), metres.
+    pub polygon: &'a [Vec2],
+}
+
 /// A lane centerline segment in the spatial index.
 #[derive(Clone, Debug)]
 pub(crate) struct LaneSeg {
@@ -503,6 +513,23 @@ impl Town {
             }
         }
         best
+    }
+
+    /// The ground surface as polygons: lane pieces, junction areas and sidewalk pieces.
+    /// Together they cover exactly what [`Town::area`] classifies as not off-road (for
+    /// rasters and maps).
+    pub fn surface(&self) -> impl Iterator<Item = SurfacePatch<'_>> + '_ {
+        self.area_index.iter().map(|c| SurfacePatch {
+            area: match c.tag {
+                CellTag::Lane { lane, heading } => Area::Lane {
+                    lane: LaneId(lane),
+                    heading,
+                },
+                CellTag::Junction(j) => Area::Junction(JunctionId(j)),
+                CellTag::Sidewalk => Area::Sidewalk,
+            },
+            polygon: &c.poly,
+        })
     }
 
     /// Curb lines: the boundary of the drivable surface (roads and junctions together),
