@@ -230,13 +230,25 @@ impl Plan {
         }
         (0..w).all(|i| (0..hh).all(|j| seen[i * hh + j] || self.degree(i, j) == 0))
     }
-    /// Removes `e` if that leaves no dead end and keeps the plan connected.
-    fn try_remove(&mut self, e: Edge) -> bool {
+    /// Whether node (i, j) is on the outer ring.
+    fn on_ring(&self, i: usize, j: usize) -> bool {
+        i == 0 || j == 0 || i == self.nx() || j == self.ny()
+    }
+    /// Whether an interior node with two streets turns a corner there.
+    fn is_corner(&self, i: usize, j: usize) -> bool {
+        let inc: Vec<Edge> = self.incident(i, j).into_iter().filter(|&e| self.has(e)).collect();
+        inc.len() == 2 && !matches!((inc[0], inc[1]), (Edge::H(..), Edge::H(..)) | (Edge::V(..), Edge::V(..)))
+    }
+    /// Removes `e` if that leaves no dead end, keeps the plan connected, and (unless
+    /// `allow_corner`) makes no interior street turn a corner.
+    fn try_remove(&mut self, e: Edge, allow_corner: bool) -> bool {
         if !self.has(e) || self.is_ring(e) {
             return false;
         }
         self.set(e, false);
-        let ok = Plan::ends(e).iter().all(|&(i, j)| self.degree(i, j) != 1) && self.connected();
+        let ok = Plan::ends(e).iter().all(|&(i, j)| {
+            self.degree(i, j) != 1 && (allow_corner || self.on_ring(i, j) || !self.is_corner(i, j))
+        }) && self.connected();
         if !ok {
             self.set(e, true);
         }
@@ -259,24 +271,26 @@ fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<Plan> {
     let target = p.target_km * 1000.0;
     let b = (p.min_block + p.max_block) / 2.0;
     let aspect: f64 = rng.random_range(0.75..1.35);
-    // Full grid of nx x ny blocks: about (nx + 1) ny b + (ny + 1) nx b metres; aim above
-    // the target so that removals have room.
-    let mut nx = 1usize;
-    let mut ny = 1usize;
-    loop {
-        let full = ((nx + 1) * ny + (ny + 1) * nx) as f64 * b;
-        if full * (1.0 - p.removal * 0.5) * 0.9 >= target || nx * ny > 400 {
-            break;
-        }
-        if (nx as f64) < (ny as f64) * aspect {
-            nx += 1;
-        } else {
-            ny += 1;
+    // Grid of nx x ny blocks: the ring is 2 (nx + ny) b, the interior streets
+    // (2 nx ny - nx - ny) b, of which about 70 % survive the removals. Pick the grid whose
+    // expected length is nearest the target, preferring the drawn aspect ratio.
+    let mut best = (f64::INFINITY, 1usize, 2usize);
+    for nx in 1..=24usize {
+        for ny in 1..=24usize {
+            if nx * ny < 2 {
+                continue;
+            }
+            let (fx, fy) = (nx as f64, ny as f64);
+            let ring = 2.0 * (fx + fy) * b;
+            let interior = (2.0 * fx * fy - fx - fy) * b;
+            let expect = ring + interior * (1.0 - p.removal) * 0.78;
+            let cost = (expect / target).ln().abs() + 0.15 * (fx / fy / aspect).ln().abs();
+            if cost < best.0 {
+                best = (cost, nx, ny);
+            }
         }
     }
-    if nx * ny < 2 {
-        nx = 2;
-    }
+    let (_, nx, ny) = best;
     let xs = sizes(rng, nx, p.min_block, p.max_block);
     let ys = sizes(rng, ny, p.min_block, p.max_block);
     let mut plan = Plan {
@@ -285,7 +299,8 @@ fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<Plan> {
         xs,
         ys,
     };
-    // Random removals: irregular blocks.
+    // Random removals: larger, irregular blocks. An interior street may turn a corner only
+    // now and then.
     let mut edges = plan.interior_edges();
     edges.shuffle(rng);
     let n_remove = (edges.len() as f64 * p.removal).round() as usize;
@@ -294,20 +309,22 @@ fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<Plan> {
         if removed >= n_remove {
             break;
         }
-        if plan.try_remove(e) {
+        let allow_corner = rng.random_bool(0.1);
+        if plan.try_remove(e, allow_corner) {
             removed += 1;
         }
     }
     // Stagger crossings into T-junctions.
-    let mut nodes: Vec<(usize, usize)> =
-        (1..nx).flat_map(|i| (1..ny).map(move |j| (i, j))).collect();
+    let mut nodes: Vec<(usize, usize)> = (1..nx)
+        .flat_map(|i| (1..ny).map(move |j| (i, j)))
+        .collect();
     nodes.shuffle(rng);
     for (i, j) in nodes {
         if plan.degree(i, j) == 4 && rng.random_bool(p.t_bias) {
             let mut inc = plan.incident(i, j);
             inc.shuffle(rng);
             for e in inc {
-                if plan.try_remove(e) {
+                if plan.try_remove(e, false) {
                     break;
                 }
             }
@@ -317,10 +334,10 @@ fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<Plan> {
     let mut edges = plan.interior_edges();
     edges.shuffle(rng);
     for &e in &edges {
-        if plan.total_len() <= target * 1.04 {
+        if plan.total_len() <= target * 1.08 {
             break;
         }
-        plan.try_remove(e);
+        plan.try_remove(e, false);
     }
     let junctions = (0..=nx)
         .flat_map(|i| (0..=ny).map(move |j| (i, j)))
@@ -436,23 +453,32 @@ pub fn generate_layout(params: &GenParams, seed: u64) -> Result<Layout, TownErro
 /// unusable; every town returned has passed the same validation as a layout file.
 pub(crate) fn generate(params: &GenParams, seed: u64) -> Result<Town, TownError> {
     params.check()?;
-    let mut last_err = None;
-    for attempt in 0..16u64 {
-        let mut rng = ChaCha8Rng::seed_from_u64(
-            seed.wrapping_add(attempt.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
-        );
+    let target = params.target_km * 1000.0;
+    // Draw plans from seeds derived from `seed`; take the first within 15 % of the target
+    // length, or the closest of the first few.
+    let mut candidates: Vec<(f64, Plan)> = Vec::new();
+    for attempt in 0..32u64 {
+        let sub = seed.wrapping_add(attempt.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let mut rng = ChaCha8Rng::seed_from_u64(sub);
         let Some(plan) = plan(params, &mut rng) else {
             continue;
         };
-        let layout = to_layout(&plan, params, seed);
+        let miss = (plan.total_len() / target).ln().abs();
+        candidates.push((miss, plan));
+        if miss < (1.15f64).ln() || candidates.len() >= 8 {
+            break;
+        }
+    }
+    candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut last_err = None;
+    for (_, plan) in &candidates {
+        let layout = to_layout(plan, params, seed);
         match Town::from_layout(&layout) {
             Ok(t) => return Ok(t),
             Err(e) => last_err = Some(e),
         }
     }
     Err(last_err.unwrap_or_else(|| {
-        TownError::BadParams(format!(
-            "no usable plan for seed {seed} with these parameters"
-        ))
+        TownError::BadParams(format!("no usable plan for seed {seed} with these parameters"))
     }))
 }
