@@ -14,6 +14,8 @@ pub struct MapStyle {
     pub scale: f64,
     /// Margin around the town's bounds, metres.
     pub margin: f64,
+    /// Draw only this window `(min, max)` of the world, metres (default: the whole town).
+    pub window: Option<(Vec2, Vec2)>,
 }
 
 impl Default for MapStyle {
@@ -21,6 +23,7 @@ impl Default for MapStyle {
         MapStyle {
             scale: 2.0,
             margin: 5.0,
+            window: None,
         }
     }
 }
@@ -140,7 +143,13 @@ fn rgb(r: u8, g: u8, b: u8) -> Color {
 
 /// Renders `town` (and `route`, if any) to a pixmap.
 pub fn render(town: &Town, route: Option<&Route>, style: &MapStyle) -> Result<Pixmap> {
-    let (lo, hi) = town.bounds();
+    let (lo, hi) = match style.window {
+        Some((a, b)) => (
+            [a[0] + style.margin, a[1] + style.margin],
+            [b[0] - style.margin, b[1] - style.margin],
+        ),
+        None => town.bounds(),
+    };
     let origin = [lo[0] - style.margin, lo[1] - style.margin];
     let w = ((hi[0] - lo[0] + 2.0 * style.margin) * style.scale).ceil();
     let h = ((hi[1] - lo[1] + 2.0 * style.margin) * style.scale).ceil();

@@ -84,6 +84,9 @@ pub struct RenderArgs {
     /// Pixels per metre.
     #[arg(long, default_value_t = 2.0)]
     pub scale: f64,
+    /// Draw only the window X0,Y0,X1,Y1 (metres) instead of the whole town.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub window: Option<Vec<f64>>,
 }
 
 /// Flags of `ocirl town generate`.
@@ -226,9 +229,20 @@ fn render(a: &RenderArgs) -> Result<()> {
         ),
         None => None,
     };
+    let window = match &a.window {
+        Some(w) => {
+            anyhow::ensure!(
+                w.len() == 4 && w.iter().all(|v| v.is_finite()) && w[2] > w[0] && w[3] > w[1],
+                "--window takes X0,Y0,X1,Y1 with X1 > X0 and Y1 > Y0, got {w:?}"
+            );
+            Some(([w[0], w[1]], [w[2], w[3]]))
+        }
+        None => None,
+    };
     let style = MapStyle {
         scale: a.scale,
-        ..MapStyle::default()
+        window,
+        margin: if window.is_some() { 0.0 } else { 5.0 },
     };
     let pixmap = render_map::render(&town, route.as_ref(), &style)?;
     let png = pixmap.encode_png().context("cannot encode the PNG")?;

@@ -558,8 +558,23 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                 for (ii, &lin) in incoming.iter().enumerate() {
                     pairs.push((lin, outgoing[ii.min(outgoing.len() - 1)]));
                 }
+                let outermost = *incoming.last().unwrap_or(&incoming[0]);
                 for &lout in outgoing.iter().skip(incoming.len()) {
-                    pairs.push((*incoming.last().unwrap_or(&incoming[0]), lout));
+                    pairs.push((outermost, lout));
+                }
+                // On multi-lane roads a left turn from the inner lane and a right turn from
+                // the outer lane may end in any lane, so that every lane stays reachable.
+                let extra_from = match turn {
+                    Turn::Left => Some(incoming[0]),
+                    Turn::Right => Some(outermost),
+                    Turn::Straight => None,
+                };
+                if let Some(lin) = extra_from {
+                    for &lout in outgoing.iter() {
+                        if !pairs.contains(&(lin, lout)) {
+                            pairs.push((lin, lout));
+                        }
+                    }
                 }
                 for (lin, lout) in pairs {
                     let cin = &lanes[lin.0 as usize].centerline;
@@ -639,6 +654,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
         let pts = l.centerline.points();
         for (k, w) in pts.windows(2).enumerate() {
             segs.push(LaneSeg {
+                idx: segs.len() as u32,
                 lane: l.id.0,
                 seg: k as u32,
                 heading: heading_of(sub(w[1], w[0])),
@@ -647,7 +663,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
             });
         }
     }
-    let lane_index = RTree::bulk_load(segs);
+    let lane_index = RTree::bulk_load(segs.clone());
     let area_index = RTree::bulk_load(cells);
 
     let mut town = Town {
@@ -663,7 +679,9 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
         bounds: ([0.0, 0.0], [0.0, 0.0]),
         drivable_length: full_len.iter().sum(),
         fingerprint: String::new(),
+        lane_segs: segs,
         lane_index,
+        lane_grid: std::sync::OnceLock::new(),
         area_index,
     };
 
@@ -696,6 +714,8 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
     diags_err(diags)?;
     town.props = props;
     town.bounds = compute_bounds(&town);
+    // The lane grid covers the final bounds: drop one built early (by prop checks).
+    town.lane_grid = std::sync::OnceLock::new();
     town.fingerprint = fingerprint(&town);
     Ok(town)
 }

@@ -236,8 +236,16 @@ impl Plan {
     }
     /// Whether an interior node with two streets turns a corner there.
     fn is_corner(&self, i: usize, j: usize) -> bool {
-        let inc: Vec<Edge> = self.incident(i, j).into_iter().filter(|&e| self.has(e)).collect();
-        inc.len() == 2 && !matches!((inc[0], inc[1]), (Edge::H(..), Edge::H(..)) | (Edge::V(..), Edge::V(..)))
+        let inc: Vec<Edge> = self
+            .incident(i, j)
+            .into_iter()
+            .filter(|&e| self.has(e))
+            .collect();
+        inc.len() == 2
+            && !matches!(
+                (inc[0], inc[1]),
+                (Edge::H(..), Edge::H(..)) | (Edge::V(..), Edge::V(..))
+            )
     }
     /// Removes `e` if that leaves no dead end, keeps the plan connected, and (unless
     /// `allow_corner`) makes no interior street turn a corner.
@@ -315,9 +323,8 @@ fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<Plan> {
         }
     }
     // Stagger crossings into T-junctions.
-    let mut nodes: Vec<(usize, usize)> = (1..nx)
-        .flat_map(|i| (1..ny).map(move |j| (i, j)))
-        .collect();
+    let mut nodes: Vec<(usize, usize)> =
+        (1..nx).flat_map(|i| (1..ny).map(move |j| (i, j))).collect();
     nodes.shuffle(rng);
     for (i, j) in nodes {
         if plan.degree(i, j) == 4 && rng.random_bool(p.t_bias) {
@@ -479,6 +486,8 @@ pub(crate) fn generate(params: &GenParams, seed: u64) -> Result<Town, TownError>
         }
     }
     Err(last_err.unwrap_or_else(|| {
-        TownError::BadParams(format!("no usable plan for seed {seed} with these parameters"))
+        TownError::BadParams(format!(
+            "no usable plan for seed {seed} with these parameters"
+        ))
     }))
 }

@@ -352,8 +352,9 @@ pub fn cubic_bezier(p0: Vec2, p1: Vec2, p2: Vec2, p3: Vec2, n: usize) -> Vec<Vec
 
 /// A smooth transition from `p0` heading `h0` to `p3` heading `h3`: a cubic Bezier whose
 /// handles make it close to a circular arc when the two tangents meet ahead of both ends,
-/// and a straight line (or a gentle S-curve) when they are parallel. Samples about every
-/// `step` metres (at least 8 segments).
+/// and a straight line (or a gentle S-curve) when they are parallel. Sampled so that the
+/// heading turns by at most about 3 degrees per segment, with segments of at most
+/// `max(step, 5)` metres.
 pub fn smooth_transition(p0: Vec2, h0: f64, p3: Vec2, h3: f64, step: f64) -> Vec<Vec2> {
     let d0 = dir(h0);
     let d3 = dir(h3);
@@ -366,7 +367,7 @@ pub fn smooth_transition(p0: Vec2, h0: f64, p3: Vec2, h3: f64, step: f64) -> Vec
         if den.abs() > 1e-9 {
             let w = sub(p3, p0);
             let a = cross(w, d3) / den;
-            let b = cross(w, d0) / den;
+            let b = -cross(w, d0) / den;
             if a > 0.0 && b > 0.0 {
                 let ratio = (4.0 / 3.0) * (phi / 4.0).tan() / (phi / 2.0).tan();
                 k0 = a * ratio;
@@ -376,9 +377,20 @@ pub fn smooth_transition(p0: Vec2, h0: f64, p3: Vec2, h3: f64, step: f64) -> Vec
     }
     let p1 = add(p0, scale(d0, k0));
     let p2 = sub(p3, scale(d3, k3));
-    let approx = chord + 0.5 * phi * chord;
-    let n = ((approx / step).ceil() as usize).max(8);
-    cubic_bezier(p0, p1, p2, p3, n)
+    // Enough segments that the heading turns by at most about 3 degrees per segment and no
+    // segment is longer than `step`... or 5 m on straight stretches.
+    let fine = cubic_bezier(p0, p1, p2, p3, 64);
+    let mut turn = 0.0;
+    let mut len = 0.0;
+    for w in fine.windows(3) {
+        turn += wrap_angle(heading_of(sub(w[2], w[1])) - heading_of(sub(w[1], w[0]))).abs();
+    }
+    for w in fine.windows(2) {
+        len += dist(w[0], w[1]);
+    }
+    let by_angle = (turn / 3f64.to_radians()).ceil() as usize;
+    let by_len = (len / step.max(5.0)).ceil() as usize;
+    cubic_bezier(p0, p1, p2, p3, by_angle.max(by_len).max(1))
 }
 
 #[cfg(test)]

@@ -25,6 +25,7 @@ pub(crate) mod build;
 pub mod error;
 pub mod generate;
 pub mod geom;
+mod grid;
 pub mod layout;
 pub mod presets;
 pub mod route;

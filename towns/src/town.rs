@@ -1,12 +1,14 @@
 //! [`Town`]: the built road network and its queries.
 
 use std::path::Path;
+use std::sync::OnceLock;
 
 use rstar::{AABB, PointDistance, RTree, RTreeObject};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::geom::{self, Polyline, Segment, closest_on_segment, point_in_polygon};
+use crate::grid::LaneGrid;
 use crate::layout::{self, Layout, PropKind};
 use crate::{GenParams, JunctionId, LaneId, RoadId, TownError, Vec2};
 
@@ -254,6 +256,8 @@ pub struct SurfacePatch<'a> {
 /// A lane centerline segment in the spatial index.
 #[derive(Clone, Debug)]
 pub(crate) struct LaneSeg {
+    /// Index in `Town::lane_segs`.
+    pub(crate) idx: u32,
     pub(crate) lane: u32,
     pub(crate) seg: u32,
     pub(crate) heading: f64,
@@ -338,7 +342,9 @@ pub struct Town {
     pub(crate) bounds: (Vec2, Vec2),
     pub(crate) drivable_length: f64,
     pub(crate) fingerprint: String,
+    pub(crate) lane_segs: Vec<LaneSeg>,
     pub(crate) lane_index: RTree<LaneSeg>,
+    pub(crate) lane_grid: OnceLock<Option<LaneGrid>>,
     pub(crate) area_index: RTree<Cell>,
 }
 
@@ -435,6 +441,9 @@ impl Town {
 
     /// Nearest lane (road lanes and junction connections), via a spatial index.
     pub fn nearest_lane(&self, p: Vec2) -> LaneProjection {
+        if let Some(k) = self.grid().and_then(|g| g.nearest(&self.lane_segs, p)) {
+            return self.project_seg(&self.lane_segs[k], p);
+        }
         match self.lane_index.nearest_neighbor(&p) {
             Some(e) => self.project_seg(e, p),
             None => self.project_on_lane(LaneId(0), p),
@@ -444,6 +453,26 @@ impl Town {
     /// Nearest lane whose direction at the closest point is within 90 degrees of `heading`
     /// (falls back to [`Town::nearest_lane`] if none is within 10 m of the nearest one).
     pub fn nearest_lane_with_heading(&self, p: Vec2, heading: f64) -> LaneProjection {
+        let accept =
+            |e: &LaneSeg| geom::wrap_angle(e.heading - heading).abs() < std::f64::consts::FRAC_PI_2;
+        if let Some((k, d_near)) = self
+            .grid()
+            .and_then(|g| g.nearest_where(&self.lane_segs, p, accept))
+        {
+            let best = &self.lane_segs[k];
+            if closest_on_segment(best.a, best.b, p).1.sqrt() <= d_near + 10.0 {
+                return self.project_seg(best, p);
+            }
+        }
+        self.nearest_with_heading_tree(p, accept)
+    }
+
+    /// The R-tree path of [`Town::nearest_lane_with_heading`].
+    fn nearest_with_heading_tree(
+        &self,
+        p: Vec2,
+        accept: impl Fn(&LaneSeg) -> bool,
+    ) -> LaneProjection {
         let mut limit2 = f64::INFINITY;
         let mut first = None;
         for (e, d2) in self.lane_index.nearest_neighbor_iter_with_distance_2(&p) {
@@ -455,7 +484,7 @@ impl Town {
             if d2 > limit2 {
                 break;
             }
-            if geom::wrap_angle(e.heading - heading).abs() < std::f64::consts::FRAC_PI_2 {
+            if accept(e) {
                 return self.project_seg(e, p);
             }
         }
@@ -463,6 +492,20 @@ impl Town {
             Some(e) => self.project_seg(e, p),
             None => self.project_on_lane(LaneId(0), p),
         }
+    }
+
+    /// The lane grid, built on first use.
+    fn grid(&self) -> Option<&LaneGrid> {
+        self.lane_grid
+            .get_or_init(|| {
+                let (lo, hi) = self.bounds;
+                LaneGrid::build(
+                    &self.lane_index,
+                    [lo[0] - 10.0, lo[1] - 10.0],
+                    [hi[0] + 10.0, hi[1] + 10.0],
+                )
+            })
+            .as_ref()
     }
 
     fn project_seg(&self, e: &LaneSeg, p: Vec2) -> LaneProjection {
@@ -616,4 +659,45 @@ pub(crate) fn fingerprint(town: &Town) -> String {
     }
     let d = h.finalize();
     d.iter().take(8).map(|b| format!("{b:02x}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_and_tree_agree() {
+        let town = Town::preset("town2").unwrap();
+        let (lo, hi) = town.bounds();
+        let mut x = 12345u64;
+        let mut next = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..5000 {
+            let p = [
+                lo[0] - 30.0 + next() * (hi[0] - lo[0] + 60.0),
+                lo[1] - 30.0 + next() * (hi[1] - lo[1] + 60.0),
+            ];
+            let g = town.nearest_lane(p);
+            let t = town.lane_index.nearest_neighbor(&p).unwrap();
+            let d = closest_on_segment(t.a, t.b, p).1.sqrt();
+            assert!(
+                (g.distance - d).abs() < 1e-9,
+                "{p:?}: {} vs {d}",
+                g.distance
+            );
+            let h = next() * 6.0 - 3.0;
+            let accept =
+                |e: &LaneSeg| geom::wrap_angle(e.heading - h).abs() < std::f64::consts::FRAC_PI_2;
+            let a = town.nearest_lane_with_heading(p, h);
+            let b = town.nearest_with_heading_tree(p, accept);
+            assert!(
+                (a.distance - b.distance).abs() < 1e-9,
+                "{p:?} {h}: {a:?} vs {b:?}"
+            );
+        }
+    }
 }
