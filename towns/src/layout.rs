@@ -19,6 +19,8 @@ use crate::error::{Diagnostic, ErrorKind, LayoutError, Loc, TownError};
 pub const FORMAT: u32 = 1;
 /// Allowed lane widths, metres (inclusive).
 pub const LANE_WIDTH_RANGE: (f64, f64) = (2.5, 5.0);
+/// Largest coordinate magnitude, metres.
+pub const COORD_MAX: f64 = 1.0e6;
 /// Allowed lanes per direction (inclusive).
 pub const LANES_RANGE: (u8, u8) = (1, 4);
 
@@ -161,6 +163,8 @@ impl Default for Scenery {
 pub(crate) struct Locs {
     pub(crate) source: String,
     pub(crate) defaults: Option<Loc>,
+    /// Positions of the fields of `[defaults]`, by name.
+    pub(crate) default_fields: Vec<(&'static str, Loc)>,
     pub(crate) junctions: Vec<Loc>,
     pub(crate) roads: Vec<RoadLocs>,
     pub(crate) props: Vec<Loc>,
@@ -289,36 +293,23 @@ impl Layout {
             ));
         }
         let d = &self.defaults;
-        let dl = self.locs.defaults;
-        self.check_lane_width("defaults", d.lane_width, dl, &mut diags);
-        self.check_lanes("defaults", d.lanes, dl, &mut diags);
-        self.check_range(
-            "defaults",
-            "sidewalk_width",
-            d.sidewalk_width,
-            0.0,
-            10.0,
-            dl,
-            &mut diags,
-        );
-        self.check_range(
-            "defaults",
-            "curve_radius",
-            d.curve_radius,
-            1.0,
-            10_000.0,
-            dl,
-            &mut diags,
-        );
-        self.check_range(
-            "defaults",
-            "corner_radius",
-            d.corner_radius,
-            0.5,
-            50.0,
-            dl,
-            &mut diags,
-        );
+        let dl = |field: &str| {
+            self.locs
+                .default_fields
+                .iter()
+                .find(|(f, _)| *f == field)
+                .map(|(_, l)| *l)
+                .or(self.locs.defaults)
+        };
+        self.check_lane_width("defaults", d.lane_width, dl("lane_width"), &mut diags);
+        self.check_lanes("defaults", d.lanes, dl("lanes"), &mut diags);
+        for (field, v, lo, hi) in [
+            ("sidewalk_width", d.sidewalk_width, 0.0, 10.0),
+            ("curve_radius", d.curve_radius, 1.0, 10_000.0),
+            ("corner_radius", d.corner_radius, 0.5, 50.0),
+        ] {
+            self.check_range("defaults", field, v, lo, hi, dl(field), &mut diags);
+        }
 
         let mut junction_index: HashMap<&str, usize> = HashMap::new();
         for (i, j) in self.junctions.iter().enumerate() {
@@ -332,9 +323,9 @@ impl Layout {
                     },
                 ));
             }
-            if !(j.pos[0].is_finite() && j.pos[1].is_finite()) {
-                let what = format!("junction `{}`", j.id);
-                self.check_range(&what, "pos", f64::NAN, -1e6, 1e6, loc, &mut diags);
+            let what = format!("junction `{}`", j.id);
+            for v in j.pos {
+                self.check_range(&what, "pos", v, -COORD_MAX, COORD_MAX, loc, &mut diags);
             }
         }
         let mut ends = vec![0usize; self.junctions.len()];
@@ -391,11 +382,8 @@ impl Layout {
             if let Some(c) = r.curve_radius {
                 self.check_range(&what, "curve_radius", c, 1.0, 10_000.0, loc, &mut diags);
             }
-            if r.via
-                .iter()
-                .any(|p| !(p[0].is_finite() && p[1].is_finite()))
-            {
-                self.check_range(&what, "via", f64::NAN, -1e6, 1e6, loc, &mut diags);
+            if let Some(v) = r.via.iter().flatten().find(|v| !(v.abs() <= COORD_MAX)) {
+                self.check_range(&what, "via", *v, -COORD_MAX, COORD_MAX, loc, &mut diags);
             }
             // Zero length: consecutive shape points that coincide.
             if let (Some(a), Some(b)) = (pts[0], pts[1]) {
@@ -449,10 +437,12 @@ impl Layout {
         for (i, p) in self.props.iter().enumerate() {
             let what = format!("prop #{i}");
             let loc = self.prop_loc(i);
-            let finite = p.center.iter().all(|v| v.is_finite()) && p.yaw_deg.is_finite();
-            if !finite {
-                self.check_range(&what, "center", f64::NAN, -1e6, 1e6, loc, &mut diags);
+            for v in p.center {
+                self.check_range(&what, "center", v, -COORD_MAX, COORD_MAX, loc, &mut diags);
             }
+            self.check_range(
+                &what, "yaw_deg", p.yaw_deg, -3600.0, 3600.0, loc, &mut diags,
+            );
             for v in p.size {
                 self.check_range(&what, "size", v, 0.05, 1000.0, loc, &mut diags);
             }
@@ -541,7 +531,7 @@ struct RawLayout {
     format: u32,
     name: String,
     #[serde(default)]
-    defaults: Option<Spanned<Defaults>>,
+    defaults: Option<RawDefaults>,
     #[serde(default)]
     junctions: Vec<Spanned<RawJunction>>,
     #[serde(default)]
@@ -550,6 +540,16 @@ struct RawLayout {
     scenery: Option<Scenery>,
     #[serde(default)]
     props: Vec<Spanned<PropDef>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDefaults {
+    lane_width: Option<Spanned<f64>>,
+    lanes: Option<Spanned<u8>>,
+    sidewalk_width: Option<Spanned<f64>>,
+    curve_radius: Option<Spanned<f64>>,
+    corner_radius: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -593,13 +593,31 @@ pub fn parse(text: &str, source_name: &str) -> Result<Layout, LayoutError> {
         source: source_name.to_string(),
         ..Locs::default()
     };
-    let defaults = match raw.defaults {
-        Some(d) => {
-            locs.defaults = Some(loc(d.span()));
-            d.into_inner()
+    let mut defaults = Defaults::default();
+    if let Some(d) = raw.defaults {
+        let mut take = |name: &'static str, v: Option<Spanned<f64>>, out: &mut f64| {
+            if let Some(v) = v {
+                locs.default_fields.push((name, loc(v.span())));
+                *out = v.into_inner();
+            }
+        };
+        take("lane_width", d.lane_width, &mut defaults.lane_width);
+        take(
+            "sidewalk_width",
+            d.sidewalk_width,
+            &mut defaults.sidewalk_width,
+        );
+        take("curve_radius", d.curve_radius, &mut defaults.curve_radius);
+        take(
+            "corner_radius",
+            d.corner_radius,
+            &mut defaults.corner_radius,
+        );
+        if let Some(n) = d.lanes {
+            locs.default_fields.push(("lanes", loc(n.span())));
+            defaults.lanes = n.into_inner();
         }
-        None => Defaults::default(),
-    };
+    }
     let junctions = raw
         .junctions
         .into_iter()
