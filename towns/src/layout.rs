@@ -382,7 +382,12 @@ impl Layout {
             if let Some(c) = r.curve_radius {
                 self.check_range(&what, "curve_radius", c, 1.0, 10_000.0, loc, &mut diags);
             }
-            if let Some(v) = r.via.iter().flatten().find(|v| !(v.abs() <= COORD_MAX)) {
+            if let Some(v) = r
+                .via
+                .iter()
+                .flatten()
+                .find(|v| v.is_nan() || v.abs() > COORD_MAX)
+            {
                 self.check_range(&what, "via", *v, -COORD_MAX, COORD_MAX, loc, &mut diags);
             }
             // Zero length: consecutive shape points that coincide.
