@@ -8,8 +8,6 @@
 //! within `d0 + h + WIDE` of the point, which covers the opposite lane of a road. A query
 //! scans one cell's list. The grid is built from the R-tree on first use.
 
-use rstar::RTree;
-
 use crate::Vec2;
 use crate::geom::closest_on_segment;
 use crate::town::LaneSeg;
@@ -18,6 +16,8 @@ use crate::town::LaneSeg;
 const CELL: f64 = 3.0;
 /// Extra reach of the wide lists, metres.
 const WIDE: f64 = 8.0;
+/// Cells farther than this from every lane segment have no lists, metres.
+const FAR: f64 = 20.0;
 /// Largest grid, cells (beyond it the R-tree answers alone).
 const MAX_CELLS: usize = 2_000_000;
 
@@ -57,56 +57,90 @@ pub(crate) struct LaneGrid {
 }
 
 impl LaneGrid {
-    /// Builds the grid over `lo..hi` from the R-tree of the lane segments (items refer to
-    /// [`LaneSeg::idx`]).
-    pub(crate) fn build(tree: &RTree<LaneSeg>, lo: Vec2, hi: Vec2) -> Option<LaneGrid> {
+    /// Builds the grid over `lo..hi` from the lane segments (items refer to their index in
+    /// `segs`, which is [`LaneSeg::idx`]). Cells farther than `FAR` from every segment get no
+    /// lists: queries there go to the R-tree.
+    pub(crate) fn build(segs: &[LaneSeg], lo: Vec2, hi: Vec2) -> Option<LaneGrid> {
         let nx = (((hi[0] - lo[0]) / CELL).ceil() as usize).max(1);
         let ny = (((hi[1] - lo[1]) / CELL).ceil() as usize).max(1);
         let cells = nx.checked_mul(ny)?;
-        if cells > MAX_CELLS || tree.size() == 0 {
+        if cells > MAX_CELLS || segs.is_empty() {
             return None;
         }
         let h = CELL * std::f64::consts::SQRT_2 / 2.0;
-        let mut bound = Vec::with_capacity(cells);
-        let mut near = Lists::new(cells);
-        let mut wide = Lists::new(cells);
-        let mut found: Vec<(u32, f64)> = Vec::new();
-        for j in 0..ny {
-            for i in 0..nx {
-                let c = [
-                    lo[0] + (i as f64 + 0.5) * CELL,
-                    lo[1] + (j as f64 + 0.5) * CELL,
-                ];
-                let d0 = tree
-                    .nearest_neighbor(&c)
-                    .map(|s| closest_on_segment(s.a, s.b, c).1.sqrt())
-                    .unwrap_or(0.0);
-                let r_near = d0 + 2.0 * h + 1e-6;
-                let r_wide = r_near + WIDE;
-                found.clear();
-                found.extend(
-                    tree.locate_within_distance(c, r_wide * r_wide)
-                        .map(|s| (s.idx, closest_on_segment(s.a, s.b, c).1)),
-                );
-                found.sort_unstable_by_key(|f| f.0);
-                for &(k, d2) in &found {
-                    wide.items.push(k);
-                    if d2 <= r_near * r_near {
-                        near.items.push(k);
+        let center = |i: usize, j: usize| {
+            [
+                lo[0] + (i as f64 + 0.5) * CELL,
+                lo[1] + (j as f64 + 0.5) * CELL,
+            ]
+        };
+        // Cells whose centres lie within `r` of a segment's bounding box.
+        let span = |s: &LaneSeg, r: f64| {
+            let cl = |v: f64, o: f64, n: usize| {
+                (((v - o) / CELL - 0.5).floor().max(0.0) as usize).min(n - 1)
+            };
+            let ch = |v: f64, o: f64, n: usize| {
+                (((v - o) / CELL - 0.5).ceil().max(0.0) as usize).min(n - 1)
+            };
+            (
+                cl(s.a[0].min(s.b[0]) - r, lo[0], nx),
+                ch(s.a[0].max(s.b[0]) + r, lo[0], nx),
+                cl(s.a[1].min(s.b[1]) - r, lo[1], ny),
+                ch(s.a[1].max(s.b[1]) + r, lo[1], ny),
+            )
+        };
+        // Pass 1: distance from each cell centre to its nearest segment (within FAR).
+        let mut d0 = vec![f64::INFINITY; cells];
+        for s in segs {
+            let (i0, i1, j0, j1) = span(s, FAR);
+            for j in j0..=j1 {
+                for i in i0..=i1 {
+                    let d = closest_on_segment(s.a, s.b, center(i, j)).1.sqrt();
+                    let c = j * nx + i;
+                    if d <= FAR && d < d0[c] {
+                        d0[c] = d;
                     }
                 }
-                near.close_cell();
-                wide.close_cell();
-                bound.push(d0 + h);
             }
         }
+        // Pass 2: the candidate lists, in segment order.
+        let reach = FAR + 2.0 * h + WIDE + 1e-6;
+        let mut near_lists: Vec<Vec<u32>> = vec![Vec::new(); cells];
+        let mut wide_lists: Vec<Vec<u32>> = vec![Vec::new(); cells];
+        for s in segs {
+            let (i0, i1, j0, j1) = span(s, reach);
+            for j in j0..=j1 {
+                for i in i0..=i1 {
+                    let c = j * nx + i;
+                    if !d0[c].is_finite() {
+                        continue;
+                    }
+                    let d = closest_on_segment(s.a, s.b, center(i, j)).1.sqrt();
+                    let r_near = d0[c] + 2.0 * h + 1e-6;
+                    if d <= r_near + WIDE {
+                        wide_lists[c].push(s.idx);
+                        if d <= r_near {
+                            near_lists[c].push(s.idx);
+                        }
+                    }
+                }
+            }
+        }
+        let flatten = |lists: Vec<Vec<u32>>| {
+            let mut l = Lists::new(cells);
+            for v in lists {
+                l.items.extend_from_slice(&v);
+                l.close_cell();
+            }
+            l
+        };
         Some(LaneGrid {
             origin: lo,
             nx,
             ny,
-            bound,
-            near,
-            wide,
+            bound: d0.iter().map(|d| d + h).collect(),
+            near: flatten(near_lists),
+            wide: flatten(wide_lists),
         })
     }
 
@@ -123,6 +157,9 @@ impl LaneGrid {
     /// Index (into the segment list) of the nearest segment, if `p` is inside the grid.
     pub(crate) fn nearest(&self, segs: &[LaneSeg], p: Vec2) -> Option<usize> {
         let c = self.cell(p)?;
+        if !self.bound[c].is_finite() {
+            return None;
+        }
         let mut best = f64::INFINITY;
         let mut best_k = None;
         for &k in self.near.of(c) {
@@ -146,6 +183,9 @@ impl LaneGrid {
         accept: impl Fn(&LaneSeg) -> bool,
     ) -> Option<(usize, f64)> {
         let c = self.cell(p)?;
+        if !self.bound[c].is_finite() {
+            return None;
+        }
         let mut best_all = f64::INFINITY;
         let mut best = f64::INFINITY;
         let mut best_k = None;

@@ -500,7 +500,7 @@ impl Town {
             .get_or_init(|| {
                 let (lo, hi) = self.bounds;
                 LaneGrid::build(
-                    &self.lane_index,
+                    &self.lane_segs,
                     [lo[0] - 10.0, lo[1] - 10.0],
                     [hi[0] + 10.0, hi[1] + 10.0],
                 )

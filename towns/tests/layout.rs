@@ -330,3 +330,41 @@ fn layouts_built_in_code_validate_too() {
         "{e}"
     );
 }
+
+/// Random edits of a real layout: any number replaced by a random value, or lines dropped.
+/// Whatever the result, parsing and building answer with a town or an error, never a panic.
+#[test]
+fn mangled_layouts_never_panic() {
+    use rand::{RngExt, SeedableRng};
+    let base = ocirl_towns::presets::text("town2").unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let values = [
+        "0.0", "-1.0", "1e9", "nan", "inf", "0.001", "3.5", "100.0", "-250.0", "7", "0", "300",
+    ];
+    for _ in 0..300 {
+        let mut lines: Vec<String> = base.lines().map(str::to_string).collect();
+        for _ in 0..rng.random_range(1..4) {
+            let i = rng.random_range(0..lines.len());
+            if rng.random_bool(0.2) {
+                lines.remove(i);
+                continue;
+            }
+            let l = &lines[i];
+            if let Some(pos) = l.find(|c: char| c.is_ascii_digit()) {
+                let end = l[pos..]
+                    .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+                    .map_or(l.len(), |e| pos + e);
+                let v = values[rng.random_range(0..values.len())];
+                lines[i] = format!("{}{}{}", &l[..pos], v, &l[end..]);
+            }
+        }
+        let text = lines.join("\n");
+        let result = std::panic::catch_unwind(|| {
+            layout::parse(&text, "mangled.toml")
+                .map_err(TownError::from)
+                .and_then(|l| Town::from_layout(&l))
+                .map(|t| t.area([10.0, 10.0]))
+        });
+        assert!(result.is_ok(), "panicked on:\n{text}");
+    }
+}
