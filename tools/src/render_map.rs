@@ -200,6 +200,15 @@ pub fn render(town: &Town, route: Option<&Route>, style: &MapStyle) -> Result<Pi
         0.15,
         Some((3.0, 3.0)),
     );
+    // Multi-lane roads: a solid double centre line.
+    let centres: Vec<Vec<Vec2>> = town
+        .roads()
+        .iter()
+        .filter(|r| r.lanes_per_direction > 1)
+        .map(|r| r.centerline.points().to_vec())
+        .collect();
+    cv.lines(&centres, rgb(240, 240, 240), 0.5, None);
+    cv.lines(&centres, asphalt, 0.2, None);
     let mut stops = Vec::new();
     for lane in town.lanes() {
         if let LaneKind::Road { .. } = lane.kind {
