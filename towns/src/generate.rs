@@ -22,27 +22,27 @@ use crate::{TownError, Vec2};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GenParams {
-    /// Target drivable length (sum of road centerlines), km [2.0]; 0.5 to 20. The result
+    /// Target drivable length (sum of road centerlines), km (default 2.0); 0.5 to 20. The result
     /// lands within about 15 % of it.
     pub target_km: f64,
-    /// Smallest block side, metres [60]; at least 45.
+    /// Smallest block side, metres (default 60); at least 45.
     pub min_block: f64,
-    /// Largest block side, metres [130]; at least `min_block`.
+    /// Largest block side, metres (default 130); at least `min_block`.
     pub max_block: f64,
-    /// Lanes per direction [1].
+    /// Lanes per direction (default 1).
     pub lanes: u8,
-    /// Lane width, metres [3.5].
+    /// Lane width, metres (default 3.5).
     pub lane_width: f64,
-    /// Sidewalk width, metres [2.0].
+    /// Sidewalk width, metres (default 2.0).
     pub sidewalk_width: f64,
-    /// Radius of rounded street corners, metres [20].
+    /// Radius of rounded street corners, metres (default 20).
     pub curve_radius: f64,
-    /// Fraction of interior streets removed at random before the length is trimmed [0.15];
+    /// Fraction of interior streets removed at random before the length is trimmed (default 0.15);
     /// higher gives larger, more irregular blocks.
     pub removal: f64,
-    /// Probability that a 4-way crossing becomes a T-junction [0.6].
+    /// Probability that a 4-way crossing becomes a T-junction (default 0.6).
     pub t_bias: f64,
-    /// Place buildings, poles and a perimeter wall [true].
+    /// Place buildings, poles and a perimeter wall (default true).
     pub scenery: bool,
 }
 

@@ -29,16 +29,16 @@ pub const LANES_RANGE: (u8, u8) = (1, 4);
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Defaults {
-    /// Lane width, metres [3.5]; 2.5 to 5.0.
+    /// Lane width, metres (default 3.5); 2.5 to 5.0.
     pub lane_width: f64,
-    /// Lanes per direction [1]; 1 to 4.
+    /// Lanes per direction (default 1); 1 to 4.
     pub lanes: u8,
-    /// Sidewalk width beside each road edge, metres [2.0]; 0 to 10 (0: no sidewalk).
+    /// Sidewalk width beside each road edge, metres (default 2.0); 0 to 10 (0: no sidewalk).
     pub sidewalk_width: f64,
-    /// Radius of the rounded road bends at `via` points, metres [20.0], measured on the road
+    /// Radius of the rounded road bends at `via` points, metres (default 20.0), measured on the road
     /// centerline; must exceed half the road width plus the sidewalk.
     pub curve_radius: f64,
-    /// Radius of the curb corners inside junctions, metres [6.0]; larger gives wider
+    /// Radius of the curb corners inside junctions, metres (default 6.0); larger gives wider
     /// junctions and gentler turns.
     pub corner_radius: f64,
 }
@@ -126,7 +126,7 @@ pub struct PropDef {
     pub center: Vec2,
     /// Footprint `[length, width]`, metres: length along the yaw direction.
     pub size: Vec2,
-    /// Rotation of the footprint, degrees CCW from +x [0].
+    /// Rotation of the footprint, degrees CCW from +x (default 0).
     #[serde(default)]
     pub yaw_deg: f64,
     /// Height, metres.
@@ -137,13 +137,13 @@ pub struct PropDef {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenery {
-    /// Seed of the placement [0].
+    /// Seed of the placement (default 0).
     pub seed: u64,
-    /// Buildings along the roads, behind the sidewalks [true].
+    /// Buildings along the roads, behind the sidewalks (default true).
     pub buildings: bool,
-    /// Street-light poles on the sidewalks [true].
+    /// Street-light poles on the sidewalks (default true).
     pub poles: bool,
-    /// A wall around the whole town [true].
+    /// A wall around the whole town (default true).
     pub walls: bool,
 }
 

@@ -105,7 +105,7 @@ pub struct RouteJunction {
 pub struct Route {
     /// The lanes in driving order (each a successor of the one before).
     pub lanes: Vec<LaneId>,
-    /// Where it starts (on `lanes[0]`).
+    /// Where it starts (on `lanes(default 0)`).
     pub start: LanePos,
     /// Where it ends (on the last lane).
     pub goal: LanePos,
