@@ -24,8 +24,7 @@ pub const COORD_MAX: f64 = 1.0e6;
 /// Allowed lanes per direction (inclusive).
 pub const LANES_RANGE: (u8, u8) = (1, 4);
 
-/// Values used where a road does not set its own. Every field has a default (the value in
-/// brackets).
+/// Values used where a road does not set its own. Every field has a default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Defaults {
