@@ -19,24 +19,25 @@ use crate::error::{Diagnostic, ErrorKind, LayoutError, Loc, TownError};
 pub const FORMAT: u32 = 1;
 /// Allowed lane widths, metres (inclusive).
 pub const LANE_WIDTH_RANGE: (f64, f64) = (2.5, 5.0);
+/// Largest coordinate magnitude, metres.
+pub const COORD_MAX: f64 = 1.0e6;
 /// Allowed lanes per direction (inclusive).
 pub const LANES_RANGE: (u8, u8) = (1, 4);
 
-/// Values used where a road does not set its own. Every field has a default (the value in
-/// brackets).
+/// Values used where a road does not set its own. Every field has a default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Defaults {
-    /// Lane width, metres [3.5]; 2.5 to 5.0.
+    /// Lane width, metres (default 3.5); 2.5 to 5.0.
     pub lane_width: f64,
-    /// Lanes per direction [1]; 1 to 4.
+    /// Lanes per direction (default 1); 1 to 4.
     pub lanes: u8,
-    /// Sidewalk width beside each road edge, metres [2.0]; 0 to 10 (0: no sidewalk).
+    /// Sidewalk width beside each road edge, metres (default 2.0); 0 to 10 (0: no sidewalk).
     pub sidewalk_width: f64,
-    /// Radius of the rounded road bends at `via` points, metres [20.0], measured on the road
+    /// Radius of the rounded road bends at `via` points, metres (default 20.0), measured on the road
     /// centerline; must exceed half the road width plus the sidewalk.
     pub curve_radius: f64,
-    /// Radius of the curb corners inside junctions, metres [6.0]; larger gives wider
+    /// Radius of the curb corners inside junctions, metres (default 6.0); larger gives wider
     /// junctions and gentler turns.
     pub corner_radius: f64,
 }
@@ -124,7 +125,7 @@ pub struct PropDef {
     pub center: Vec2,
     /// Footprint `[length, width]`, metres: length along the yaw direction.
     pub size: Vec2,
-    /// Rotation of the footprint, degrees CCW from +x [0].
+    /// Rotation of the footprint, degrees CCW from +x (default 0).
     #[serde(default)]
     pub yaw_deg: f64,
     /// Height, metres.
@@ -135,13 +136,13 @@ pub struct PropDef {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenery {
-    /// Seed of the placement [0].
+    /// Seed of the placement (default 0).
     pub seed: u64,
-    /// Buildings along the roads, behind the sidewalks [true].
+    /// Buildings along the roads, behind the sidewalks (default true).
     pub buildings: bool,
-    /// Street-light poles on the sidewalks [true].
+    /// Street-light poles on the sidewalks (default true).
     pub poles: bool,
-    /// A wall around the whole town [true].
+    /// A wall around the whole town (default true).
     pub walls: bool,
 }
 
@@ -161,6 +162,8 @@ impl Default for Scenery {
 pub(crate) struct Locs {
     pub(crate) source: String,
     pub(crate) defaults: Option<Loc>,
+    /// Positions of the fields of `[defaults]`, by name.
+    pub(crate) default_fields: Vec<(&'static str, Loc)>,
     pub(crate) junctions: Vec<Loc>,
     pub(crate) roads: Vec<RoadLocs>,
     pub(crate) props: Vec<Loc>,
@@ -289,36 +292,23 @@ impl Layout {
             ));
         }
         let d = &self.defaults;
-        let dl = self.locs.defaults;
-        self.check_lane_width("defaults", d.lane_width, dl, &mut diags);
-        self.check_lanes("defaults", d.lanes, dl, &mut diags);
-        self.check_range(
-            "defaults",
-            "sidewalk_width",
-            d.sidewalk_width,
-            0.0,
-            10.0,
-            dl,
-            &mut diags,
-        );
-        self.check_range(
-            "defaults",
-            "curve_radius",
-            d.curve_radius,
-            1.0,
-            10_000.0,
-            dl,
-            &mut diags,
-        );
-        self.check_range(
-            "defaults",
-            "corner_radius",
-            d.corner_radius,
-            0.5,
-            50.0,
-            dl,
-            &mut diags,
-        );
+        let dl = |field: &str| {
+            self.locs
+                .default_fields
+                .iter()
+                .find(|(f, _)| *f == field)
+                .map(|(_, l)| *l)
+                .or(self.locs.defaults)
+        };
+        self.check_lane_width("defaults", d.lane_width, dl("lane_width"), &mut diags);
+        self.check_lanes("defaults", d.lanes, dl("lanes"), &mut diags);
+        for (field, v, lo, hi) in [
+            ("sidewalk_width", d.sidewalk_width, 0.0, 10.0),
+            ("curve_radius", d.curve_radius, 1.0, 10_000.0),
+            ("corner_radius", d.corner_radius, 0.5, 50.0),
+        ] {
+            self.check_range("defaults", field, v, lo, hi, dl(field), &mut diags);
+        }
 
         let mut junction_index: HashMap<&str, usize> = HashMap::new();
         for (i, j) in self.junctions.iter().enumerate() {
@@ -332,9 +322,9 @@ impl Layout {
                     },
                 ));
             }
-            if !(j.pos[0].is_finite() && j.pos[1].is_finite()) {
-                let what = format!("junction `{}`", j.id);
-                self.check_range(&what, "pos", f64::NAN, -1e6, 1e6, loc, &mut diags);
+            let what = format!("junction `{}`", j.id);
+            for v in j.pos {
+                self.check_range(&what, "pos", v, -COORD_MAX, COORD_MAX, loc, &mut diags);
             }
         }
         let mut ends = vec![0usize; self.junctions.len()];
@@ -391,11 +381,13 @@ impl Layout {
             if let Some(c) = r.curve_radius {
                 self.check_range(&what, "curve_radius", c, 1.0, 10_000.0, loc, &mut diags);
             }
-            if r.via
+            if let Some(v) = r
+                .via
                 .iter()
-                .any(|p| !(p[0].is_finite() && p[1].is_finite()))
+                .flatten()
+                .find(|v| v.is_nan() || v.abs() > COORD_MAX)
             {
-                self.check_range(&what, "via", f64::NAN, -1e6, 1e6, loc, &mut diags);
+                self.check_range(&what, "via", *v, -COORD_MAX, COORD_MAX, loc, &mut diags);
             }
             // Zero length: consecutive shape points that coincide.
             if let (Some(a), Some(b)) = (pts[0], pts[1]) {
@@ -449,10 +441,12 @@ impl Layout {
         for (i, p) in self.props.iter().enumerate() {
             let what = format!("prop #{i}");
             let loc = self.prop_loc(i);
-            let finite = p.center.iter().all(|v| v.is_finite()) && p.yaw_deg.is_finite();
-            if !finite {
-                self.check_range(&what, "center", f64::NAN, -1e6, 1e6, loc, &mut diags);
+            for v in p.center {
+                self.check_range(&what, "center", v, -COORD_MAX, COORD_MAX, loc, &mut diags);
             }
+            self.check_range(
+                &what, "yaw_deg", p.yaw_deg, -3600.0, 3600.0, loc, &mut diags,
+            );
             for v in p.size {
                 self.check_range(&what, "size", v, 0.05, 1000.0, loc, &mut diags);
             }
@@ -541,7 +535,7 @@ struct RawLayout {
     format: u32,
     name: String,
     #[serde(default)]
-    defaults: Option<Spanned<Defaults>>,
+    defaults: Option<RawDefaults>,
     #[serde(default)]
     junctions: Vec<Spanned<RawJunction>>,
     #[serde(default)]
@@ -550,6 +544,16 @@ struct RawLayout {
     scenery: Option<Scenery>,
     #[serde(default)]
     props: Vec<Spanned<PropDef>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDefaults {
+    lane_width: Option<Spanned<f64>>,
+    lanes: Option<Spanned<u8>>,
+    sidewalk_width: Option<Spanned<f64>>,
+    curve_radius: Option<Spanned<f64>>,
+    corner_radius: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -593,13 +597,31 @@ pub fn parse(text: &str, source_name: &str) -> Result<Layout, LayoutError> {
         source: source_name.to_string(),
         ..Locs::default()
     };
-    let defaults = match raw.defaults {
-        Some(d) => {
-            locs.defaults = Some(loc(d.span()));
-            d.into_inner()
+    let mut defaults = Defaults::default();
+    if let Some(d) = raw.defaults {
+        let mut take = |name: &'static str, v: Option<Spanned<f64>>, out: &mut f64| {
+            if let Some(v) = v {
+                locs.default_fields.push((name, loc(v.span())));
+                *out = v.into_inner();
+            }
+        };
+        take("lane_width", d.lane_width, &mut defaults.lane_width);
+        take(
+            "sidewalk_width",
+            d.sidewalk_width,
+            &mut defaults.sidewalk_width,
+        );
+        take("curve_radius", d.curve_radius, &mut defaults.curve_radius);
+        take(
+            "corner_radius",
+            d.corner_radius,
+            &mut defaults.corner_radius,
+        );
+        if let Some(n) = d.lanes {
+            locs.default_fields.push(("lanes", loc(n.span())));
+            defaults.lanes = n.into_inner();
         }
-        None => Defaults::default(),
-    };
+    }
     let junctions = raw
         .junctions
         .into_iter()

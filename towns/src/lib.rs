@@ -25,6 +25,7 @@ pub(crate) mod build;
 pub mod error;
 pub mod generate;
 pub mod geom;
+mod grid;
 pub mod layout;
 pub mod presets;
 pub mod route;
@@ -39,7 +40,8 @@ pub use geom::{Polyline, Segment};
 pub use layout::{Layout, PropKind};
 pub use route::{Command, LanePos, Route, RouteKind, RouteProjection};
 pub use town::{
-    Area, Junction, JunctionKind, Lane, LaneKind, LaneProjection, Prop, Road, Town, Turn,
+    Area, Junction, JunctionKind, Lane, LaneKind, LaneProjection, Prop, Road, SurfacePatch, Town,
+    Turn,
 };
 
 /// A point or vector in the ground plane, metres: `[x, y]`.
