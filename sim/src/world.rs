@@ -211,8 +211,12 @@ impl StaticWorld {
                 .user_data(TAG_GROUND),
             None,
         );
+        // All curbs form one compound collider and all props another: the shapes are shared
+        // (`Arc`) by every world cloned from this one, so a world's collider set stays tiny
+        // and 64 worlds do not thrash the cache.
         let h = config.curb_height as f32;
         let t = config.curb_thickness as f32;
+        let mut curbs = Vec::new();
         for [a, b] in &scene.curbs {
             let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
             let len = (dx * dx + dy * dy).sqrt();
@@ -220,19 +224,20 @@ impl StaticWorld {
                 continue;
             }
             let yaw = dy.atan2(dx) as f32;
-            physics.insert_collider(
-                ColliderBuilder::cuboid(0.5 * len as f32 + 0.5 * t, 0.5 * t, 0.5 * h)
-                    .translation(Vector::new(
-                        (0.5 * (a[0] + b[0])) as f32,
-                        (0.5 * (a[1] + b[1])) as f32,
-                        0.5 * h,
-                    ))
-                    .rotation(Vector::new(0.0, 0.0, yaw))
-                    .friction(0.3)
-                    .user_data(TAG_CURB),
-                None,
+            let pose = Pose::from_parts(
+                Vector::new(
+                    (0.5 * (a[0] + b[0])) as f32,
+                    (0.5 * (a[1] + b[1])) as f32,
+                    0.5 * h,
+                ),
+                Rotation::from_rotation_z(yaw),
             );
+            curbs.push((
+                pose,
+                SharedShape::cuboid(0.5 * len as f32 + 0.5 * t, 0.5 * t, 0.5 * h),
+            ));
         }
+        let mut props = Vec::new();
         for p in &scene.props {
             let ok = p.half_extents.iter().all(|v| v.is_finite() && *v > 0.0)
                 && p.height.is_finite()
@@ -242,22 +247,25 @@ impl StaticWorld {
                     "prop with non-positive size: {p:?}"
                 )));
             }
-            physics.insert_collider(
-                ColliderBuilder::cuboid(
-                    p.half_extents[0] as f32,
-                    p.half_extents[1] as f32,
-                    0.5 * p.height as f32,
-                )
-                .translation(Vector::new(
-                    p.center[0] as f32,
-                    p.center[1] as f32,
-                    0.5 * p.height as f32,
-                ))
-                .rotation(Vector::new(0.0, 0.0, p.yaw as f32))
-                .friction(0.3)
-                .user_data(TAG_PROP),
-                None,
+            let hz = 0.5 * p.height as f32;
+            let pose = Pose::from_parts(
+                Vector::new(p.center[0] as f32, p.center[1] as f32, hz),
+                Rotation::from_rotation_z(p.yaw as f32),
             );
+            props.push((
+                pose,
+                SharedShape::cuboid(p.half_extents[0] as f32, p.half_extents[1] as f32, hz),
+            ));
+        }
+        for (shapes, tag) in [(curbs, TAG_CURB), (props, TAG_PROP)] {
+            if !shapes.is_empty() {
+                physics.insert_collider(
+                    ColliderBuilder::compound(shapes)
+                        .friction(0.3)
+                        .user_data(tag),
+                    None,
+                );
+            }
         }
         // One step fills the broad phase with the static colliders.
         physics.step();

@@ -256,3 +256,38 @@ fn config_round_trips_through_toml_and_rejects_unknown_keys() {
     .to_string();
     assert!(e.contains("unknown vehicle `tank`"), "{e}");
 }
+
+#[test]
+fn a_fast_crash_into_a_town_curb_does_not_pass_through_it() {
+    let mut env = Env::new(config("town1")).unwrap();
+    // Several episodes: full throttle straight, then hard right into the curb at speed.
+    let mut crashes = 0;
+    for seed in 0..6 {
+        env.reset(seed);
+        let mut max_off: f64 = 0.0;
+        let mut speed_at_turn = 0.0;
+        for i in 0..400 {
+            let steer = if i < 80 { 0.0 } else { -0.25 };
+            if i == 80 {
+                speed_at_turn = env.speed();
+            }
+            let s = env.step(Action::new(steer, 1.0)).unwrap();
+            max_off = max_off.max(s.info.measurements.off_road_fraction);
+            if s.terminated || s.truncated {
+                eprintln!(
+                    "seed {seed}: {:?} at step {i}, {speed_at_turn:.1} m/s at the turn, max off-road {max_off:.2}",
+                    s.info.end
+                );
+                if s.info.end == Some(EndReason::Collision) && speed_at_turn > 8.0 {
+                    crashes += 1;
+                    assert!(
+                        max_off < 0.35,
+                        "seed {seed}: {max_off} of the footprint got past the curb"
+                    );
+                }
+                break;
+            }
+        }
+    }
+    assert!(crashes >= 2, "only {crashes} fast crashes");
+}
