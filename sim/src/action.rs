@@ -52,6 +52,26 @@ impl Action {
     pub fn to_array(self) -> [f32; 2] {
         [self.steer, self.throttle_brake]
     }
+
+    /// A fixed discrete action set (for DQfD's large-margin loss in its discrete form): the
+    /// grid of `steer_levels` evenly spaced steering values in [-1, 1] times
+    /// `throttle_levels` evenly spaced throttle/brake values in [-1, 1], steering-major
+    /// (index = steer_index * throttle_levels + throttle_index). A level count of 1 gives 0.
+    pub fn discrete_set(steer_levels: usize, throttle_levels: usize) -> Vec<Action> {
+        let level = |i: usize, n: usize| {
+            if n <= 1 {
+                0.0
+            } else {
+                -1.0 + 2.0 * i as f32 / (n - 1) as f32
+            }
+        };
+        (0..steer_levels)
+            .flat_map(|i| {
+                (0..throttle_levels)
+                    .map(move |j| Action::new(level(i, steer_levels), level(j, throttle_levels)))
+            })
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -82,5 +102,16 @@ mod tests {
             Action::from_slice(&[1.0]),
             Err(SimError::ActionLength(1))
         ));
+    }
+
+    #[test]
+    fn discrete_set_is_a_steering_major_grid() {
+        let set = Action::discrete_set(3, 2);
+        assert_eq!(set.len(), 6);
+        assert_eq!(set[0], Action::new(-1.0, -1.0));
+        assert_eq!(set[1], Action::new(-1.0, 1.0));
+        assert_eq!(set[2], Action::new(0.0, -1.0));
+        assert_eq!(set[5], Action::new(1.0, 1.0));
+        assert_eq!(Action::discrete_set(1, 1), vec![Action::new(0.0, 0.0)]);
     }
 }

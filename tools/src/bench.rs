@@ -4,7 +4,7 @@
 //!
 //! The car is driven by a small pure-pursuit controller on the route (not the autopilot), so
 //! the episodes look like real driving; ended episodes are reset and the resets count in the
-//! time.
+//! time. Each figure is the best of three runs (the machine may be shared).
 
 use std::time::Instant;
 
@@ -108,7 +108,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     // One env, one thread, ray sensors.
     let mut env = Env::new(base.clone()).context("building the env")?;
     run_env(&mut env, args.steps / 10)?; // warm-up
-    let rays = run_env(&mut env, args.steps)?;
+    let mut rays = 0.0f64;
+    for _ in 0..3 {
+        rays = rays.max(run_env(&mut env, args.steps / 3)?);
+    }
     env.set_profiling(true);
     run_env(&mut env, args.steps / 4)?;
     let p = env.profile().expect("profiling on");
@@ -119,7 +122,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     raster_cfg.sensors.raster = Some(RasterConfig::default());
     let mut renv = Env::new(raster_cfg).context("building the raster env")?;
     run_env(&mut renv, args.steps / 50)?;
-    let raster = run_env(&mut renv, args.steps / 5)?;
+    let mut raster = 0.0f64;
+    for _ in 0..3 {
+        raster = raster.max(run_env(&mut renv, args.steps / 15)?);
+    }
     renv.set_profiling(true);
     run_env(&mut renv, args.steps / 20)?;
     let rp = renv.profile().expect("profiling on");
@@ -135,15 +141,19 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         tradeoff.push((substeps, run_env(&mut e, args.steps / 5)?));
     }
 
-    // VecEnv on one thread and on `threads`.
+    // VecEnv on one thread and on `threads`, interleaved three times (best of each), so a
+    // burst of load from elsewhere on the machine does not favour one side.
     let n = args.envs as usize;
     let vec_steps = (args.steps / args.envs).max(20);
     let mut v1 = VecEnv::new(base.clone(), n, 1)?;
-    run_vec(&mut v1, vec_steps / 5)?;
-    let vec1 = run_vec(&mut v1, vec_steps)?;
     let mut vn = VecEnv::new(base.clone(), n, args.threads)?;
+    run_vec(&mut v1, vec_steps / 5)?;
     run_vec(&mut vn, vec_steps / 5)?;
-    let vecn = run_vec(&mut vn, vec_steps)?;
+    let (mut vec1, mut vecn) = (0.0f64, 0.0f64);
+    for _ in 0..3 {
+        vec1 = vec1.max(run_vec(&mut v1, vec_steps)?);
+        vecn = vecn.max(run_vec(&mut vn, vec_steps)?);
+    }
 
     let sensors = &base.sensors;
     let report = json!({
@@ -182,24 +192,39 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             1.0 / base.world.control_dt,
             base.world.substeps
         );
-        println!("  one env, one thread, ray sensors : {rays:>9.0} steps/s");
-        println!("  one env, one thread, + raster    : {raster:>9.0} steps/s");
-        println!("  VecEnv of {n}, 1 thread           : {vec1:>9.0} steps/s");
-        println!(
-            "  VecEnv of {n}, {} threads          : {vecn:>9.0} steps/s ({:.2}x)",
-            vn.threads(),
-            vecn / vec1
+        let row = |what: String, value: String| println!("  {what:<40} {value}");
+        row(
+            "one env, one thread, ray sensors".into(),
+            format!("{rays:>9.0} steps/s"),
         );
-        println!(
-            "  cost split per step (us)          : physics {:.1}, sensors {:.1}, measurements {:.1}, reward {:.2}, raster {:.1}",
-            us(p.physics),
-            us(p.rays),
-            us(p.measurements),
-            us(p.reward),
-            raster_us
+        row(
+            "one env, one thread, + raster".into(),
+            format!("{raster:>9.0} steps/s"),
+        );
+        row(
+            format!("VecEnv of {n}, 1 thread"),
+            format!("{vec1:>9.0} steps/s"),
+        );
+        row(
+            format!("VecEnv of {n}, {} threads", vn.threads()),
+            format!("{vecn:>9.0} steps/s ({:.2}x)", vecn / vec1),
+        );
+        row(
+            "cost per step, us".into(),
+            format!(
+                "physics {:.1}, sensors {:.1}, measurements {:.1}, reward {:.2}; raster {:.1}",
+                us(p.physics),
+                us(p.rays),
+                us(p.measurements),
+                us(p.reward),
+                raster_us
+            ),
         );
         for (s, r) in &tradeoff {
-            println!("  {s} sub-step(s)                   : {r:>9.0} steps/s");
+            row(
+                format!("ray sensors, {s} physics sub-step(s)"),
+                format!("{r:>9.0} steps/s"),
+            );
         }
     }
     Ok(())
