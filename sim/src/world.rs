@@ -36,6 +36,9 @@ pub struct WorldConfig {
     pub curb_height: f64,
     /// Thickness of the curb colliders, centred on the road edge, m (default 0.2).
     pub curb_thickness: f64,
+    /// Whether curbs are colliders at all (default true). Without them the car can drive
+    /// onto sidewalks and off the road (CARLA-like), and only props stop it.
+    pub curbs: bool,
 }
 
 impl Default for WorldConfig {
@@ -45,6 +48,7 @@ impl Default for WorldConfig {
             substeps: 2,
             curb_height: 0.25,
             curb_thickness: 0.2,
+            curbs: true,
         }
     }
 }
@@ -217,7 +221,7 @@ impl StaticWorld {
         let h = config.curb_height as f32;
         let t = config.curb_thickness as f32;
         let mut curbs = Vec::new();
-        for [a, b] in &scene.curbs {
+        for [a, b] in scene.curbs.iter().filter(|_| config.curbs) {
             let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
             let len = (dx * dx + dy * dy).sqrt();
             if !(len.is_finite() && len > 1e-6) {

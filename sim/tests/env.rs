@@ -291,3 +291,34 @@ fn a_fast_crash_into_a_town_curb_does_not_pass_through_it() {
     }
     assert!(crashes >= 2, "only {crashes} fast crashes");
 }
+
+#[test]
+fn without_curbs_the_car_can_leave_the_road_and_the_episode_ends_off_road() {
+    let mut cfg = config("town1");
+    cfg.world.curbs = false;
+    let mut env = Env::new(cfg).unwrap();
+    let mut off_road_ends = 0;
+    for seed in 0..6 {
+        env.reset(seed);
+        let mut max_off: f64 = 0.0;
+        let mut penalised = false;
+        for i in 0..400 {
+            let steer = if i < 40 { 0.0 } else { -0.3 };
+            let s = env.step(Action::new(steer, 0.4)).unwrap();
+            let m = s.info.measurements;
+            max_off = max_off.max(m.off_road_fraction);
+            penalised |= s.info.terms.off_road < 0.0;
+            if s.terminated || s.truncated {
+                if s.info.end == Some(EndReason::OffRoad) {
+                    off_road_ends += 1;
+                    assert!(m.off_road_fraction >= 0.5 && penalised && !s.info.success);
+                    assert!(m.off_track);
+                    assert_eq!(s.info.terms.off_track, -2.0);
+                }
+                break;
+            }
+        }
+        assert!(max_off > 0.0, "seed {seed}: never left the road");
+    }
+    assert!(off_road_ends >= 2, "{off_road_ends} off-road ends");
+}
