@@ -1,4 +1,7 @@
 //! Does the car drive like a car? Flat ground, no town: the world alone.
+//!
+//! `OCIRL_TEST_SUBSTEPS=N` runs them with N physics sub-steps instead of the default (all
+//! pass with 1, 2 and 4; `--nocapture` prints the measured figures).
 
 use ocirl_sim::{Pose2, PropBox, StaticScene, World, WorldConfig};
 use ocirl_vehicles::VehicleSpec;
@@ -21,8 +24,16 @@ fn start() -> Pose2 {
     }
 }
 
+fn world_config() -> WorldConfig {
+    let mut c = WorldConfig::default();
+    if let Ok(n) = std::env::var("OCIRL_TEST_SUBSTEPS") {
+        c.substeps = n.parse().expect("OCIRL_TEST_SUBSTEPS is a number");
+    }
+    c
+}
+
 fn world(spec: &VehicleSpec, scene: &StaticScene) -> World {
-    World::new(spec, scene, &WorldConfig::default(), start()).unwrap()
+    World::new(spec, scene, &world_config(), start()).unwrap()
 }
 
 fn settle(w: &mut World) {
@@ -183,7 +194,7 @@ fn crash(scene: &StaticScene, wall_height: f64, runway: f64, yaw: f64) -> (f64, 
         y: 0.011 - runway * yaw.tan(),
         yaw,
     };
-    let mut w = World::new(&spec, scene, &WorldConfig::default(), start).unwrap();
+    let mut w = World::new(&spec, scene, &world_config(), start).unwrap();
     let c = &spec.chassis;
     let mut deepest = f64::MIN;
     let mut impact_speed = 0.0;
