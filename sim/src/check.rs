@@ -22,7 +22,7 @@ pub struct CheckReport {
 }
 
 fn fail(msg: String) -> Result<CheckReport, SimError> {
-    Err(SimError::Config(format!("check_env: {msg}")))
+    Err(SimError::Check(msg))
 }
 
 /// Checks that `obs` lies in the env's observation space.

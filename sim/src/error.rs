@@ -27,6 +27,9 @@ pub enum SimError {
     /// A configuration value is out of range or inconsistent.
     #[error("invalid configuration: {0}")]
     Config(String),
+    /// A check of [`crate::check_env`] failed.
+    #[error("check_env: {0}")]
+    Check(String),
     /// The vehicle could not be loaded.
     #[error(transparent)]
     Vehicle(#[from] ocirl_vehicles::VehicleError),
