@@ -12,6 +12,7 @@
 #![warn(missing_docs)]
 
 mod action;
+pub mod bench;
 mod check;
 mod env;
 mod error;
