@@ -8,12 +8,14 @@
 # scratch. A wrong torch version in `.venv` is replaced. Nothing is downloaded from anywhere but
 # PyPI (pip's configured index).
 #
-# Usage: tools/setup.sh [--force]     (--force rebuilds .venv even if it looks complete)
+# Usage: tools/setup.sh [--check | --force]   (see --help)
 set -euo pipefail
 
 TORCH_VERSION="2.15.0"
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-VENV="$ROOT/.venv"
+# OCIRL_VENV relocates the environment (the tests use it on scratch folders); .cargo/config.toml
+# expects the default, $ROOT/.venv.
+VENV="${OCIRL_VENV:-$ROOT/.venv}"
 MARKER="$VENV/.ocirl-setup-complete"
 LINK="$VENV/libtorch"
 export PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_INPUT=1
@@ -21,54 +23,90 @@ export PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_INPUT=1
 say() { printf 'ocirl setup: %s\n' "$*" >&2; }
 die() { printf 'ocirl setup: error: %s\n' "$*" >&2; exit 1; }
 
-force=0
+force=0 check=0
 for arg in "$@"; do
   case "$arg" in
     --force) force=1 ;;
-    -h|--help) sed -n '2,13p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
-    *) die "unknown argument '$arg' (expected --force or --help)" ;;
+    --check) check=1 ;;
+    -h|--help)
+      cat <<'USAGE'
+Usage: tools/setup.sh [--check | --force]
+Installs PyTorch 2.15.0 from PyPI into .venv for tch, idempotently.
+  --check   only report the state of .venv (exit 0 when complete, 1 otherwise)
+  --force   rebuild .venv even if it looks complete
+USAGE
+      exit 0 ;;
+    *) die "unknown argument '$arg' (expected --check, --force or --help)" ;;
   esac
 done
 
-# The install is complete when the marker names this torch version and the link resolves to a
-# libtorch whose version file agrees. Reading version.py avoids importing torch (seconds).
-install_is_complete() {
-  [ -f "$MARKER" ] && [ "$(cat "$MARKER")" = "torch==$TORCH_VERSION" ] || return 1
-  [ -f "$LINK/lib/libtorch_cpu.so" ] || return 1
-  grep -q "^__version__ = '$TORCH_VERSION" "$LINK/version.py" 2>/dev/null
+# The torch version found in $VENV, read from the wheel's version.py without importing torch
+# (which takes seconds); empty when there is none.
+found_torch_version() {
+  local file
+  file=$(ls "$VENV"/lib/python3*/site-packages/torch/version.py 2>/dev/null | head -n 1)
+  [ -n "$file" ] && sed -n "s/^__version__ = '\([0-9.]*\).*/\1/p" "$file" | head -n 1
 }
 
-if [ "$force" = 0 ] && install_is_complete; then
+# One word for the state of $VENV: complete | missing | incomplete | wrong-version.
+# Complete means the marker (written last) names this version, the link resolves to libtorch,
+# and the installed wheel agrees.
+diagnose() {
+  [ -d "$VENV" ] || { echo missing; return; }
+  local found
+  found=$(found_torch_version)
+  if [ -n "$found" ] && [ "$found" != "$TORCH_VERSION" ]; then echo wrong-version; return; fi
+  if [ -f "$MARKER" ] && [ "$(cat "$MARKER")" = "torch==$TORCH_VERSION" ] &&
+     [ -f "$LINK/lib/libtorch_cpu.so" ] && [ "$found" = "$TORCH_VERSION" ]; then
+    echo complete
+  else
+    echo incomplete
+  fi
+}
+
+state=$(diagnose)
+if [ "$check" = 1 ]; then
+  case "$state" in
+    complete) say "PyTorch $TORCH_VERSION is installed in $VENV."; exit 0 ;;
+    missing) say "$VENV does not exist: run tools/setup.sh."; exit 1 ;;
+    incomplete) say "$VENV is incomplete (an interrupted or failed set-up): run tools/setup.sh to redo it."; exit 1 ;;
+    wrong-version) say "$VENV holds torch $(found_torch_version), but ocirl needs $TORCH_VERSION: run tools/setup.sh to replace it."; exit 1 ;;
+  esac
+fi
+if [ "$force" = 0 ] && [ "$state" = complete ]; then
   say "PyTorch $TORCH_VERSION is already installed in .venv; nothing to do."
   exit 0
 fi
 
 command -v python3 >/dev/null 2>&1 ||
   die "python3 was not found. Install Python 3 with venv and pip (Debian/Ubuntu: apt-get install python3 python3-venv python3-pip), then rerun."
-[ -w "$ROOT" ] ||
-  die "the checkout $ROOT is not writable, so .venv cannot be created there. Clone ocirl somewhere writable (or make it writable) and rerun."
+parent=$(dirname "$VENV")
+[ -w "$parent" ] ||
+  die "$parent is not writable, so $VENV cannot be created there. Clone ocirl somewhere writable (or make it writable) and rerun."
 
-# Serialise concurrent set-ups (two terminals, or cargo and a script at once).
-exec 9>"$ROOT/.venv.lock" 2>/dev/null || die "cannot create $ROOT/.venv.lock (is the checkout writable?)"
+# Serialise concurrent set-ups (two terminals, or a script and CI at once).
+exec 9>"$VENV.lock" 2>/dev/null || die "cannot create $VENV.lock (is $parent writable?)"
 if command -v flock >/dev/null 2>&1; then
   flock 9
-  if [ "$force" = 0 ] && install_is_complete; then
+  state=$(diagnose)
+  if [ "$force" = 0 ] && [ "$state" = complete ]; then
     say "PyTorch $TORCH_VERSION was installed by a concurrent set-up; nothing to do."
     exit 0
   fi
 fi
 
-if [ -d "$VENV" ]; then
-  if [ "$force" = 1 ]; then
-    say "--force: removing .venv and installing again."
-    rm -rf "$VENV"
-  elif [ ! -f "$MARKER" ]; then
-    say "found an incomplete .venv (an interrupted or failed set-up): removing it and installing again."
-    rm -rf "$VENV"
-  else
-    say "found $(cat "$MARKER") in .venv, but ocirl needs torch==$TORCH_VERSION: replacing it."
-    rm -f "$MARKER"
-  fi
+if [ "$force" = 1 ] && [ -d "$VENV" ]; then
+  say "--force: removing $VENV and installing again."
+  rm -rf "$VENV"
+else
+  case "$state" in
+    incomplete)
+      say "found an incomplete $VENV (an interrupted or failed set-up): removing it and installing again."
+      rm -rf "$VENV" ;;
+    wrong-version)
+      say "found torch $(found_torch_version) in $VENV, but ocirl needs $TORCH_VERSION: replacing it."
+      rm -f "$MARKER" ;;
+  esac
 fi
 
 if [ ! -x "$VENV/bin/python" ]; then
