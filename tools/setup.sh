@@ -85,7 +85,8 @@ parent=$(dirname "$VENV")
   die "$parent is not writable, so $VENV cannot be created there. Clone ocirl somewhere writable (or make it writable) and rerun."
 
 # Serialise concurrent set-ups (two terminals, or a script and CI at once).
-exec 9>"$VENV.lock" 2>/dev/null || die "cannot create $VENV.lock (is $parent writable?)"
+# (The braces keep `2>/dev/null` from applying to the rest of the script, as it would on a bare exec.)
+{ exec 9>"$VENV.lock"; } 2>/dev/null || die "cannot create $VENV.lock (is $parent writable?)"
 if command -v flock >/dev/null 2>&1; then
   flock 9
   state=$(diagnose)
