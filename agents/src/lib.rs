@@ -2,4 +2,8 @@
 //! BC, A2C, prioritized replay, A2CfD and A2CfDoC, and evaluation.
 #![warn(missing_docs)]
 
+pub mod losses;
+pub mod nets;
+pub mod per;
+pub mod returns;
 pub mod torch_check;

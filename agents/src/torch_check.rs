@@ -93,7 +93,8 @@ pub fn train_probe_mlp(device: Device, steps: usize) -> Result<Vec<f64>, TorchCh
         .double_value(&[]);
     losses.push(last);
     let first = losses[0];
-    if !(last < first) {
+    // Also an error when either loss is NaN.
+    if last.partial_cmp(&first) != Some(std::cmp::Ordering::Less) {
         return Err(TorchCheckError::DidNotLearn { first, last });
     }
     Ok(losses)
