@@ -328,6 +328,23 @@ pub struct Sample {
     pub is_demo: Vec<bool>,
 }
 
+/// The serialisable state of a [`PrioritizedReplay`]; the trees are rebuilt on restore.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PerSnapshot<T> {
+    /// The configuration.
+    pub config: PerConfig,
+    /// The stored items, slot by slot.
+    pub items: Vec<T>,
+    /// Number of demonstrations (slots `0..n_demo`).
+    pub n_demo: usize,
+    /// The priority of each stored slot.
+    pub priorities: Vec<f64>,
+    /// Next self-generated slot to overwrite under [`Replacement::Oldest`], minus `n_demo`.
+    pub ring: usize,
+    /// Largest priority given so far.
+    pub max_priority: f64,
+}
+
 /// Proportional prioritized replay with a protected demonstration part. See the
 /// [module documentation](self).
 #[derive(Debug, Clone)]
@@ -568,6 +585,61 @@ impl<T> PrioritizedReplay<T> {
             weights,
             is_demo,
         })
+    }
+
+    /// The buffer's whole state (items, priorities, replacement cursor), for checkpoints: a run
+    /// resumed from [`from_snapshot`](Self::from_snapshot) samples exactly as the original.
+    pub fn snapshot(&self) -> PerSnapshot<T>
+    where
+        T: Clone,
+    {
+        PerSnapshot {
+            config: self.config.clone(),
+            items: self.items.clone(),
+            n_demo: self.n_demo,
+            priorities: (0..self.items.len()).map(|i| self.sum.get(i)).collect(),
+            ring: self.ring,
+            max_priority: self.max_priority,
+        }
+    }
+
+    /// Rebuilds a buffer from a [`snapshot`](Self::snapshot), checking its consistency.
+    pub fn from_snapshot(snapshot: PerSnapshot<T>) -> Result<Self, PerError> {
+        let PerSnapshot {
+            config,
+            items,
+            n_demo,
+            priorities,
+            ring,
+            max_priority,
+        } = snapshot;
+        let bad = |what: String| Err(PerError::Config(format!("inconsistent snapshot: {what}")));
+        if items.len() > config.capacity || priorities.len() != items.len() {
+            return bad(format!(
+                "{} items, {} priorities, capacity {}",
+                items.len(),
+                priorities.len(),
+                config.capacity
+            ));
+        }
+        if n_demo > items.len() || (n_demo < config.capacity && ring >= config.capacity - n_demo) {
+            return bad(format!("n_demo {n_demo}, ring {ring}"));
+        }
+        if let Some(p) = priorities.iter().find(|p| !(p.is_finite() && **p > 0.0)) {
+            return bad(format!("priority {p}"));
+        }
+        if !(max_priority.is_finite() && max_priority > 0.0) {
+            return bad(format!("max_priority {max_priority}"));
+        }
+        let mut per = PrioritizedReplay::new(config)?;
+        per.items = items;
+        per.n_demo = n_demo;
+        per.ring = ring;
+        per.max_priority = max_priority;
+        for (i, p) in priorities.into_iter().enumerate() {
+            per.write_priority(i, p);
+        }
+        Ok(per)
     }
 
     /// Checks the trees against the stored priorities. For tests.
@@ -919,6 +991,39 @@ mod tests {
         ));
         let s = per.sample(4, 1.0, &mut rng).unwrap();
         assert!(s.is_demo.iter().all(|&d| d));
+    }
+
+    #[test]
+    fn snapshot_restores_identical_sampling() {
+        let mut per = PrioritizedReplay::new(PerConfig {
+            replacement: Replacement::Oldest,
+            ..config(6)
+        })
+        .unwrap();
+        per.push_demo(0).unwrap();
+        for k in 1..9 {
+            per.push_with_td(k, k as f64 * 0.3).unwrap();
+        }
+        let json = serde_json::to_string(&per.snapshot()).unwrap();
+        let mut back = PrioritizedReplay::from_snapshot(
+            serde_json::from_str::<PerSnapshot<i32>>(&json).unwrap(),
+        )
+        .unwrap();
+        assert!(back.check_invariants());
+        let mut r1 = ChaCha8Rng::seed_from_u64(3);
+        let mut r2 = ChaCha8Rng::seed_from_u64(3);
+        assert_eq!(
+            per.sample(8, 0.7, &mut r1).unwrap(),
+            back.sample(8, 0.7, &mut r2).unwrap()
+        );
+        // The replacement cursor survives too.
+        assert_eq!(per.push(100).unwrap(), back.push(100).unwrap());
+        let mut broken = per.snapshot();
+        broken.priorities.pop();
+        assert!(PrioritizedReplay::from_snapshot(broken).is_err());
+        let mut broken = per.snapshot();
+        broken.priorities[0] = f64::NAN;
+        assert!(PrioritizedReplay::from_snapshot(broken).is_err());
     }
 
     #[test]
