@@ -258,19 +258,33 @@ pub fn a2c_loss(
 /// by at least the margin.
 pub fn large_margin(q: &Tensor, expert_actions: &Tensor, margin: f64) -> Result<Tensor, LossError> {
     let size = q.size();
-    let [n, _k] = size.as_slice() else {
-        return Err(LossError::Shape {
-            name: "q",
-            got: size,
-            expected: "[N, K]".into(),
-        });
+    let (n, k) = match size.as_slice() {
+        [n, k] if *n > 0 && *k > 0 => (*n, *k),
+        _ => {
+            return Err(LossError::Shape {
+                name: "q",
+                got: size,
+                expected: "[N, K] with N, K >= 1".into(),
+            });
+        }
     };
-    check_vector("expert_actions", expert_actions, *n)?;
+    check_vector("expert_actions", expert_actions, n)?;
     if expert_actions.kind() != Kind::Int64 {
         return Err(LossError::Shape {
             name: "expert_actions",
             got: expert_actions.size(),
             expected: format!("Int64 indices, not {:?}", expert_actions.kind()),
+        });
+    }
+    let (lo, hi) = (
+        expert_actions.min().int64_value(&[]),
+        expert_actions.max().int64_value(&[]),
+    );
+    if lo < 0 || hi >= k {
+        return Err(LossError::Shape {
+            name: "expert_actions",
+            got: expert_actions.size(),
+            expected: format!("indices in 0..{k}, found {lo}..={hi}"),
         });
     }
     let idx = expert_actions.unsqueeze(1);
@@ -502,6 +516,9 @@ mod tests {
         assert!(large_margin(&q, &t(&[0.0]), 0.8).is_err());
         assert!(large_margin(&t(&[1.0, 2.0]), &Tensor::from_slice(&[0i64]), 0.8).is_err());
         assert!(large_margin(&q, &Tensor::from_slice(&[0i64, 1]), 0.8).is_err());
+        let err = large_margin(&q, &Tensor::from_slice(&[2i64]), 0.8).unwrap_err();
+        assert!(err.to_string().contains("0..2"), "{err}");
+        assert!(large_margin(&q, &Tensor::from_slice(&[-1i64]), 0.8).is_err());
     }
 
     #[test]

@@ -810,6 +810,7 @@ impl ActorCritic {
         actions: &Tensor,
         train: bool,
     ) -> Result<ActionEvaluation, NetError> {
+        self.trunk.check_input(obs, train)?;
         let n = obs.size()[0];
         if actions.size() != [n, ACTION_DIM] || actions.kind() != Kind::Float {
             return Err(NetError::Input {
@@ -888,8 +889,14 @@ pub fn save_weights(vs: &nn::VarStore, path: &Path) -> Result<(), NetError> {
     }
     // tch picks the format from the extension, so the temporary name keeps it.
     let tmp = path.with_extension("tmp.safetensors");
-    vs.save(&tmp).map_err(|e| write_err(e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| write_err(e.to_string()))
+    let result = vs
+        .save(&tmp)
+        .map_err(|e| e.to_string())
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(write_err)
 }
 
 /// Loads `path` (`.safetensors`) into `vs`. The file must hold exactly the store's variables
@@ -1185,6 +1192,8 @@ mod tests {
         let vb = net2.value(&obs, false).unwrap();
         assert!(va.equal(&vb));
         assert!(save_weights(&vs, &dir.path().join("net.pt")).is_err());
+        let err = save_weights(&vs, &dir.path().join("absent/net.safetensors")).unwrap_err();
+        assert!(matches!(err, NetError::Write { .. }), "{err:?}");
     }
 
     #[test]
