@@ -2,6 +2,7 @@
 //! BC, A2C, prioritized replay, A2CfD and A2CfDoC, and evaluation.
 #![warn(missing_docs)]
 
+pub mod dataset;
 pub mod losses;
 pub mod nets;
 pub mod per;
