@@ -103,13 +103,6 @@ impl Manifest {
     }
 }
 
-/// Only what is needed to decide whether the manifest can be read at all.
-#[derive(Deserialize)]
-struct Probe {
-    format: String,
-    format_version: u32,
-}
-
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
     move |source| DatasetError::Io {
         path: path.to_path_buf(),
@@ -132,22 +125,35 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
         path: path.clone(),
         source,
     };
-    let probe: Probe = serde_json::from_str(&text).map_err(json_err)?;
-    if probe.format != FORMAT {
-        return Err(DatasetError::UnsupportedFormat {
-            path,
-            detail: format!("format is `{}`, expected `{FORMAT}`", probe.format),
-        });
+    // Syntax first (with line and column), then the format and its version, and only then the
+    // fields, so that a manifest of another version is reported as such rather than as
+    // unknown or missing fields.
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(json_err)?;
+    let unsupported = |detail: String| DatasetError::UnsupportedFormat {
+        path: path.clone(),
+        detail,
+    };
+    let Some(object) = value.as_object() else {
+        return Err(unsupported("the manifest is not a JSON object".into()));
+    };
+    match object.get("format").and_then(|f| f.as_str()) {
+        Some(FORMAT) => {}
+        Some(other) => {
+            return Err(unsupported(format!(
+                "format is `{other}`, expected `{FORMAT}`"
+            )));
+        }
+        None => return Err(unsupported(format!("no `format: \"{FORMAT}\"` field"))),
     }
-    if probe.format_version != FORMAT_VERSION {
-        return Err(DatasetError::UnsupportedFormat {
-            path,
-            detail: format!(
-                "format version {}, this build of ocirl {} reads version {FORMAT_VERSION}",
-                probe.format_version,
+    match object.get("format_version").and_then(|v| v.as_u64()) {
+        Some(v) if v == u64::from(FORMAT_VERSION) => {}
+        Some(v) => {
+            return Err(unsupported(format!(
+                "format version {v}, this build of ocirl {} reads version {FORMAT_VERSION}",
                 env!("CARGO_PKG_VERSION")
-            ),
-        });
+            )));
+        }
+        None => return Err(unsupported("no integer `format_version` field".into())),
     }
     let manifest: Manifest = serde_json::from_str(&text).map_err(json_err)?;
     manifest

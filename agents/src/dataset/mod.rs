@@ -941,9 +941,9 @@ impl Dataset {
 
 /// Chooses which of `episodes` episodes go to validation: the episode numbers are shuffled with
 /// a `ChaCha8Rng` seeded with `seed` and the first `round(validation_fraction * episodes)` are
-/// taken, at least one and at most `episodes - 1` when the fraction is strictly between 0 and
-/// 1. Returns `(train, validation)`, each sorted. The fraction must lie in `0..=1`, and a
-/// fraction strictly between 0 and 1 needs at least two episodes.
+/// taken, but at least one and at most `episodes - 1` when the fraction lies strictly between
+/// 0 and 1 (which needs at least two episodes). The fraction must lie in `0..=1`. Returns
+/// `(train, validation)`, each sorted.
 pub fn split_episode_ids(
     episodes: usize,
     validation_fraction: f64,

@@ -383,7 +383,7 @@ assert t["episode"].dtype == np.uint32 and t["terminated"].dtype == np.uint8
 assert t["raster"].shape == (n, 2, 3, 4)
 print(json.dumps({
     "obs": float(t["obs"].astype(np.float64).sum()),
-    "steer": [float(x) for x in t["reward_terms.steer"]],
+    "steer": t["reward_terms.steer"].tobytes().hex(),
     "episode": [int(x) for x in t["episode"]],
     "raster": int(t["raster"].astype(np.int64).sum()),
 }))
@@ -401,13 +401,14 @@ print(json.dumps({
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let obs_sum: f64 = ds.obs().iter().map(|&x| f64::from(x)).sum();
     assert!((v["obs"].as_f64().unwrap() - obs_sum).abs() < 1e-9);
-    let steer: Vec<f64> = ds
+    let steer: String = ds
         .reward_term("steer")
         .unwrap()
         .iter()
-        .map(|&x| f64::from(x))
+        .flat_map(|x| x.to_le_bytes())
+        .map(|b| format!("{b:02x}"))
         .collect();
-    assert_eq!(v["steer"], json!(steer));
+    assert_eq!(v["steer"], steer);
     assert_eq!(v["episode"], json!(ds.episode()));
     let raster_sum: u64 = ds.raster().unwrap().iter().map(|&x| u64::from(x)).sum();
     assert_eq!(v["raster"], raster_sum);
@@ -511,15 +512,12 @@ fn manifest_json_errors_give_line_and_column() {
 
     // A truncated manifest.
     let dir = saved(&sample(&spec(false), &[2], "town1"));
-    let text = std::fs::read_to_string(&path_of(&dir)).unwrap();
-    std::fs::write(path_of(&dir), &text[..text.len() / 2]).unwrap();
+    let path = dir.path().join(MANIFEST_FILE);
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, &text[..text.len() / 2]).unwrap();
     let (err, msg) = load_err(dir.path());
     assert!(matches!(err, DatasetError::ManifestJson { .. }), "{msg}");
     assert!(msg.contains("EOF"), "{msg}");
-}
-
-fn path_of(dir: &tempfile::TempDir) -> std::path::PathBuf {
-    dir.path().join(MANIFEST_FILE)
 }
 
 #[test]
@@ -550,7 +548,8 @@ fn unsupported_format_is_refused() {
 
 #[test]
 fn inconsistent_manifest_is_refused() {
-    let cases: [(&str, fn(&mut serde_json::Value)); 4] = [
+    type Edit = fn(&mut serde_json::Value);
+    let cases: [(&str, Edit); 4] = [
         ("starts at 2, expected 1", |m| {
             m["obs_layout"]["fields"][1]["offset"] = json!(2)
         }),
@@ -1008,9 +1007,26 @@ fn split_is_by_whole_episodes_and_deterministic() {
 /// silently move episodes between training and validation, is noticed.
 #[test]
 fn split_for_a_fixed_seed_is_pinned() {
-    let (_, val) = split_episode_ids(10, 0.3, 42).unwrap();
-    assert_eq!(val.len(), 3);
-    let again = split_episode_ids(10, 0.3, 42).unwrap().1;
-    assert_eq!(val, again);
-    eprintln!("split_episode_ids(10, 0.3, 42) validation = {val:?}");
+    let (train, val) = split_episode_ids(10, 0.3, 42).unwrap();
+    assert_eq!(val, [1, 5, 7]);
+    assert_eq!(train, [0, 2, 3, 4, 6, 8, 9]);
+}
+
+/// A save that fails after the data file is in place (here the manifest's temporary name is
+/// taken by a directory) leaves no manifest, so the directory reads as an interrupted write,
+/// not as the old manifest over the new data.
+#[test]
+fn failed_overwrite_leaves_an_interrupted_write() {
+    let old = sample(&spec(false), &[2], "town1");
+    let dir = saved(&old);
+    std::fs::create_dir(dir.path().join(".manifest.json.partial")).unwrap();
+    let new = sample(&spec(false), &[4], "town2");
+    let err = new
+        .save(dir.path(), SaveOptions { overwrite: true })
+        .unwrap_err();
+    assert!(matches!(err, DatasetError::Io { .. }), "{err}");
+    assert!(err.to_string().contains(".manifest.json.partial"), "{err}");
+    let (err, msg) = load_err(dir.path());
+    assert!(matches!(err, DatasetError::Interrupted { .. }), "{msg}");
+    assert!(msg.contains(DATA_FILE), "{msg}");
 }
