@@ -842,7 +842,8 @@ impl Dataset {
 
     /// Refuses a dataset recorded under a different spec than `expected`, the environment's:
     /// the error lists every difference (observation layout version or fields, reward kind or
-    /// terms, raster shape, vehicle).
+    /// terms, raster shape, vehicle). The town and the env config are not compared: demonstrations
+    /// recorded in one town are meant to be used in others.
     pub fn check_compatible(&self, expected: &EnvSpec) -> Result<(), DatasetError> {
         let mismatches = self
             .spec
@@ -943,7 +944,8 @@ impl Dataset {
 /// a `ChaCha8Rng` seeded with `seed` and the first `round(validation_fraction * episodes)` are
 /// taken, but at least one and at most `episodes - 1` when the fraction lies strictly between
 /// 0 and 1 (which needs at least two episodes). The fraction must lie in `0..=1`. Returns
-/// `(train, validation)`, each sorted.
+/// `(train, validation)`, each sorted. The split depends only on its arguments (and on the
+/// shuffle of the locked `rand` 0.10, pinned by a test).
 pub fn split_episode_ids(
     episodes: usize,
     validation_fraction: f64,
