@@ -21,6 +21,11 @@ fn check_env_passes_on_presets_and_generated_towns() {
     let mut raster = config("town2");
     raster.sensors.raster = Some(RasterConfig::default());
     check_env(&raster, 9, 150).unwrap();
+    // Curved roads (circular arcs) and a single X junction.
+    let mut figure8 = config("figure8");
+    figure8.episode.route_kind = ocirl_towns::RouteKind::OneTurn;
+    figure8.episode.min_route_length = 100.0;
+    check_env(&figure8, 2, 300).unwrap();
 }
 
 /// A fixed action schedule: accelerate, weave, brake.
@@ -321,4 +326,29 @@ fn without_curbs_the_car_can_leave_the_road_and_the_episode_ends_off_road() {
         assert!(max_off > 0.0, "seed {seed}: never left the road");
     }
     assert!(off_road_ends >= 2, "{off_road_ends} off-road ends");
+}
+
+#[test]
+fn the_town_raster_agrees_with_town_area() {
+    use ocirl_sim::TownRaster;
+    for name in ["town1", "figure8", "seed:3"] {
+        let town = ocirl_towns::Town::from_spec(name).unwrap();
+        let map = TownRaster::new(&town, 0.25, 0.5);
+        let (lo, hi) = town.bounds();
+        let (mut agree, mut n) = (0, 0);
+        // A deterministic low-discrepancy scatter over the town.
+        for i in 0..20_000u32 {
+            let u = (f64::from(i) * 0.618_033_988_75).fract();
+            let v = (f64::from(i) * 0.754_877_666_2).fract();
+            let p = [lo[0] + u * (hi[0] - lo[0]), lo[1] + v * (hi[1] - lo[1])];
+            n += 1;
+            agree += usize::from(map.drivable_at(p) == town.area(p).is_drivable());
+        }
+        let rate = agree as f64 / n as f64;
+        eprintln!(
+            "{name}: raster and Town::area agree on {:.2}% of {n} points",
+            100.0 * rate
+        );
+        assert!(rate > 0.985, "{name}: raster and area agree on {rate}");
+    }
 }
