@@ -352,3 +352,38 @@ fn the_town_raster_agrees_with_town_area() {
         assert!(rate > 0.985, "{name}: raster and area agree on {rate}");
     }
 }
+
+#[test]
+fn turning_around_ends_the_episode_as_driving_backwards() {
+    let mut cfg = config("town1");
+    cfg.world.curbs = false;
+    cfg.episode.off_road_grace_s = 100.0;
+    cfg.reward.kind = ocirl_sim::RewardKind::CarRacing;
+    let mut env = Env::new(cfg).unwrap();
+    let mut backwards = 0;
+    for seed in 0..6 {
+        env.reset(seed);
+        for _ in 0..600 {
+            let v = env.speed();
+            let s = env
+                .step(Action::new(1.0, (0.5 * (3.0 - v)) as f32))
+                .unwrap();
+            if s.terminated || s.truncated {
+                if s.info.end == Some(EndReason::Backwards) {
+                    backwards += 1;
+                    assert!(
+                        s.terminated
+                            && s.info.measurements.backwards
+                            && s.info.measurements.off_track
+                    );
+                    assert_eq!(s.reward, -2.0);
+                }
+                break;
+            }
+        }
+    }
+    assert!(
+        backwards >= 3,
+        "{backwards} of 6 U-turns ended as backwards"
+    );
+}
