@@ -600,6 +600,33 @@ fn from_robot(
             wheels.len()
         )));
     }
+    // Geometry a missing <origin> would silently break: wheels at the chassis origin.
+    for w in &wheels {
+        if w.position[1].abs() < 0.1 {
+            return Err(link_err(
+                &w.link,
+                format!(
+                    "the wheel sits at y = {} m, on the centre line: give its joints' <origin xyz> (missing <origin>?)",
+                    w.position[1]
+                ),
+            ));
+        }
+    }
+    let steered_min_x = wheels
+        .iter()
+        .filter(|w| w.steered)
+        .map(|w| w.position[0])
+        .fold(f64::MAX, f64::min);
+    let fixed_max_x = wheels
+        .iter()
+        .filter(|w| !w.steered)
+        .map(|w| w.position[0])
+        .fold(f64::MIN, f64::max);
+    if wheels.iter().any(|w| !w.steered) && steered_min_x - fixed_max_x < 0.5 {
+        return Err(robot_err(format!(
+            "the steered wheels must be at least 0.5 m ahead (x) of the others (steered from x = {steered_min_x} m, unsteered up to x = {fixed_max_x} m; missing <origin>?)"
+        )));
+    }
     if !wheels.iter().any(|w| w.drive_torque > 0.0) {
         return Err(robot_err(
             "no driven wheel: give at least one wheel's continuous joint <limit effort=\"...\"/> > 0 (N m)".into(),

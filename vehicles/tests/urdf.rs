@@ -184,3 +184,23 @@ fn spec_round_trips_through_urdf_rs_writer() {
     let again = parse(&text, SEDAN_TOML).unwrap();
     assert_eq!(again, VehicleSpec::default());
 }
+
+#[test]
+fn a_wheel_joint_without_origin_is_an_error() {
+    let urdf = SEDAN_URDF.replacen(r#"<origin xyz="-1.35 0.78 -0.42" rpy="0 0 0"/>"#, "", 1);
+    let e = err(&urdf, SEDAN_TOML);
+    assert!(
+        e.starts_with("car.urdf: link `wheel_rl`:") && e.contains("origin"),
+        "{e}"
+    );
+    let urdf = SEDAN_URDF.replacen(
+        r#"<origin xyz="1.45 0.78 -0.42" rpy="0 0 0"/>"#,
+        r#"<origin xyz="-1.35 0.78 -0.42"/>"#,
+        1,
+    );
+    let e = err(&urdf, SEDAN_TOML);
+    assert!(
+        e.contains("steered wheels must be at least 0.5 m ahead"),
+        "{e}"
+    );
+}
