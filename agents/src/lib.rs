@@ -2,9 +2,14 @@
 //! BC, A2C, prioritized replay, A2CfD and A2CfDoC, and evaluation.
 #![warn(missing_docs)]
 
+pub mod autopilot;
 pub mod dataset;
+pub mod eval;
 pub mod losses;
 pub mod nets;
 pub mod per;
 pub mod returns;
 pub mod torch_check;
+
+pub use autopilot::{Autopilot, AutopilotConfig, AutopilotOutput, SteerNoise};
+pub use eval::{EvalConfig, EvalError, EvalReport, Policy, PolicyError, evaluate};
