@@ -12,6 +12,22 @@
 //! the pooled totals; `--json` prints one JSON report per line instead. `--config` reads an
 //! `AutopilotConfig` as JSON; `--noise` turns on the default steering noise (the applied,
 //! noisy action drives); `--vehicle` picks the vehicle ("sedan" by default).
+//!
+//! **Tuning and measurement.** The defaults of `AutopilotConfig` were tuned on `town1`,
+//! `figure8` and `seed:1000..1005` only. The bar is measured on `town1`, the held-out `town2`
+//! and 20 generated towns never used in tuning, `seed:2000..2020`, 100 evaluation episodes
+//! each (evaluation seed 0; 34 straight, 33 one-turn, 33 navigation):
+//!
+//! ```text
+//! cargo run --release -p ocirl-agents --example autopilot_bar -- \
+//!     --episodes 100 town1 town2 seed:2000..2020
+//! ```
+//!
+//! Measured (2 shared CPU cores, ~42 s wall for the 2200 episodes): sedan 100/100 on every
+//! one of the 22 towns (pooled 2200/2200, 95% Wilson [99.83, 100]%), 777 km, 0 collisions,
+//! opposite-lane and off-road fractions 0; the same with evaluation seed 1. `--vehicle van`:
+//! 2200/2200, opposite lane 0.021%. `--noise` (default `SteerNoise`, sedan): 2199/2200 (one
+//! curb collision).
 
 use std::time::Instant;
 

@@ -4,11 +4,23 @@
 //! speed, the vehicle's geometry) and acts only through the `[steer, throttle_brake]`
 //! [`Action`] a learner has: no teleporting, no touching the physics.
 //!
-//! - **Steering: pure pursuit** from the rear axle on the route path (the route lanes'
-//!   centerlines joined, junction connections included). The look-ahead distance grows with
-//!   speed, `L = clamp(lookahead_min_m + lookahead_time_s · v, lookahead_min_m,
-//!   lookahead_max_m)`, and the wheel angle is `δ = atan(2 · wheelbase · sin α / L)`, α the
-//!   angle between the car's heading and the look-ahead point, commanded as `δ / max_steer`.
+//! - **Steering: pure pursuit** from the rear axle on a *driving line*. The look-ahead
+//!   distance grows with speed, `L = clamp(lookahead_min_m + lookahead_time_s · v,
+//!   lookahead_min_m, lookahead_max_m)`, and the wheel angle is `δ = atan(2 · wheelbase ·
+//!   sin α / L)`, α the angle between the car's heading and the look-ahead point, commanded as
+//!   `δ / max_steer`.
+//! - **The driving line** is the route path (the route lanes' centerlines joined, junction
+//!   connections included) shifted towards the inside of each curve by the *swept-path
+//!   offset* `f² κ / (4 (1 + h κ))`: f the distance from the rear axle to the front bumper,
+//!   h the half width, κ the path curvature. A body whose rear axle runs on a circle of radius
+//!   r sweeps from `r − h` (inner side at the rear axle) to `sqrt((r + h)² + f²)` (outer front
+//!   corner); that offset centres this band on the path. Without it a long vehicle's outer
+//!   front corner hits the curb at the exit of a left turn (the van failed every left turn at
+//!   a junction: 60% success on town1). Traffic drives on the right, so the inside of a right
+//!   curve is the near curb: the offset is applied with gain `swept_path_gain_left` (1.75) in
+//!   left curves and `swept_path_gain_right` (0) in right ones. In the 90° junction turns
+//!   of the shipped towns (left radius ≥ 9.3 m) the sedan's line is at most ~0.6 m inside
+//!   the centerline, the van's ~0.95 m.
 //! - **Speed: a target profile and a PID.** At the start of an episode the route is sampled
 //!   every [`AutopilotConfig::profile_step_m`]; each sample gets a speed limit
 //!   `min(cruise, sqrt(max_lateral_accel / |κ|))` (κ the path curvature over ±
@@ -250,6 +262,8 @@ struct Plan {
     rng: Option<ChaCha8Rng>,
     /// Active perturbation: (elapsed s, duration s, signed peak).
     perturbation: Option<(f64, f64, f64)>,
+    /// Whether `control` has run on this plan.
+    driven: bool,
 }
 
 /// The rule-based expert (see the module docs).
@@ -292,6 +306,7 @@ impl Autopilot {
             last_error: None,
             rng,
             perturbation: None,
+            driven: false,
         });
     }
 
@@ -303,16 +318,20 @@ impl Autopilot {
 
     /// One control step: the expert and applied actions for the env's current state.
     pub fn control(&mut self, env: &Env) -> AutopilotOutput {
+        // Replan on a new episode (also after a `VecEnv` auto-reset) unless `reset` just
+        // planned it, and whenever the plan is for another route.
         let fresh = env.info().steps == 0;
-        // A new episode (also after a `VecEnv` auto-reset), or a plan for another route.
         let stale = self.plan.as_ref().is_none_or(|p| {
-            p.route.length() != env.route().length() || p.route.start != env.route().start
+            (fresh && p.driven)
+                || p.route.length() != env.route().length()
+                || p.route.start != env.route().start
         });
-        if fresh || stale {
+        if stale {
             self.reset(env);
         }
         let c = &self.config;
         let plan = self.plan.as_mut().expect("planned above");
+        plan.driven = true;
         let dt = env.control_dt();
         let spec = env.vehicle_spec();
         let wheelbase = spec.wheelbase();
