@@ -15,7 +15,11 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn main() {
-    println!("cargo:rerun-if-changed=build.rs");
+    // No `rerun-if-changed=build.rs`: this script is shared through `build = "../agents/build.rs"`,
+    // and a relative path names a file that does not exist in the other packages, which makes
+    // cargo rerun the script (and relink the package) on every build. Cargo reruns a build
+    // script whose source changed anyway; `rerun-if-env-changed` keeps it from scanning the
+    // whole package.
     println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
     match std::env::var("DEP_TCH_LIBTORCH_LIB") {
         Ok(lib) => {

@@ -87,8 +87,10 @@ parent=$(dirname "$VENV")
 # Serialise concurrent set-ups (two terminals, or a script and CI at once).
 # (The braces keep `2>/dev/null` from applying to the rest of the script, as it would on a bare exec.)
 { exec 9>"$VENV.lock"; } 2>/dev/null || die "cannot create $VENV.lock (is $parent writable?)"
-if command -v flock >/dev/null 2>&1; then
-  flock 9
+if ! command -v flock >/dev/null 2>&1; then
+  say "flock is not installed (util-linux): not guarding against a concurrent set-up."
+else
+  flock -n 9 || { say "another set-up of $VENV is running; waiting for it to finish."; flock 9; }
   state=$(diagnose)
   if [ "$force" = 0 ] && [ "$state" = complete ]; then
     say "PyTorch $TORCH_VERSION was installed by a concurrent set-up; nothing to do."
@@ -124,7 +126,7 @@ fi
 
 say "installing torch==$TORCH_VERSION from PyPI into .venv (about 5 GB installed; a minute or two with a warm pip cache)"
 if ! "$VENV/bin/python" -m pip install --progress-bar off "torch==$TORCH_VERSION"; then
-  die "pip could not install torch==$TORCH_VERSION. Check that PyPI is reachable (network, proxy, PIP_INDEX_URL) and that there is about 6 GB free disk, then rerun; the partial .venv will be redone."
+  die "pip could not install torch==$TORCH_VERSION (its own message is above). Usual causes: PyPI unreachable (network, proxy, PIP_INDEX_URL), less than about 6 GB free disk, or no torch $TORCH_VERSION wheel for $("$VENV/bin/python" -c 'import sys; print("Python %d.%d" % sys.version_info[:2])' 2>/dev/null || echo 'this Python') on this platform. Fix that and rerun; the partial .venv will be redone."
 fi
 
 torch_dir="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"] + "/torch")')"

@@ -19,8 +19,8 @@
 //!
 //! The convention for where that value comes from: a `VecEnv` that resets automatically returns
 //! the first observation of the next episode as the "next observation" of an ending step, and
-//! keeps the real final observation aside (in `info`, as in Gymnasium's and SB3's
-//! `terminal_observation`). The caller evaluates the critic on that real final observation and
+//! keeps the real final observation aside (ocirl's `VecEnv::final_obs`, like Gymnasium's and
+//! SB3's `terminal_observation`). The caller evaluates the critic on that real final observation and
 //! writes the result into `final_values[t, b]`. Entries of `final_values` where `truncated` is
 //! false (or where `terminated` is also true) are never read; fill them with anything, zero is
 //! customary. When both flags are set, termination wins and nothing is bootstrapped.

@@ -253,6 +253,32 @@ impl EnvConfig {
                 "reward.carla.intensity_scale",
                 pos(self.reward.carla.intensity_scale),
             ),
+            // Weights may be any finite number (a user may flip a sign on purpose), never
+            // NaN or infinite, which would make every reward NaN without a word.
+            (
+                "reward.carla.alpha_other_lane",
+                self.reward.carla.alpha_other_lane.is_finite(),
+            ),
+            (
+                "reward.carla.alpha_off_road",
+                self.reward.carla.alpha_off_road.is_finite(),
+            ),
+            (
+                "reward.carla.alpha_collision",
+                self.reward.carla.alpha_collision.is_finite(),
+            ),
+            (
+                "reward.carla.alpha_steer",
+                self.reward.carla.alpha_steer.is_finite(),
+            ),
+            (
+                "reward.car_racing.lambda",
+                self.reward.car_racing.lambda.is_finite(),
+            ),
+            (
+                "reward.car_racing.off_track_reward",
+                self.reward.car_racing.off_track_reward.is_finite(),
+            ),
         ];
         for (key, ok) in checks {
             if !ok {
@@ -280,12 +306,17 @@ pub enum EndReason {
     /// The time limit (truncated; in duration mode this is the end of the duration and a
     /// success).
     TimeLimit,
+    /// Duration mode only: the car reached the end of the route sampled for the drive before
+    /// the duration was up (it drove faster than the route was sized for). The route's end is
+    /// an artefact of the simulator, not of the task, so this is a truncation (learners
+    /// bootstrap from it) and, with no blocking collision, a success.
+    RouteExhausted,
 }
 
 impl EndReason {
     /// Whether this end is a termination of the MDP (else a truncation).
     pub fn is_termination(self) -> bool {
-        self != EndReason::TimeLimit
+        !matches!(self, EndReason::TimeLimit | EndReason::RouteExhausted)
     }
 
     /// Lowercase name.
@@ -297,6 +328,7 @@ impl EndReason {
             EndReason::LeftRoute => "left_route",
             EndReason::GoalReached => "goal_reached",
             EndReason::TimeLimit => "time_limit",
+            EndReason::RouteExhausted => "route_exhausted",
         }
     }
 }
@@ -585,7 +617,8 @@ impl Env {
         };
         self.route = route;
         self.world.reset(start);
-        self.route_s = self.route.project([start.x, start.y], None).s;
+        // Hinted at s = 0: a route that later passes near its start must not snap there.
+        self.route_s = self.route.project([start.x, start.y], Some(0.0)).s;
         self.started = true;
         self.ended = None;
         self.off_road_time = 0.0;
@@ -667,7 +700,7 @@ impl Env {
         Ok(StepOutcome {
             reward: self.info.terms.total,
             terminated: end.is_some_and(EndReason::is_termination),
-            truncated: end == Some(EndReason::TimeLimit),
+            truncated: end.is_some_and(|e| !e.is_termination()),
         })
     }
 
@@ -735,8 +768,10 @@ impl Env {
             Some(EndReason::Backwards)
         } else if rp.distance > e.max_route_deviation {
             Some(EndReason::LeftRoute)
-        } else if goal {
+        } else if goal && e.kind == EpisodeKind::Route {
             Some(EndReason::GoalReached)
+        } else if goal {
+            Some(EndReason::RouteExhausted)
         } else if self.info.time >= self.time_limit - 1e-9 {
             Some(EndReason::TimeLimit)
         } else {
@@ -774,7 +809,11 @@ impl Env {
         self.info.end = end;
         self.info.success = matches!(
             (end, e.kind),
-            (Some(EndReason::GoalReached), _) | (Some(EndReason::TimeLimit), EpisodeKind::Duration)
+            (Some(EndReason::GoalReached), _)
+                | (
+                    Some(EndReason::TimeLimit | EndReason::RouteExhausted),
+                    EpisodeKind::Duration
+                )
         );
         self.ended = end;
     }

@@ -158,6 +158,50 @@ fn a_fixed_duration_episode_ends_truncated_and_successful() {
 }
 
 #[test]
+fn in_duration_mode_the_end_of_the_route_is_a_truncation_not_a_goal() {
+    // A route sized for a 2 km/h cap is used up long before the 20 s are over: the route's
+    // end is the simulator's artefact, so the drive is truncated (bootstrapped), and a success.
+    let mut cfg = config("town1");
+    cfg.episode.kind = EpisodeKind::Duration;
+    cfg.episode.duration_s = 20.0;
+    cfg.episode.route_kind = ocirl_towns::RouteKind::Straight;
+    cfg.episode.min_route_length = 0.0;
+    cfg.reward.carla.speed_cap_kmh = 2.0;
+    let mut env = Env::new(cfg).unwrap();
+    env.reset(4);
+    let last = loop {
+        // Keep to the lane: steer against the heading error and the lateral offset.
+        let m = env.measurements();
+        let steer = (-1.5 * m.heading_error - 0.3 * m.lateral_offset).clamp(-1.0, 1.0);
+        let s = env.step(Action::new(steer as f32, 0.5)).unwrap();
+        if s.terminated || s.truncated {
+            break s;
+        }
+    };
+    assert_eq!(
+        last.info.end,
+        Some(EndReason::RouteExhausted),
+        "{:?}",
+        last.info
+    );
+    assert!(last.truncated && !last.terminated);
+    assert!(last.info.success);
+    assert!(last.info.time < 20.0, "{}", last.info.time);
+}
+
+#[test]
+fn non_finite_reward_weights_are_config_errors() {
+    let mut cfg = config("town1");
+    cfg.reward.carla.alpha_steer = f64::NAN;
+    let err = Env::new(cfg).unwrap_err().to_string();
+    assert!(err.contains("reward.carla.alpha_steer"), "{err}");
+    let mut cfg = config("town1");
+    cfg.reward.car_racing.lambda = f64::INFINITY;
+    let err = Env::new(cfg).unwrap_err().to_string();
+    assert!(err.contains("reward.car_racing.lambda"), "{err}");
+}
+
+#[test]
 fn driving_into_the_curb_is_a_blocking_collision() {
     let mut env = Env::new(config("town1")).unwrap();
     env.reset(11);
