@@ -21,6 +21,10 @@ pub enum Command {
     Town(crate::town::TownArgs),
     /// Benchmarks (simulator speed).
     Bench(crate::bench::BenchArgs),
+    /// Record autopilot demonstrations into a dataset directory.
+    Collect(crate::collect::CollectArgs),
+    /// Evaluate a policy on N episodes of a town (CoRL2017-style metrics).
+    Eval(crate::eval::EvalArgs),
 }
 
 /// Flags of `ocirl doctor`.

@@ -2,7 +2,9 @@
 
 mod bench;
 mod cli;
+mod collect;
 mod doctor;
+mod eval;
 mod render_map;
 mod town;
 
@@ -29,5 +31,7 @@ fn run(args: cli::Cli) -> anyhow::Result<()> {
         cli::Command::Doctor(doctor_args) => doctor::run(&doctor_args),
         cli::Command::Town(town_args) => town::run(&town_args),
         cli::Command::Bench(bench_args) => bench::run(&bench_args),
+        cli::Command::Collect(collect_args) => collect::run(&collect_args),
+        cli::Command::Eval(eval_args) => eval::run(&eval_args),
     }
 }

@@ -1,0 +1,141 @@
+//! `ocirl eval`: drive N evaluation episodes of a town with a policy and report the metrics
+//! (the terminal table, one JSON object with `--json`, per-episode rows with `--csv`).
+//!
+//! Episodes, time budget and seeds are those of [`ocirl_agents::eval`]: evaluation seeds
+//! have bit 63 set, so they never coincide with a training or collection seed.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use ocirl_agents::autopilot::{Autopilot, AutopilotConfig};
+use ocirl_agents::eval::{EvalConfig, MAX_EVAL_SEED, evaluate_with};
+use ocirl_sim::EnvConfig;
+
+/// Flags of `ocirl eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// `autopilot`, or the path of a trained checkpoint.
+    #[arg(long, default_value = "autopilot")]
+    pub policy: String,
+    /// A preset (town1, town2, figure8), `seed:N` for a generated town, or a layout file.
+    #[arg(long)]
+    pub town: String,
+    /// Number of episodes (straight, one turn, navigation in turn).
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..))]
+    pub episodes: u32,
+    /// Evaluation seed, 0 to 2^31 - 1; the same seed gives the same episodes.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=MAX_EVAL_SEED))]
+    pub seed: u64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the per-episode rows to this CSV file.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// The vehicle ("sedan", "van", a `.urdf` path); default the config's.
+    #[arg(long)]
+    pub vehicle: Option<String>,
+    /// An env config (TOML); `--town` and `--vehicle` override its values.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// Reads `--config` (or the default env config) and applies `--town` and `--vehicle`.
+pub fn env_config(config: Option<&Path>, town: &str, vehicle: Option<&str>) -> Result<EnvConfig> {
+    let mut env = match config {
+        Some(p) => EnvConfig::from_file(p)
+            .with_context(|| format!("reading the env config {}", p.display()))?,
+        None => EnvConfig::default(),
+    };
+    env.town = town.to_owned();
+    if let Some(v) = vehicle {
+        env.vehicle = v.to_owned();
+    }
+    // Loads the town first so an unknown town is reported as such.
+    ocirl_towns::Town::from_spec(town).with_context(|| format!("loading town `{town}`"))?;
+    env.validate().context("invalid env config")?;
+    Ok(env)
+}
+
+/// A progress bar on stderr, hidden when `hidden` or stderr is not a terminal.
+pub fn progress(len: u64, hidden: bool, what: &str) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
+    if hidden || !std::io::stderr().is_terminal() {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    if let Ok(style) =
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} episodes ({elapsed})")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(what.to_owned());
+    bar
+}
+
+/// Writes `text` to `path` atomically: a temporary file in the same directory, then a rename.
+pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = path
+        .file_name()
+        .with_context(|| format!("{} is not a file path", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| -> Result<()> {
+        std::fs::write(&tmp, text)?;
+        std::fs::File::open(&tmp)?.sync_all()?;
+        std::fs::rename(&tmp, path)?;
+        Ok(())
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.with_context(|| format!("writing {}", path.display()))
+}
+
+/// Runs `ocirl eval`.
+pub fn run(args: &EvalArgs) -> Result<()> {
+    if args.policy != "autopilot" {
+        let p = Path::new(&args.policy);
+        if p.exists() {
+            bail!(
+                "`{}`: evaluating a learned policy is not supported yet; learned policies \
+                 arrive with `ocirl train` (use `--policy autopilot`)",
+                args.policy
+            );
+        }
+        bail!(
+            "unknown policy `{}`: use `autopilot` (checkpoints of learned policies arrive \
+             with `ocirl train`)",
+            args.policy
+        );
+    }
+    let env = env_config(args.config.as_deref(), &args.town, args.vehicle.as_deref())?;
+    let mut config = EvalConfig::new(&args.town, args.episodes as usize, args.seed);
+    config.env = env;
+    let mut policy = Autopilot::new(AutopilotConfig::default())?;
+    let bar = progress(u64::from(args.episodes), args.json, "eval");
+    let report = evaluate_with(&config, &mut policy, |_| bar.inc(1));
+    bar.finish_and_clear();
+    let report = report.context("evaluation failed")?;
+    if let Some(csv) = &args.csv {
+        write_atomic(csv, &report.to_csv())?;
+    }
+    if args.json {
+        println!("{}", report.to_json());
+    } else {
+        print!("{report}");
+        if let Some(csv) = &args.csv {
+            println!("per-episode rows: {}", csv.display());
+        }
+    }
+    Ok(())
+}

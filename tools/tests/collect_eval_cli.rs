@@ -1,0 +1,181 @@
+//! `ocirl collect` and `ocirl eval` end to end, on short `figure8` runs.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use ocirl_agents::dataset::Dataset;
+
+fn ocirl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ocirl"))
+        .args(args)
+        .output()
+        .expect("runs the ocirl binary")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn eval_json_has_the_keys_and_is_deterministic() {
+    let args = [
+        "eval",
+        "--policy",
+        "autopilot",
+        "--town",
+        "figure8",
+        "--episodes",
+        "2",
+        "--seed",
+        "3",
+        "--json",
+    ];
+    let a = ocirl(&args);
+    assert!(a.status.success(), "stderr: {}", stderr(&a));
+    let text = stdout(&a);
+    assert_eq!(text.trim().lines().count(), 1, "one JSON object: {text}");
+    let v: serde_json::Value = serde_json::from_str(text.trim()).expect("valid JSON");
+    for key in [
+        "episodes",
+        "success_rate",
+        "success_ci95",
+        "route_completion",
+        "collisions_per_km",
+        "opposite_lane_fraction",
+        "offroad_fraction",
+        "mean_reward",
+        "mean_speed_kmh",
+    ] {
+        assert!(v.get(key).is_some(), "missing `{key}` in {text}");
+    }
+    assert_eq!(v["episodes"], 2);
+    let rate = v["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate));
+    assert_eq!(v["success_ci95"].as_array().unwrap().len(), 2);
+    let b = ocirl(&args);
+    assert!(b.status.success());
+    assert_eq!(text, stdout(&b), "the same command prints the same object");
+}
+
+#[test]
+fn eval_writes_the_csv_and_prints_a_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("rows.csv");
+    let o = ocirl(&[
+        "eval",
+        "--town",
+        "figure8",
+        "--episodes",
+        "2",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    assert!(stdout(&o).contains("success"));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count(), 3, "header and 2 rows: {text}");
+    assert!(text.starts_with("episode,seed,kind,success"));
+    // Only the CSV is left in the directory (no temporary file).
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+}
+
+#[test]
+fn eval_rejects_bad_input() {
+    let o = ocirl(&["eval", "--town", "no_such_town", "--episodes", "1"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("no_such_town"), "{}", stderr(&o));
+
+    let o = ocirl(&["eval", "--policy", "model.ckpt", "--town", "figure8"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("ocirl train"), "{}", stderr(&o));
+
+    let o = ocirl(&["eval", "--town", "figure8", "--episodes", "0"]);
+    assert!(!o.status.success());
+    let o = ocirl(&["eval", "--town", "figure8", "--seed", "4294967296"]);
+    assert!(!o.status.success());
+}
+
+fn collect(town: &str, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "collect",
+        "--town",
+        town,
+        "--episodes",
+        "2",
+        "--seed",
+        "7",
+        "-o",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    ocirl(&args)
+}
+
+#[test]
+fn collect_writes_a_loadable_dataset_and_refuses_an_existing_dir() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demos");
+    let o = collect("figure8", &out, &["--noise"]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let summary = stdout(&o);
+    assert_eq!(summary.trim().lines().count(), 1, "{summary}");
+    assert!(summary.contains("2 episodes"), "{summary}");
+
+    let data = Dataset::load(&out).expect("the dataset loads");
+    assert_eq!(data.episodes(), 2);
+    assert!(!data.is_empty());
+    assert!(summary.contains(&format!("{} transitions", data.len())));
+    assert_eq!(data.spec().vehicle, "sedan");
+    let src = &data.sources()[0];
+    assert_eq!(src.town, "figure8");
+    assert_eq!(src.seeds, vec![7, 8]);
+    assert!(src.env_config.get("town").is_some());
+    // One done step per episode, the last.
+    let done = data
+        .terminated()
+        .iter()
+        .zip(data.truncated())
+        .filter(|(a, b)| **a != 0 || **b != 0)
+        .count();
+    assert_eq!(done, 2);
+
+    // Refused without --overwrite, the dataset untouched.
+    let o = collect("figure8", &out, &[]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--overwrite"), "{}", stderr(&o));
+    assert_eq!(Dataset::load(&out).unwrap().len(), data.len());
+
+    // Replaced with --overwrite.
+    let o = collect("figure8", &out, &["--overwrite"]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    assert_eq!(Dataset::load(&out).unwrap().episodes(), 2);
+}
+
+#[test]
+fn collect_rejects_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demos");
+    let o = collect("no_such_town", &out, &[]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("no_such_town"), "{}", stderr(&o));
+    assert!(!out.exists());
+
+    // Seeds in the evaluation half are refused.
+    let o = ocirl(&[
+        "collect",
+        "--town",
+        "figure8",
+        "--episodes",
+        "1",
+        "--seed",
+        "9223372036854775808",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(!out.exists());
+}
