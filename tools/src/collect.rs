@@ -1,6 +1,7 @@
 //! `ocirl collect`: the autopilot drives N episodes and every step is recorded into a
 //! [`Dataset`] (observation, the expert's action, reward and its named terms, next
-//! observation, terminated, truncated, episode), saved atomically to a directory.
+//! observation, terminated, truncated, episode, and the raster when the env config enables
+//! it, stored as bytes `round(255 · v)`), saved atomically to a directory.
 //!
 //! With `--noise` the car is driven by the *applied* (noisy) steering while the recorded
 //! action is the expert's correction. Episode `i` is reset with seed `seed + i`; these seeds
@@ -13,7 +14,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig, SteerNoise};
 use ocirl_agents::dataset::{
-    Dataset, EnvSpec, ObsField, ObsLayout, RewardSpec, SaveOptions, Source, TransitionRef,
+    Dataset, EnvSpec, ObsField, ObsLayout, RasterShape, RewardSpec, SaveOptions, Source,
+    TransitionRef,
 };
 use ocirl_agents::eval::check_training_seeds;
 use ocirl_sim::{Env, RewardKind, RewardTerms};
@@ -87,6 +89,15 @@ fn term_values(kind: RewardKind, t: &RewardTerms) -> Vec<f32> {
     v.into_iter().map(|x| x as f32).collect()
 }
 
+/// The raster as bytes: `round(255 · v)` of each value (the sim's raster is 0/1 masks).
+fn raster_bytes(r: Option<&Vec<f32>>) -> Option<Vec<u8>> {
+    r.map(|r| {
+        r.iter()
+            .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+            .collect()
+    })
+}
+
 /// The [`EnvSpec`] of `env` (vehicle, observation layout, reward).
 pub fn env_spec(env: &Env) -> Result<EnvSpec> {
     let c = env.config();
@@ -109,7 +120,13 @@ pub fn env_spec(env: &Env) -> Result<EnvSpec> {
                 .collect(),
         },
         reward: reward_spec(c.reward.kind, params),
-        raster: None,
+        raster: env
+            .raster_shape()
+            .map(|[channels, height, width]| RasterShape {
+                channels,
+                height,
+                width,
+            }),
     })
 }
 
@@ -127,9 +144,6 @@ pub fn run(args: &CollectArgs) -> Result<()> {
         );
     }
     let env_cfg = env_config(args.config.as_deref(), &args.town, args.vehicle.as_deref())?;
-    if env_cfg.sensors.raster.is_some() {
-        bail!("collecting the raster observation is not supported yet: disable [sensors.raster]");
-    }
     let mut env = Env::new(env_cfg.clone()).context("building the environment")?;
     let spec = env_spec(&env)?;
     let seeds: Vec<u64> = (0..u64::from(args.episodes))
@@ -156,6 +170,8 @@ pub fn run(args: &CollectArgs) -> Result<()> {
             let out = pilot.control(&env);
             let step = env.step(out.applied).context("stepping the environment")?;
             let terms = term_values(kind, &step.info.terms);
+            let raster = raster_bytes(obs.raster.as_ref());
+            let next_raster = raster_bytes(step.obs.raster.as_ref());
             data.push(TransitionRef {
                 obs: &obs.vector,
                 action: out.expert.to_array(),
@@ -165,8 +181,8 @@ pub fn run(args: &CollectArgs) -> Result<()> {
                 terminated: step.terminated,
                 truncated: step.truncated,
                 episode: episode as u32,
-                raster: None,
-                next_raster: None,
+                raster: raster.as_deref(),
+                next_raster: next_raster.as_deref(),
             })
             .with_context(|| format!("recording episode {episode}"))?;
             if step.terminated || step.truncated {

@@ -179,3 +179,33 @@ fn collect_rejects_bad_input() {
     assert!(!o.status.success());
     assert!(!out.exists());
 }
+
+#[test]
+fn collect_records_the_raster_from_a_config_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("env.toml");
+    std::fs::write(&cfg, "[sensors.raster]\nsize = 16\n").unwrap();
+    let out = dir.path().join("demos");
+    let o = ocirl(&[
+        "collect",
+        "--town",
+        "figure8",
+        "--episodes",
+        "1",
+        "--vehicle",
+        "van",
+        "--config",
+        cfg.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let data = Dataset::load(&out).unwrap();
+    assert_eq!(data.episodes(), 1);
+    assert_eq!(data.spec().vehicle, "van");
+    let shape = data.spec().raster.expect("a raster");
+    assert_eq!((shape.height, shape.width), (16, 16));
+    let raster = data.raster().unwrap();
+    assert_eq!(raster.len(), data.len() * shape.len());
+    assert!(raster.iter().all(|&b| b == 0 || b == 255));
+}
