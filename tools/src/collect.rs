@@ -20,7 +20,7 @@ use ocirl_agents::dataset::{
 use ocirl_agents::eval::check_training_seeds;
 use ocirl_sim::{Env, RewardKind, RewardTerms};
 
-use crate::eval::{env_config, progress};
+use crate::eval::{env_config, print_stdout, progress};
 
 /// Flags of `ocirl collect`.
 #[derive(Debug, Args)]
@@ -201,12 +201,11 @@ pub fn run(args: &CollectArgs) -> Result<()> {
         },
     )
     .with_context(|| format!("saving the dataset to {}", args.output.display()))?;
-    println!(
-        "collected {} episodes, {} transitions, {successes}/{} successful -> {}",
+    print_stdout(&format!(
+        "collected {} episodes, {} transitions, {successes}/{} successful -> {}\n",
         data.episodes(),
         data.len(),
         args.episodes,
         args.output.display()
-    );
-    Ok(())
+    ))
 }

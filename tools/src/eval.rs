@@ -4,7 +4,7 @@
 //! Episodes, time budget and seeds are those of [`ocirl_agents::eval`]: evaluation seeds
 //! have bit 63 set, so they never coincide with a training or collection seed.
 
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -129,13 +129,24 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if let Some(csv) = &args.csv {
         write_atomic(csv, &report.to_csv())?;
     }
-    if args.json {
-        println!("{}", report.to_json());
+    let mut text = if args.json {
+        format!("{}\n", report.to_json())
     } else {
-        print!("{report}");
-        if let Some(csv) = &args.csv {
-            println!("per-episode rows: {}", csv.display());
-        }
+        report.to_string()
+    };
+    if !args.json
+        && let Some(csv) = &args.csv
+    {
+        text.push_str(&format!("per-episode rows: {}\n", csv.display()));
     }
-    Ok(())
+    print_stdout(&text)
+}
+
+/// Prints `text` to stdout; a closed pipe (`| head`) is not an error.
+pub fn print_stdout(text: &str) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e).context("writing to stdout"),
+        _ => Ok(()),
+    }
 }
