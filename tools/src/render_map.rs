@@ -55,17 +55,17 @@ impl Canvas {
         }
         pb.close();
         if let Some(path) = pb.finish() {
-            let mut paint = Paint::default();
-            paint.set_color(color);
-            paint.anti_alias = aa;
-            self.pixmap.fill_path(
-                &path,
-                &paint,
-                FillRule::Winding,
-                Transform::identity(),
-                None,
-            );
+            self.fill(&path, color, aa);
         }
+    }
+
+    /// Fills a closed path (non-zero winding) in one colour.
+    fn fill(&mut self, path: &tiny_skia::Path, color: Color, aa: bool) {
+        let mut paint = Paint::default();
+        paint.set_color(color);
+        paint.anti_alias = aa;
+        self.pixmap
+            .fill_path(path, &paint, FillRule::Winding, Transform::identity(), None);
     }
 
     /// Strokes polylines made of chained segments; `width` in metres.
@@ -105,16 +105,7 @@ impl Canvas {
         let (x, y) = self.px(p);
         if let Some(path) = PathBuilder::from_circle(x, y, (radius_m * self.scale).max(1.0) as f32)
         {
-            let mut paint = Paint::default();
-            paint.set_color(color);
-            paint.anti_alias = true;
-            self.pixmap.fill_path(
-                &path,
-                &paint,
-                FillRule::Winding,
-                Transform::identity(),
-                None,
-            );
+            self.fill(&path, color, true);
         }
     }
 }
