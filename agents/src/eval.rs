@@ -37,11 +37,15 @@
 //! ([`wilson_interval`]); `route_completion` and `mean_reward` are means over episodes;
 //! `collisions_per_km`, `opposite_lane_fraction`, `offroad_fraction` and `mean_speed_kmh` are
 //! totals over all episodes divided by the total distance (or time).
+//!
+//! **Observing.** [`evaluate_observed`] shows every episode to an [`EpisodeObserver`]
+//! (begin, each step, end): how `ocirl eval --rerun` records episodes without this crate
+//! depending on a recorder. Episode `i` is labelled [`eval_episode_label`]`(i, kind)`.
 
 use std::fmt;
 use std::sync::Arc;
 
-use ocirl_sim::{Action, EndReason, Env, EnvAssets, EnvConfig, Obs, SimError};
+use ocirl_sim::{Action, EndReason, Env, EnvAssets, EnvConfig, Obs, SimError, Step};
 use ocirl_towns::{RouteKind, Town, TownError};
 use serde::{Deserialize, Serialize};
 
@@ -299,6 +303,45 @@ pub struct EvalReport {
     pub rows: Vec<EpisodeRow>,
 }
 
+/// Watches episodes as they are driven: a recorder (Rerun, in `ocirl-tools`), a live view,
+/// a debugger. Every method has an empty default, so an observer implements only what it
+/// needs. It borrows the env read-only: it can look at everything (pose, route, rays, town)
+/// and change nothing, so an observed run gives the same results as an unobserved one.
+///
+/// Call order per episode: [`begin_episode`](Self::begin_episode) once after the reset,
+/// [`step`](Self::step) after every env step (the last one included), then
+/// [`end_episode`](Self::end_episode) with the episode's row. An episode that fails midway
+/// (an env or policy error) gets no `end_episode`.
+pub trait EpisodeObserver {
+    /// A new episode was reset. `label` names it uniquely within one run (e.g.
+    /// `eval_0003_navigation`): a recorder uses it as the episode's path.
+    fn begin_episode(&mut self, label: &str, env: &Env) {
+        let _ = (label, env);
+    }
+
+    /// `env` was just stepped with `action` (the action applied to the env) and returned
+    /// `step`.
+    fn step(&mut self, env: &Env, action: &Action, step: &Step) {
+        let _ = (env, action, step);
+    }
+
+    /// The episode ended; `row` holds its metrics.
+    fn end_episode(&mut self, row: &EpisodeRow) {
+        let _ = row;
+    }
+}
+
+/// The observer that watches nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoObserver;
+
+impl EpisodeObserver for NoObserver {}
+
+/// The label of evaluation episode `episode` of task `kind`: `eval_0003_navigation`.
+pub fn eval_episode_label(episode: usize, kind: RouteKind) -> String {
+    format!("eval_{episode:04}_{}", kind.name())
+}
+
 /// Runs `config.episodes` episodes of `policy` (module docs).
 pub fn evaluate(config: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalReport, EvalError> {
     evaluate_with(config, policy, |_| {})
@@ -308,7 +351,18 @@ pub fn evaluate(config: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalRepo
 pub fn evaluate_with(
     config: &EvalConfig,
     policy: &mut dyn Policy,
+    on_episode: impl FnMut(&EpisodeRow),
+) -> Result<EvalReport, EvalError> {
+    evaluate_observed(config, policy, on_episode, &mut NoObserver)
+}
+
+/// [`evaluate_with`] that also shows every episode to `observer` (labels from
+/// [`eval_episode_label`]). The report is the same as without an observer.
+pub fn evaluate_observed(
+    config: &EvalConfig,
+    policy: &mut dyn Policy,
     mut on_episode: impl FnMut(&EpisodeRow),
+    observer: &mut dyn EpisodeObserver,
 ) -> Result<EvalReport, EvalError> {
     if config.tasks.is_empty() {
         return Err(EvalError::Config("`tasks` is empty".into()));
@@ -317,26 +371,13 @@ pub fn evaluate_with(
     eval_episode_seed(config.seed, config.episodes.saturating_sub(1))?;
     config.env.validate()?;
     let town = Arc::new(Town::from_spec(&config.env.town)?);
-    // One env per distinct task, on the one town.
-    let mut kinds: Vec<RouteKind> = Vec::new();
-    for &k in &config.tasks {
-        if !kinds.contains(&k) {
-            kinds.push(k);
-        }
-    }
-    let mut envs = Vec::with_capacity(kinds.len());
-    for &k in &kinds {
-        let mut c = config.env.clone();
-        c.episode.route_kind = k;
-        let assets = EnvAssets::with_town(&c, Arc::clone(&town))?;
-        envs.push(Env::with_assets(Arc::new(assets))?);
-    }
+    let mut envs = TaskEnvs::new(&config.env, &config.tasks, &town)?;
     let mut rows = Vec::with_capacity(config.episodes);
     for i in 0..config.episodes {
         let kind = config.tasks[i % config.tasks.len()];
-        let k = kinds.iter().position(|&x| x == kind).expect("listed above");
         let seed = eval_episode_seed(config.seed, i)?;
-        let row = run_episode(&mut envs[k], policy, i, seed, kind)?;
+        let env = envs.get(kind);
+        let row = run_episode(env, policy, i, seed, kind, observer)?;
         on_episode(&row);
         rows.push(row);
     }
@@ -349,6 +390,130 @@ pub fn evaluate_with(
     ))
 }
 
+/// One env per distinct task, all on one town (the town and its geometry are built once).
+pub(crate) struct TaskEnvs {
+    kinds: Vec<RouteKind>,
+    envs: Vec<Env>,
+}
+
+impl TaskEnvs {
+    /// Envs of `env` with `episode.route_kind` set to each distinct kind of `tasks`.
+    pub(crate) fn new(
+        env: &EnvConfig,
+        tasks: &[RouteKind],
+        town: &Arc<Town>,
+    ) -> Result<Self, SimError> {
+        let mut kinds: Vec<RouteKind> = Vec::new();
+        for &k in tasks {
+            if !kinds.contains(&k) {
+                kinds.push(k);
+            }
+        }
+        let mut envs = Vec::with_capacity(kinds.len());
+        for &k in &kinds {
+            let mut c = env.clone();
+            c.episode.route_kind = k;
+            let assets = EnvAssets::with_town(&c, Arc::clone(town))?;
+            envs.push(Env::with_assets(Arc::new(assets))?);
+        }
+        Ok(Self { kinds, envs })
+    }
+
+    /// The env of task `kind` (one of the tasks it was built with).
+    pub(crate) fn get(&mut self, kind: RouteKind) -> &mut Env {
+        let k = self
+            .kinds
+            .iter()
+            .position(|&x| x == kind)
+            .expect("a task the envs were built for");
+        &mut self.envs[k]
+    }
+}
+
+/// Accumulates one episode's metrics step by step (module docs), shared by evaluation and
+/// collection so both report episodes the same way.
+#[derive(Clone, Debug)]
+pub(crate) struct EpisodeTracker {
+    episode: usize,
+    seed: u64,
+    kind: RouteKind,
+    route_length_m: f64,
+    distance: f64,
+    opposite: f64,
+    offroad: f64,
+    ret: f64,
+    collisions: u32,
+    in_contact: bool,
+    pose: ocirl_sim::Pose2,
+}
+
+impl EpisodeTracker {
+    /// Starts tracking episode `episode` right after `env` was reset with `seed`.
+    pub(crate) fn new(env: &Env, episode: usize, seed: u64, kind: RouteKind) -> Self {
+        Self {
+            episode,
+            seed,
+            kind,
+            route_length_m: env.route().length(),
+            distance: 0.0,
+            opposite: 0.0,
+            offroad: 0.0,
+            ret: 0.0,
+            collisions: 0,
+            in_contact: false,
+            pose: env.pose(),
+        }
+    }
+
+    /// Records the step `env` just took; the row when it ended the episode.
+    pub(crate) fn record(&mut self, env: &Env, step: &Step) -> Option<EpisodeRow> {
+        let now = env.pose();
+        let d = (now.x - self.pose.x).hypot(now.y - self.pose.y);
+        self.pose = now;
+        let m = &step.info.measurements;
+        self.distance += d;
+        self.opposite += d * m.other_lane_fraction;
+        self.offroad += d * m.off_road_fraction;
+        self.ret += step.reward;
+        if m.collision && !self.in_contact {
+            self.collisions += 1;
+        }
+        self.in_contact = m.collision;
+        if !(step.terminated || step.truncated) {
+            return None;
+        }
+        let info = &step.info;
+        let end = info.end.expect("a finished episode has an end reason");
+        Some(EpisodeRow {
+            episode: self.episode,
+            seed: self.seed,
+            kind: self.kind.name().to_owned(),
+            success: info.success,
+            end_reason: end.name().to_owned(),
+            route_length_m: self.route_length_m,
+            // Reaching the goal (within the sim's tolerance) completes the route.
+            route_completion: if end == EndReason::GoalReached {
+                1.0
+            } else {
+                m.route_progress
+            },
+            distance_m: self.distance,
+            time_s: info.time,
+            steps: info.steps,
+            collisions: self.collisions,
+            blocking_collision: info.blocking_collision,
+            opposite_lane_m: self.opposite,
+            offroad_m: self.offroad,
+            reward: self.ret,
+            mean_speed_kmh: if info.time > 0.0 {
+                self.distance / info.time * 3.6
+            } else {
+                0.0
+            },
+        })
+    }
+}
+
 /// Drives one episode.
 fn run_episode(
     env: &mut Env,
@@ -356,59 +521,19 @@ fn run_episode(
     episode: usize,
     seed: u64,
     kind: RouteKind,
+    observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeRow, EvalError> {
     let mut obs = env.reset(seed);
     policy.reset(env)?;
-    let route_length_m = env.route().length();
-    let (mut distance, mut opposite, mut offroad, mut ret) = (0.0, 0.0, 0.0, 0.0);
-    let mut collisions = 0u32;
-    let mut in_contact = false;
-    let mut pose = env.pose();
+    observer.begin_episode(&eval_episode_label(episode, kind), env);
+    let mut tracker = EpisodeTracker::new(env, episode, seed, kind);
     loop {
         let action = policy.act(&obs, env)?;
         let step = env.step(action)?;
-        let now = env.pose();
-        let d = (now.x - pose.x).hypot(now.y - pose.y);
-        pose = now;
-        let m = &step.info.measurements;
-        distance += d;
-        opposite += d * m.other_lane_fraction;
-        offroad += d * m.off_road_fraction;
-        ret += step.reward;
-        if m.collision && !in_contact {
-            collisions += 1;
-        }
-        in_contact = m.collision;
-        if step.terminated || step.truncated {
-            let info = step.info;
-            let end = info.end.expect("a finished episode has an end reason");
-            return Ok(EpisodeRow {
-                episode,
-                seed,
-                kind: kind.name().to_owned(),
-                success: info.success,
-                end_reason: end.name().to_owned(),
-                route_length_m,
-                // Reaching the goal (within the sim's tolerance) completes the route.
-                route_completion: if end == EndReason::GoalReached {
-                    1.0
-                } else {
-                    m.route_progress
-                },
-                distance_m: distance,
-                time_s: info.time,
-                steps: info.steps,
-                collisions,
-                blocking_collision: info.blocking_collision,
-                opposite_lane_m: opposite,
-                offroad_m: offroad,
-                reward: ret,
-                mean_speed_kmh: if info.time > 0.0 {
-                    distance / info.time * 3.6
-                } else {
-                    0.0
-                },
-            });
+        observer.step(env, &action, &step);
+        if let Some(row) = tracker.record(env, &step) {
+            observer.end_episode(&row);
+            return Ok(row);
         }
         obs = step.obs;
     }
