@@ -5,6 +5,11 @@ mod cli;
 mod collect;
 mod doctor;
 mod eval;
+#[allow(
+    dead_code,
+    reason = "the chart API is used by `ocirl reproduce` and `ocirl train` (next commits)"
+)]
+mod plot;
 mod render_map;
 mod town;
 
