@@ -3,6 +3,7 @@
 #![warn(missing_docs)]
 
 pub mod autopilot;
+pub mod collect;
 pub mod dataset;
 pub mod eval;
 pub mod losses;

@@ -1,24 +1,21 @@
-//! `ocirl collect`: the autopilot drives N episodes and every step is recorded into a
-//! [`Dataset`] (observation, the expert's action, reward and its named terms, next
-//! observation, terminated, truncated, episode, and the raster when the env config enables
-//! it, stored as bytes `round(255 · v)`), saved atomically to a directory.
+//! `ocirl collect`: the thin command line over [`ocirl_agents::collect::collect_demos`]
+//! (what is recorded, the task rotation and the seed rules are documented there), saved
+//! atomically to a dataset directory.
 //!
-//! With `--noise` the car is driven by the *applied* (noisy) steering while the recorded
-//! action is the expert's correction. Episode `i` is reset with seed `seed + i`; these seeds
-//! are checked to lie in the training half of the seed space
-//! ([`ocirl_agents::eval::check_training_seeds`]), disjoint from every evaluation seed.
+//! Episode `i` is of task `tasks[i % len]` (`--tasks`, default straight, one turn,
+//! navigation) and is reset with seed `seed + i`; these seeds are checked to lie in the
+//! training half of the seed space ([`ocirl_agents::eval::check_training_seeds`]), disjoint
+//! from every evaluation seed.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use ocirl_agents::autopilot::{Autopilot, AutopilotConfig, SteerNoise};
-use ocirl_agents::dataset::{
-    Dataset, EnvSpec, ObsField, ObsLayout, RasterShape, RewardSpec, SaveOptions, Source,
-    TransitionRef,
-};
-use ocirl_agents::eval::check_training_seeds;
-use ocirl_sim::{Env, RewardKind, RewardTerms};
+use ocirl_agents::autopilot::SteerNoise;
+use ocirl_agents::collect::{CollectConfig, collect_demos, parse_tasks};
+use ocirl_agents::dataset::SaveOptions;
+use ocirl_agents::eval::{EpisodeObserver, EpisodeRow};
+use ocirl_sim::{Action, Env, Step};
 
 use crate::eval::{env_config, print_stdout, progress};
 
@@ -34,6 +31,10 @@ pub struct CollectArgs {
     /// First episode seed (episode i uses seed + i); must stay below 2^63.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The tasks, taken in turn per episode: a comma-separated list of straight, one_turn,
+    /// navigation.
+    #[arg(long, default_value = "straight,one_turn,navigation")]
+    pub tasks: String,
     /// Perturb the applied steering (CARLA-style); the recorded action stays the expert's.
     #[arg(long)]
     pub noise: bool,
@@ -51,89 +52,50 @@ pub struct CollectArgs {
     pub config: Option<PathBuf>,
 }
 
-/// The reward's kind name and the names of its terms, in the order [`term_values`] gives.
-fn reward_spec(kind: RewardKind, params: serde_json::Value) -> RewardSpec {
-    let (name, terms): (&str, &[&str]) = match kind {
-        RewardKind::Carla => (
-            "carla",
-            &[
-                "capped_speed",
-                "other_lane",
-                "off_road",
-                "collision",
-                "steer",
-            ],
-        ),
-        RewardKind::CarRacing => (
-            "car_racing",
-            &["heading_cos", "heading_sin", "lateral", "off_track"],
-        ),
-    };
-    RewardSpec {
-        kind: format!("{name} {params}"),
-        terms: terms.iter().map(|s| s.to_string()).collect(),
+/// Counts successes and passes every call on to an optional inner observer.
+struct Tally<'a> {
+    inner: Option<&'a mut dyn EpisodeObserver>,
+    successes: usize,
+}
+
+impl EpisodeObserver for Tally<'_> {
+    fn begin_episode(&mut self, label: &str, env: &Env) {
+        if let Some(o) = self.inner.as_deref_mut() {
+            o.begin_episode(label, env);
+        }
+    }
+    fn step(&mut self, env: &Env, action: &Action, step: &Step) {
+        if let Some(o) = self.inner.as_deref_mut() {
+            o.step(env, action, step);
+        }
+    }
+    fn end_episode(&mut self, row: &EpisodeRow) {
+        self.successes += usize::from(row.success);
+        if let Some(o) = self.inner.as_deref_mut() {
+            o.end_episode(row);
+        }
     }
 }
 
-fn term_values(kind: RewardKind, t: &RewardTerms) -> Vec<f32> {
-    let v: Vec<f64> = match kind {
-        RewardKind::Carla => vec![
-            t.capped_speed,
-            t.other_lane,
-            t.off_road,
-            t.collision,
-            t.steer,
-        ],
-        RewardKind::CarRacing => vec![t.heading_cos, t.heading_sin, t.lateral, t.off_track],
+/// The library config of these flags (checked, seeds included, before anything runs).
+fn collect_config(args: &CollectArgs) -> Result<CollectConfig> {
+    let tasks = parse_tasks(&args.tasks).context("--tasks")?;
+    let config = CollectConfig {
+        env: env_config(args.config.as_deref(), &args.town, args.vehicle.as_deref())?,
+        episodes: args.episodes as usize,
+        seed: args.seed,
+        tasks,
+        noise: args.noise.then(SteerNoise::default),
+        ..CollectConfig::default()
     };
-    v.into_iter().map(|x| x as f32).collect()
-}
-
-/// The raster as bytes: `round(255 · v)` of each value (the sim's raster is 0/1 masks).
-fn raster_bytes(r: Option<&Vec<f32>>) -> Option<Vec<u8>> {
-    r.map(|r| {
-        r.iter()
-            .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-            .collect()
-    })
-}
-
-/// The [`EnvSpec`] of `env` (vehicle, observation layout, reward).
-pub fn env_spec(env: &Env) -> Result<EnvSpec> {
-    let c = env.config();
-    let params = match c.reward.kind {
-        RewardKind::Carla => serde_json::to_value(c.reward.carla)?,
-        RewardKind::CarRacing => serde_json::to_value(c.reward.car_racing)?,
-    };
-    Ok(EnvSpec {
-        vehicle: c.vehicle.clone(),
-        obs_layout: ObsLayout {
-            version: ocirl_sim::OBS_LAYOUT_VERSION,
-            fields: env
-                .obs_layout()
-                .into_iter()
-                .map(|f| ObsField {
-                    name: f.name.to_owned(),
-                    offset: f.offset,
-                    len: f.len,
-                })
-                .collect(),
-        },
-        reward: reward_spec(c.reward.kind, params),
-        raster: env
-            .raster_shape()
-            .map(|[channels, height, width]| RasterShape {
-                channels,
-                height,
-                width,
-            }),
-    })
+    config.validate().context(
+        "invalid collection (collection seeds must lie below 2^63; the evaluation seeds lie above)",
+    )?;
+    Ok(config)
 }
 
 /// Runs `ocirl collect`.
 pub fn run(args: &CollectArgs) -> Result<()> {
-    check_training_seeds(args.seed, u64::from(args.episodes))
-        .context("collection seeds must lie below 2^63 (the evaluation seeds lie above)")?;
     if !args.overwrite
         && let Ok(mut entries) = std::fs::read_dir(&args.output)
         && entries.next().is_some()
@@ -143,57 +105,16 @@ pub fn run(args: &CollectArgs) -> Result<()> {
             args.output.display()
         );
     }
-    let env_cfg = env_config(args.config.as_deref(), &args.town, args.vehicle.as_deref())?;
-    let mut env = Env::new(env_cfg.clone()).context("building the environment")?;
-    let spec = env_spec(&env)?;
-    let seeds: Vec<u64> = (0..u64::from(args.episodes))
-        .map(|i| args.seed + i)
-        .collect();
-    let source = Source {
-        town: args.town.clone(),
-        env_config: serde_json::to_value(&env_cfg)?,
-        seeds: seeds.clone(),
-    };
-    let mut data = Dataset::new(spec, source)?;
-    let mut pilot_cfg = AutopilotConfig::default();
-    if args.noise {
-        pilot_cfg.noise = Some(SteerNoise::default());
-    }
-    let mut pilot = Autopilot::new(pilot_cfg)?;
-    let kind = env_cfg.reward.kind;
+    let config = collect_config(args)?;
     let bar = progress(u64::from(args.episodes), false, "collect");
-    let mut successes = 0usize;
-    for (episode, &seed) in seeds.iter().enumerate() {
-        let mut obs = env.reset(seed);
-        pilot.reset(&env);
-        loop {
-            let out = pilot.control(&env);
-            let step = env.step(out.applied).context("stepping the environment")?;
-            let terms = term_values(kind, &step.info.terms);
-            let raster = raster_bytes(obs.raster.as_ref());
-            let next_raster = raster_bytes(step.obs.raster.as_ref());
-            data.push(TransitionRef {
-                obs: &obs.vector,
-                action: out.expert.to_array(),
-                reward: step.reward as f32,
-                reward_terms: &terms,
-                next_obs: &step.obs.vector,
-                terminated: step.terminated,
-                truncated: step.truncated,
-                episode: episode as u32,
-                raster: raster.as_deref(),
-                next_raster: next_raster.as_deref(),
-            })
-            .with_context(|| format!("recording episode {episode}"))?;
-            if step.terminated || step.truncated {
-                successes += usize::from(step.info.success);
-                break;
-            }
-            obs = step.obs;
-        }
-        bar.inc(1);
-    }
+    let mut tally = Tally {
+        inner: None,
+        successes: 0,
+    };
+    let data = collect_demos(&config, |_| bar.inc(1), Some(&mut tally));
+    let successes = tally.successes;
     bar.finish_and_clear();
+    let data = data.context("collecting demonstrations")?;
     data.save(
         &args.output,
         SaveOptions {
@@ -201,11 +122,12 @@ pub fn run(args: &CollectArgs) -> Result<()> {
         },
     )
     .with_context(|| format!("saving the dataset to {}", args.output.display()))?;
-    print_stdout(&format!(
+    let text = format!(
         "collected {} episodes, {} transitions, {successes}/{} successful -> {}\n",
         data.episodes(),
         data.len(),
         args.episodes,
         args.output.display()
-    ))
+    );
+    print_stdout(&text)
 }

@@ -177,7 +177,34 @@ fn collect_rejects_bad_input() {
         out.to_str().unwrap(),
     ]);
     assert!(!o.status.success());
+    assert!(stderr(&o).contains("2^63"), "{}", stderr(&o));
     assert!(!out.exists());
+
+    // An unknown task is named.
+    let o = collect("figure8", &out, &["--tasks", "straight,nope"]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--tasks") && stderr(&o).contains("nope"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn collect_takes_the_tasks_in_turn() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demos");
+    let o = collect("figure8", &out, &["--tasks", "one_turn"]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let one_turn = Dataset::load(&out).unwrap();
+    assert_eq!(one_turn.episodes(), 2);
+    // The default rotation starts with a straight route: other episodes, other data.
+    let out2 = dir.path().join("demos2");
+    let o = collect("figure8", &out2, &[]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let default = Dataset::load(&out2).unwrap();
+    assert_ne!(one_turn.obs(), default.obs());
 }
 
 #[test]
