@@ -37,6 +37,6 @@ pub use obs::{OBS_LAYOUT_VERSION, ObsField, obs_dim, obs_layout};
 pub use raster::{RasterChannel, RasterConfig, TownRaster};
 pub use reward::{RewardConfig, RewardKind, RewardTerms, reward};
 pub use sensors::{RayBackend, RayFan, RayScene, RaySensor};
-pub use vec_env::VecEnv;
+pub use vec_env::{VecEnv, episode_seed};
 
 pub use world::{ContactReport, Pose2, PropBox, StaticScene, StaticWorld, World, WorldConfig};

@@ -2,9 +2,12 @@
 //! filling contiguous `f32` buffers a learner can hand to a tensor library without per-env
 //! copies.
 //!
-//! **Seeds.** Env `i` is reset with `seed + i` by [`VecEnv::reset`]; its `k`-th automatic
-//! reset (k = 1, 2, ...) uses `seed + i + k * N`, so every episode of every env has its own
-//! seed and the whole run is a function of `seed`.
+//! **Seeds.** Episode `k` of env `i` (k = 0 at [`VecEnv::reset`], then 1, 2, ... at each
+//! automatic reset) is reset with [`episode_seed`]`(seed, i, k)`, a splitmix64 hash of the
+//! three with bit 63 cleared. So every episode of every env has its own seed, the whole run
+//! is a function of `seed`, runs with different seeds share no episodes (with `seed + i +
+//! k * N`, seed 0's env `i + 1` replayed seed 1's env `i`), and no episode seed lies in the
+//! evaluation half of the seed space (`ocirl_agents::eval` sets bit 63 for evaluation seeds).
 //!
 //! **Auto-reset ("same step", like Gymnasium's `AutoresetMode.SAME_STEP`).** When env `i`
 //! ends on a step, it is reset at once within that step: row `i` of [`VecEnv::obs`] (and
@@ -19,6 +22,28 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use crate::{Action, Env, EnvAssets, EnvConfig, Info, SimError};
+
+/// splitmix64's output function (Steele, Lea & Flood 2014; the seeding generator of
+/// xoshiro): a bijection of `u64` that mixes every input bit into every output bit.
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The reset seed of episode `episode` (0 = the one started by [`VecEnv::reset`]) of env
+/// `env` in a [`VecEnv`] reset with `seed`:
+/// `splitmix64(splitmix64(splitmix64(seed) ^ env) ^ episode)` with bit 63 cleared.
+///
+/// Each stage is a bijection, so for one `(seed, env)` the episodes' 64-bit hashes are all
+/// distinct, and different `(seed, env, episode)` collide only by chance (about
+/// `n^2 / 2^64` for `n` episodes). Bit 63 is cleared so that an episode seed is never an
+/// evaluation seed (`ocirl_agents::eval::EVAL_SEED_BIT`).
+pub fn episode_seed(seed: u64, env: usize, episode: u64) -> u64 {
+    let h = splitmix64(splitmix64(splitmix64(seed) ^ env as u64) ^ episode);
+    h & !(1 << 63)
+}
 
 /// N environments with auto-reset and contiguous buffers (see the module docs).
 pub struct VecEnv {
@@ -92,7 +117,7 @@ impl VecEnv {
         })
     }
 
-    /// Resets env `i` with `seed + i` and fills [`VecEnv::obs`].
+    /// Resets env `i` with [`episode_seed`]`(seed, i, 0)` and fills [`VecEnv::obs`].
     pub fn reset(&mut self, seed: u64) -> &[f32] {
         self.seed = seed;
         self.episodes.fill(0);
@@ -108,7 +133,7 @@ impl VecEnv {
                 .zip(infos.par_iter_mut())
                 .enumerate()
                 .for_each(|(i, (((env, o), r), info))| {
-                    env.reset_in_place(seed.wrapping_add(i as u64));
+                    env.reset_in_place(episode_seed(seed, i, 0));
                     o.copy_from_slice(env.obs_vector());
                     if rl > 0 {
                         r.copy_from_slice(env.raster());
@@ -134,7 +159,7 @@ impl VecEnv {
             valid.push(Action::new(a[0], a[1]).validated()?);
         }
         let (od, rl) = (self.obs_dim, self.raster_len);
-        let (seed, n64) = (self.seed, n as u64);
+        let seed = self.seed;
         let envs = &mut self.envs;
         let pool = &self.pool;
         let obs = &mut self.obs;
@@ -172,10 +197,7 @@ impl VecEnv {
                                 fr.copy_from_slice(env.raster());
                             }
                             *ep += 1;
-                            let next = seed
-                                .wrapping_add(i as u64)
-                                .wrapping_add(ep.wrapping_mul(n64));
-                            env.reset_in_place(next);
+                            env.reset_in_place(episode_seed(seed, i, *ep));
                         }
                         o.copy_from_slice(env.obs_vector());
                         if rl > 0 {
@@ -250,5 +272,18 @@ impl VecEnv {
     /// The envs, read only (routes, poses, towns).
     pub fn envs(&self) -> &[Env] {
         &self.envs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splitmix64_matches_the_reference_sequence() {
+        // The reference generator (state += golden; output = mix(state)) seeded with 0:
+        // its first outputs are mix(golden), mix(2 golden).
+        assert_eq!(splitmix64(0), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(splitmix64(0x9E37_79B9_7F4A_7C15), 0x6E78_9E6A_A1B9_65F4);
     }
 }

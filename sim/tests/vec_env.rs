@@ -1,6 +1,8 @@
 //! VecEnv: seeds, auto-reset with final observations, parallel = serial, contiguous buffers.
 
-use ocirl_sim::{Action, Env, EnvConfig, EpisodeConfig, VecEnv};
+use std::collections::HashSet;
+
+use ocirl_sim::{Action, Env, EnvConfig, EpisodeConfig, VecEnv, episode_seed};
 
 fn config() -> EnvConfig {
     EnvConfig {
@@ -20,7 +22,7 @@ fn actions(n: usize, i: usize) -> Vec<f32> {
 }
 
 #[test]
-fn env_i_is_seeded_seed_plus_i_and_auto_resets_with_its_final_obs_kept() {
+fn env_i_is_seeded_by_episode_seed_and_auto_resets_with_its_final_obs_kept() {
     let n = 3;
     let mut v = VecEnv::new(config(), n, 1).unwrap();
     let obs = v.reset(100).to_vec();
@@ -29,7 +31,10 @@ fn env_i_is_seeded_seed_plus_i_and_auto_resets_with_its_final_obs_kept() {
     // Twins of each env, stepped alone.
     let mut twins: Vec<Env> = (0..n).map(|_| Env::new(config()).unwrap()).collect();
     for (k, t) in twins.iter_mut().enumerate() {
-        assert_eq!(t.reset(100 + k as u64).vector, &obs[k * d..(k + 1) * d]);
+        assert_eq!(
+            t.reset(episode_seed(100, k, 0)).vector,
+            &obs[k * d..(k + 1) * d]
+        );
     }
     // 1 s limit at 20 Hz: the 20th step truncates every env.
     for i in 0..20 {
@@ -42,9 +47,10 @@ fn env_i_is_seeded_seed_plus_i_and_auto_resets_with_its_final_obs_kept() {
             assert_eq!(v.terminated()[k], 0.0);
             if s.truncated {
                 assert_eq!(i, 19);
-                // The final obs is kept; obs holds the next episode's first (seed + i + N).
+                // The final obs is kept; obs holds the next episode's first (episode 1).
                 assert_eq!(&v.final_obs()[k * d..(k + 1) * d], s.obs.vector.as_slice());
-                let next = t.reset(100 + k as u64 + n as u64);
+                let next = t.reset(episode_seed(100, k, 1));
+                assert_eq!(v.envs()[k].info().seed, episode_seed(100, k, 1));
                 assert_eq!(&v.obs()[k * d..(k + 1) * d], next.vector.as_slice());
                 assert_eq!(v.infos()[k].end, s.info.end);
             } else {
@@ -93,4 +99,64 @@ fn raster_buffers_are_contiguous() {
     let r = v.raster();
     assert_eq!(&r[..v.raster_len()], v.envs()[0].raster());
     assert_eq!(&r[v.raster_len()..], v.envs()[1].raster());
+}
+
+#[test]
+fn episode_seeds_of_adjacent_run_seeds_share_nothing_and_stay_out_of_eval_seeds() {
+    let (n, k) = (16usize, 500u64);
+    let run = |seed: u64| -> HashSet<u64> {
+        (0..n)
+            .flat_map(|i| (0..k).map(move |e| episode_seed(seed, i, e)))
+            .collect()
+    };
+    let runs: Vec<HashSet<u64>> = (0..4).map(run).collect();
+    for (a, ra) in runs.iter().enumerate() {
+        // No two episodes of one run share a seed.
+        assert_eq!(ra.len(), n * k as usize, "run seed {a}");
+        assert!(
+            ra.iter().all(|s| s >> 63 == 0),
+            "run seed {a} reaches bit 63"
+        );
+        for (b, rb) in runs.iter().enumerate().skip(a + 1) {
+            assert!(ra.is_disjoint(rb), "run seeds {a} and {b} share episodes");
+        }
+    }
+    // Deterministic, and a function of all three inputs.
+    assert_eq!(episode_seed(7, 3, 2), episode_seed(7, 3, 2));
+    assert_ne!(episode_seed(7, 3, 2), episode_seed(7, 2, 3));
+    assert_ne!(
+        episode_seed(u64::MAX, 0, 0),
+        episode_seed(u64::MAX - 1, 0, 0)
+    );
+}
+
+#[test]
+fn vec_envs_with_seeds_0_and_1_play_different_episodes() {
+    // Every env ends after 5 steps (0.25 s at 20 Hz): 4 episodes each in 20 steps.
+    let mut cfg = config();
+    cfg.episode.time_limit_s = Some(0.25);
+    let seeds_of = |seed: u64| -> Vec<u64> {
+        let mut v = VecEnv::new(cfg.clone(), 3, 1).unwrap();
+        v.reset(seed);
+        let mut seen: Vec<u64> = v.envs().iter().map(|e| e.info().seed).collect();
+        for i in 0..20 {
+            v.step(&actions(3, i)).unwrap();
+            for (j, t) in v.truncated().iter().enumerate() {
+                if *t == 1.0 {
+                    seen.push(v.envs()[j].info().seed);
+                }
+            }
+        }
+        seen
+    };
+    let (a, b) = (seeds_of(0), seeds_of(1));
+    assert_eq!(a.len(), 3 * 5);
+    let expected: HashSet<u64> = (0..3)
+        .flat_map(|i| (0..5).map(move |e| episode_seed(0, i, e)))
+        .collect();
+    assert_eq!(a.iter().copied().collect::<HashSet<u64>>(), expected);
+    assert!(
+        a.iter().all(|s| !b.contains(s)),
+        "seed 0 {a:?} and seed 1 {b:?} share episodes"
+    );
 }
