@@ -597,18 +597,36 @@ impl Env {
     ///
     /// # Panics
     /// If the town cannot produce a route for this seed (the sampler tries 2000 starts, and
-    /// [`Env::new`] checked that the town produces one).
+    /// [`Env::new`] checked that the town produces one for seed 0, so this takes a town with
+    /// very few usable routes). [`Env::try_reset`] returns that failure as an error instead.
     pub fn reset(&mut self, seed: u64) -> Obs {
         self.reset_in_place(seed);
         self.obs()
     }
 
+    /// [`Env::reset`] that returns an error, and changes nothing, when the town cannot
+    /// produce a route for `seed`.
+    pub fn try_reset(&mut self, seed: u64) -> Result<Obs, SimError> {
+        self.try_reset_in_place(seed)?;
+        Ok(self.obs())
+    }
+
     /// [`Env::reset`] without building an [`Obs`]: the observation stays in the env
     /// ([`Env::obs_vector`], [`Env::raster`]).
+    ///
+    /// # Panics
+    /// As [`Env::reset`]; [`Env::try_reset_in_place`] returns the error instead.
     pub fn reset_in_place(&mut self, seed: u64) {
+        if let Err(err) = self.try_reset_in_place(seed) {
+            panic!("{err}");
+        }
+    }
+
+    /// [`Env::reset_in_place`] that returns an error, and changes nothing, when the town
+    /// cannot produce a route for `seed`.
+    pub fn try_reset_in_place(&mut self, seed: u64) -> Result<(), SimError> {
         let e = &self.config.episode;
-        let route = sample_route(&self.assets.town, e, &self.config.reward, seed)
-            .unwrap_or_else(|err| panic!("reset({seed}): {err}"));
+        let route = sample_route(&self.assets.town, e, &self.config.reward, seed)?;
         let start = start_pose(&self.assets.town, &route, e, seed);
         self.time_limit = match (e.time_limit_s, e.kind) {
             (Some(t), _) => t,
@@ -631,6 +649,7 @@ impl Env {
         self.measure(ContactReport::default(), Action::default(), 0.0);
         self.info.terms = reward(&self.info.measurements, &self.config.reward);
         self.write_obs();
+        Ok(())
     }
 
     /// Advances one control step with `action` (clipped to [-1, 1]²). A NaN or infinite
@@ -648,14 +667,29 @@ impl Env {
     }
 
     /// [`Env::step`] that writes the observation into `obs` (`obs_dim` long) and, when the
-    /// raster is enabled, `raster` (its length), without allocating. The info is
-    /// [`Env::info`].
+    /// raster is enabled, `raster` (its length; ignored when the raster is disabled), without
+    /// allocating. The info is [`Env::info`]. A buffer of the wrong length is an error and
+    /// nothing is stepped.
     pub fn step_into(
         &mut self,
         action: Action,
         obs: &mut [f32],
         raster: &mut [f32],
     ) -> Result<StepOutcome, SimError> {
+        if obs.len() != self.obs.len() {
+            return Err(SimError::BufferLength {
+                buffer: "obs",
+                got: obs.len(),
+                expected: self.obs.len(),
+            });
+        }
+        if !self.raster.is_empty() && raster.len() != self.raster.len() {
+            return Err(SimError::BufferLength {
+                buffer: "raster",
+                got: raster.len(),
+                expected: self.raster.len(),
+            });
+        }
         let out = self.step_in_place(action)?;
         obs.copy_from_slice(&self.obs);
         if !self.raster.is_empty() {
@@ -1020,6 +1054,14 @@ impl Env {
 }
 
 /// Samples the episode's route for `seed`.
+impl Env {
+    /// Test access to the config, to make resets fail after construction.
+    #[cfg(test)]
+    pub(crate) fn config_mut(&mut self) -> &mut EnvConfig {
+        &mut self.config
+    }
+}
+
 fn sample_route(
     town: &Town,
     e: &EpisodeConfig,
@@ -1033,7 +1075,7 @@ fn sample_route(
             .max(reward.carla.speed_cap_kmh / 3.6 * e.duration_s * 1.2),
     };
     town.sample_route(e.route_kind, min_length, seed)
-        .map_err(|err| SimError::Town(err.to_string()))
+        .map_err(|err| SimError::Town(format!("reset with seed {seed}: {err}")))
 }
 
 /// The start pose of a route: its start point on the lane centreline, along the lane, with
@@ -1058,5 +1100,44 @@ fn start_pose(town: &Town, route: &Route, e: &EpisodeConfig, seed: u64) -> Pose2
         x: p[0] - s * lateral,
         y: p[1] + c * lateral,
         yaw: heading + dyaw + START_YAW_TILT,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An env whose episode config asks for a route longer than the town holds, installed
+    /// after construction (which checks seed 0 with a sane config).
+    fn env_without_routes() -> Env {
+        let mut env = Env::new(EnvConfig {
+            town: "town2".into(),
+            ..EnvConfig::default()
+        })
+        .unwrap();
+        env.reset(3);
+        env.config_mut().episode.min_route_length = 1.0e6;
+        env
+    }
+
+    #[test]
+    fn try_reset_reports_a_seed_without_route_and_changes_nothing() {
+        let mut env = env_without_routes();
+        let before = (env.info, env.route.length(), env.obs.clone());
+        let err = env.try_reset(42).unwrap_err();
+        assert!(matches!(err, SimError::Town(_)), "{err:?}");
+        let text = err.to_string();
+        assert!(
+            text.contains("seed 42") && text.contains("no route"),
+            "{text}"
+        );
+        assert!(env.try_reset_in_place(43).is_err());
+        assert_eq!(before, (env.info, env.route.length(), env.obs.clone()));
+    }
+
+    #[test]
+    #[should_panic(expected = "reset with seed 42")]
+    fn reset_panics_with_the_error() {
+        env_without_routes().reset(42);
     }
 }

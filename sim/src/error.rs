@@ -18,6 +18,16 @@ pub enum SimError {
     /// An action slice of the wrong length.
     #[error("an action has 2 components [steer, throttle_brake], got {0}")]
     ActionLength(usize),
+    /// An output buffer of the wrong length (`Env::step_into`). Nothing was stepped.
+    #[error("the {buffer} buffer has {got} values, expected {expected}")]
+    BufferLength {
+        /// `obs` or `raster`.
+        buffer: &'static str,
+        /// Its length.
+        got: usize,
+        /// The observation's length.
+        expected: usize,
+    },
     /// `step` was called on an episode that has ended (call `reset` first).
     #[error("step after the episode ended ({0}); call reset first")]
     EpisodeOver(String),

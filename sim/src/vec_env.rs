@@ -118,7 +118,20 @@ impl VecEnv {
     }
 
     /// Resets env `i` with [`episode_seed`]`(seed, i, 0)` and fills [`VecEnv::obs`].
+    ///
+    /// # Panics
+    /// If the town cannot produce a route for one of these seeds (see [`Env::reset`]);
+    /// [`VecEnv::try_reset`] returns the error instead.
     pub fn reset(&mut self, seed: u64) -> &[f32] {
+        if let Err(err) = self.try_reset(seed) {
+            panic!("{err}");
+        }
+        &self.obs
+    }
+
+    /// [`VecEnv::reset`] that returns an error when the town cannot produce a route for one
+    /// of the seeds. The VecEnv must then be reset again before it is stepped.
+    pub fn try_reset(&mut self, seed: u64) -> Result<&[f32], SimError> {
         self.seed = seed;
         self.episodes.fill(0);
         let (od, rl) = (self.obs_dim, self.raster_len);
@@ -132,23 +145,26 @@ impl VecEnv {
                 .zip(raster.par_chunks_mut(rl.max(1)))
                 .zip(infos.par_iter_mut())
                 .enumerate()
-                .for_each(|(i, (((env, o), r), info))| {
-                    env.reset_in_place(episode_seed(seed, i, 0));
+                .try_for_each(|(i, (((env, o), r), info))| {
+                    env.try_reset_in_place(episode_seed(seed, i, 0))?;
                     o.copy_from_slice(env.obs_vector());
                     if rl > 0 {
                         r.copy_from_slice(env.raster());
                     }
                     *info = *env.info();
-                });
-        });
+                    Ok::<(), SimError>(())
+                })
+        })?;
         self.rewards.fill(0.0);
         self.terminated.fill(0.0);
         self.truncated.fill(0.0);
-        &self.obs
+        Ok(&self.obs)
     }
 
     /// Steps every env with its action: `actions` holds N × [steer, throttle_brake]. All
     /// actions are validated first; a NaN or infinite one is an error and no env is stepped.
+    /// An automatic reset whose seed yields no route (see [`Env::try_reset`]) is an error
+    /// after the step; the VecEnv must then be reset before it is stepped again.
     pub fn step(&mut self, actions: &[f32]) -> Result<(), SimError> {
         let n = self.envs.len();
         if actions.len() != 2 * n {
@@ -197,7 +213,7 @@ impl VecEnv {
                                 fr.copy_from_slice(env.raster());
                             }
                             *ep += 1;
-                            env.reset_in_place(episode_seed(seed, i, *ep));
+                            env.try_reset_in_place(episode_seed(seed, i, *ep))?;
                         }
                         o.copy_from_slice(env.obs_vector());
                         if rl > 0 {
@@ -278,6 +294,42 @@ impl VecEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::EpisodeConfig;
+
+    fn vec_env(n: usize) -> VecEnv {
+        let config = EnvConfig {
+            town: "town2".into(),
+            episode: EpisodeConfig {
+                time_limit_s: Some(0.1),
+                ..EpisodeConfig::default()
+            },
+            ..EnvConfig::default()
+        };
+        VecEnv::new(config, n, 1).unwrap()
+    }
+
+    #[test]
+    fn a_reset_without_route_is_an_error_from_try_reset_and_step() {
+        let mut v = vec_env(2);
+        v.reset(5);
+        for env in &mut v.envs {
+            env.config_mut().episode.min_route_length = 1.0e6;
+        }
+        let err = v.try_reset(6).unwrap_err();
+        assert!(err.to_string().contains("no route"), "{err}");
+        // 0.1 s at 20 Hz: the second step ends both episodes and their auto-resets fail.
+        let mut v = vec_env(2);
+        v.reset(5);
+        for env in &mut v.envs {
+            env.config_mut().episode.min_route_length = 1.0e6;
+        }
+        v.step(&[0.0, 0.3, 0.0, 0.3]).unwrap();
+        let err = v.step(&[0.0, 0.3, 0.0, 0.3]).unwrap_err();
+        let expected = format!("reset with seed {}", episode_seed(5, 0, 1));
+        let other = format!("reset with seed {}", episode_seed(5, 1, 1));
+        let text = err.to_string();
+        assert!(text.contains(&expected) || text.contains(&other), "{text}");
+    }
 
     #[test]
     fn splitmix64_matches_the_reference_sequence() {

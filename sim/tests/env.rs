@@ -431,3 +431,45 @@ fn turning_around_ends_the_episode_as_driving_backwards() {
         "{backwards} of 6 U-turns ended as backwards"
     );
 }
+
+#[test]
+fn step_into_with_a_wrong_buffer_length_is_an_error_and_steps_nothing() {
+    let mut cfg = config("town2");
+    cfg.sensors.raster = Some(RasterConfig::default());
+    let mut env = Env::new(cfg).unwrap();
+    env.reset(4);
+    let (d, rl) = (env.obs_dim(), env.raster().len());
+    let before = env.obs_vector().to_vec();
+    let a = Action::new(0.1, 0.5);
+    for (obs_len, raster_len, buffer) in [(d - 1, rl, "obs"), (d + 1, rl, "obs"), (d, 0, "raster")]
+    {
+        let (mut obs, mut raster) = (vec![0.0; obs_len], vec![0.0; raster_len]);
+        match env.step_into(a, &mut obs, &mut raster) {
+            Err(SimError::BufferLength { buffer: b, got, .. }) => {
+                assert_eq!(b, buffer);
+                assert_eq!(got, if buffer == "obs" { obs_len } else { raster_len });
+            }
+            other => panic!("{obs_len}/{raster_len}: {other:?}"),
+        }
+        assert_eq!(env.info().steps, 0);
+        assert_eq!(env.obs_vector(), before.as_slice());
+    }
+    let (mut obs, mut raster) = (vec![0.0; d], vec![0.0; rl]);
+    env.step_into(a, &mut obs, &mut raster).unwrap();
+    assert_eq!(env.info().steps, 1);
+    assert_eq!(obs.as_slice(), env.obs_vector());
+    assert_eq!(raster.as_slice(), env.raster());
+    // Without a raster the raster buffer is ignored.
+    let mut env = Env::new(config("town2")).unwrap();
+    env.reset(4);
+    let mut obs = vec![0.0; env.obs_dim()];
+    env.step_into(a, &mut obs, &mut []).unwrap();
+}
+
+#[test]
+fn try_reset_succeeds_like_reset() {
+    let mut a = Env::new(config("town1")).unwrap();
+    let mut b = Env::new(config("town1")).unwrap();
+    assert_eq!(a.try_reset(17).unwrap().vector, b.reset(17).vector);
+    assert_eq!(a.info().seed, 17);
+}

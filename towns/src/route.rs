@@ -356,6 +356,12 @@ impl Town {
             .filter(|l| !l.is_connection())
             .map(|l| l.id)
             .collect();
+        if road_lanes.is_empty() {
+            return Err(TownError::NoRoute(format!(
+                "town `{}` has no road lanes to start a route on",
+                self.name
+            )));
+        }
         let mut rng =
             ChaCha8Rng::seed_from_u64(seed ^ kind.tag().wrapping_mul(0x9E37_79B9_7F4A_7C15));
         const ATTEMPTS: usize = 2000;
@@ -435,7 +441,13 @@ impl Town {
                 .successors
                 .iter()
                 .copied()
-                .filter(|&c| !used.contains(&c) && !used.contains(&self.lane(c).successors[0]))
+                .filter(|&c| {
+                    // A connection leads to exactly one road lane; one without any is skipped.
+                    self.lane(c)
+                        .successors
+                        .first()
+                        .is_some_and(|n| !used.contains(&c) && !used.contains(n))
+                })
                 .filter(|&c| may_turn || turn_of(c) == Turn::Straight)
                 .collect();
             if options.is_empty() {
@@ -460,12 +472,33 @@ impl Town {
             if turn_of(pick) != Turn::Straight {
                 turns += 1;
             }
-            let next = self.lane(pick).successors[0];
+            let next = *self.lane(pick).successors.first()?;
             before += self.lane(pick).length();
             chain.push(pick);
             chain.push(next);
             used.insert(pick);
             used.insert(next);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_town_without_road_lanes_is_an_error_not_a_panic() {
+        let mut town = Town::preset("town1").unwrap();
+        assert!(town.sample_route(RouteKind::Straight, 50.0, 1).is_ok());
+        town.lanes.retain(|l| l.is_connection());
+        for kind in [
+            RouteKind::Straight,
+            RouteKind::OneTurn,
+            RouteKind::Navigation,
+        ] {
+            let err = town.sample_route(kind, 50.0, 1).unwrap_err();
+            assert!(matches!(err, TownError::NoRoute(_)), "{err:?}");
+            assert!(err.to_string().contains("no road lanes"), "{err}");
         }
     }
 }
