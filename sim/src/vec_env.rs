@@ -2,9 +2,12 @@
 //! filling contiguous `f32` buffers a learner can hand to a tensor library without per-env
 //! copies.
 //!
-//! **Seeds.** Env `i` is reset with `seed + i` by [`VecEnv::reset`]; its `k`-th automatic
-//! reset (k = 1, 2, ...) uses `seed + i + k * N`, so every episode of every env has its own
-//! seed and the whole run is a function of `seed`.
+//! **Seeds.** Episode `k` of env `i` (k = 0 at [`VecEnv::reset`], then 1, 2, ... at each
+//! automatic reset) is reset with [`episode_seed`]`(seed, i, k)`, a splitmix64 hash of the
+//! three with bit 63 cleared. So every episode of every env has its own seed, the whole run
+//! is a function of `seed`, runs with different seeds share no episodes (with `seed + i +
+//! k * N`, seed 0's env `i + 1` replayed seed 1's env `i`), and no episode seed lies in the
+//! evaluation half of the seed space (`ocirl_agents::eval` sets bit 63 for evaluation seeds).
 //!
 //! **Auto-reset ("same step", like Gymnasium's `AutoresetMode.SAME_STEP`).** When env `i`
 //! ends on a step, it is reset at once within that step: row `i` of [`VecEnv::obs`] (and
@@ -19,6 +22,28 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use crate::{Action, Env, EnvAssets, EnvConfig, Info, SimError};
+
+/// splitmix64's output function (Steele, Lea & Flood 2014; the seeding generator of
+/// xoshiro): a bijection of `u64` that mixes every input bit into every output bit.
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The reset seed of episode `episode` (0 = the one started by [`VecEnv::reset`]) of env
+/// `env` in a [`VecEnv`] reset with `seed`:
+/// `splitmix64(splitmix64(splitmix64(seed) ^ env) ^ episode)` with bit 63 cleared.
+///
+/// Each stage is a bijection, so for one `(seed, env)` the episodes' 64-bit hashes are all
+/// distinct, and different `(seed, env, episode)` collide only by chance (about
+/// `n^2 / 2^64` for `n` episodes). Bit 63 is cleared so that an episode seed is never an
+/// evaluation seed (`ocirl_agents::eval::EVAL_SEED_BIT`).
+pub fn episode_seed(seed: u64, env: usize, episode: u64) -> u64 {
+    let h = splitmix64(splitmix64(splitmix64(seed) ^ env as u64) ^ episode);
+    h & !(1 << 63)
+}
 
 /// N environments with auto-reset and contiguous buffers (see the module docs).
 pub struct VecEnv {
@@ -92,8 +117,21 @@ impl VecEnv {
         })
     }
 
-    /// Resets env `i` with `seed + i` and fills [`VecEnv::obs`].
+    /// Resets env `i` with [`episode_seed`]`(seed, i, 0)` and fills [`VecEnv::obs`].
+    ///
+    /// # Panics
+    /// If the town cannot produce a route for one of these seeds (see [`Env::reset`]);
+    /// [`VecEnv::try_reset`] returns the error instead.
     pub fn reset(&mut self, seed: u64) -> &[f32] {
+        if let Err(err) = self.try_reset(seed) {
+            panic!("{err}");
+        }
+        &self.obs
+    }
+
+    /// [`VecEnv::reset`] that returns an error when the town cannot produce a route for one
+    /// of the seeds. The VecEnv must then be reset again before it is stepped.
+    pub fn try_reset(&mut self, seed: u64) -> Result<&[f32], SimError> {
         self.seed = seed;
         self.episodes.fill(0);
         let (od, rl) = (self.obs_dim, self.raster_len);
@@ -107,23 +145,26 @@ impl VecEnv {
                 .zip(raster.par_chunks_mut(rl.max(1)))
                 .zip(infos.par_iter_mut())
                 .enumerate()
-                .for_each(|(i, (((env, o), r), info))| {
-                    env.reset_in_place(seed.wrapping_add(i as u64));
+                .try_for_each(|(i, (((env, o), r), info))| {
+                    env.try_reset_in_place(episode_seed(seed, i, 0))?;
                     o.copy_from_slice(env.obs_vector());
                     if rl > 0 {
                         r.copy_from_slice(env.raster());
                     }
                     *info = *env.info();
-                });
-        });
+                    Ok::<(), SimError>(())
+                })
+        })?;
         self.rewards.fill(0.0);
         self.terminated.fill(0.0);
         self.truncated.fill(0.0);
-        &self.obs
+        Ok(&self.obs)
     }
 
     /// Steps every env with its action: `actions` holds N × [steer, throttle_brake]. All
     /// actions are validated first; a NaN or infinite one is an error and no env is stepped.
+    /// An automatic reset whose seed yields no route (see [`Env::try_reset`]) is an error
+    /// after the step; the VecEnv must then be reset before it is stepped again.
     pub fn step(&mut self, actions: &[f32]) -> Result<(), SimError> {
         let n = self.envs.len();
         if actions.len() != 2 * n {
@@ -134,7 +175,7 @@ impl VecEnv {
             valid.push(Action::new(a[0], a[1]).validated()?);
         }
         let (od, rl) = (self.obs_dim, self.raster_len);
-        let (seed, n64) = (self.seed, n as u64);
+        let seed = self.seed;
         let envs = &mut self.envs;
         let pool = &self.pool;
         let obs = &mut self.obs;
@@ -172,10 +213,7 @@ impl VecEnv {
                                 fr.copy_from_slice(env.raster());
                             }
                             *ep += 1;
-                            let next = seed
-                                .wrapping_add(i as u64)
-                                .wrapping_add(ep.wrapping_mul(n64));
-                            env.reset_in_place(next);
+                            env.try_reset_in_place(episode_seed(seed, i, *ep))?;
                         }
                         o.copy_from_slice(env.obs_vector());
                         if rl > 0 {
@@ -250,5 +288,54 @@ impl VecEnv {
     /// The envs, read only (routes, poses, towns).
     pub fn envs(&self) -> &[Env] {
         &self.envs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::EpisodeConfig;
+
+    fn vec_env(n: usize) -> VecEnv {
+        let config = EnvConfig {
+            town: "town2".into(),
+            episode: EpisodeConfig {
+                time_limit_s: Some(0.1),
+                ..EpisodeConfig::default()
+            },
+            ..EnvConfig::default()
+        };
+        VecEnv::new(config, n, 1).unwrap()
+    }
+
+    #[test]
+    fn a_reset_without_route_is_an_error_from_try_reset_and_step() {
+        let mut v = vec_env(2);
+        v.reset(5);
+        for env in &mut v.envs {
+            env.config_mut().episode.min_route_length = 1.0e6;
+        }
+        let err = v.try_reset(6).unwrap_err();
+        assert!(err.to_string().contains("no route"), "{err}");
+        // 0.1 s at 20 Hz: the second step ends both episodes and their auto-resets fail.
+        let mut v = vec_env(2);
+        v.reset(5);
+        for env in &mut v.envs {
+            env.config_mut().episode.min_route_length = 1.0e6;
+        }
+        v.step(&[0.0, 0.3, 0.0, 0.3]).unwrap();
+        let err = v.step(&[0.0, 0.3, 0.0, 0.3]).unwrap_err();
+        let expected = format!("reset with seed {}", episode_seed(5, 0, 1));
+        let other = format!("reset with seed {}", episode_seed(5, 1, 1));
+        let text = err.to_string();
+        assert!(text.contains(&expected) || text.contains(&other), "{text}");
+    }
+
+    #[test]
+    fn splitmix64_matches_the_reference_sequence() {
+        // The reference generator (state += golden; output = mix(state)) seeded with 0:
+        // its first outputs are mix(golden), mix(2 golden).
+        assert_eq!(splitmix64(0), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(splitmix64(0x9E37_79B9_7F4A_7C15), 0x6E78_9E6A_A1B9_65F4);
     }
 }
