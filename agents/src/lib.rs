@@ -10,6 +10,7 @@ pub mod nets;
 pub mod per;
 pub mod returns;
 pub mod torch_check;
+pub mod train;
 
 pub use autopilot::{Autopilot, AutopilotConfig, AutopilotOutput, SteerNoise};
 pub use eval::{EvalConfig, EvalError, EvalReport, Policy, PolicyError, evaluate};

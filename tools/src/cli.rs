@@ -25,6 +25,8 @@ pub enum Command {
     Collect(crate::collect::CollectArgs),
     /// Evaluate a policy on N episodes of a town (CoRL2017-style metrics).
     Eval(crate::eval::EvalArgs),
+    /// Train BC, A2C, A2CfD or A2CfDoC into a run directory.
+    Train(crate::train::TrainArgs),
 }
 
 /// Flags of `ocirl doctor`.

@@ -11,13 +11,14 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig};
-use ocirl_agents::eval::{EvalConfig, MAX_EVAL_SEED, evaluate_with};
+use ocirl_agents::eval::{EvalConfig, MAX_EVAL_SEED, Policy, evaluate_with};
 use ocirl_sim::EnvConfig;
 
 /// Flags of `ocirl eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// `autopilot`, or the path of a trained checkpoint.
+    /// `autopilot`, or a trained policy: a run directory of `ocirl train` or its
+    /// policy.safetensors.
     #[arg(long, default_value = "autopilot")]
     pub policy: String,
     /// A preset (town1, town2, figure8), `seed:N` for a generated town, or a layout file.
@@ -101,29 +102,32 @@ pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
     result.with_context(|| format!("writing {}", path.display()))
 }
 
-/// Runs `ocirl eval`.
-pub fn run(args: &EvalArgs) -> Result<()> {
-    if args.policy != "autopilot" {
-        let p = Path::new(&args.policy);
-        if p.exists() {
-            bail!(
-                "`{}`: evaluating a learned policy is not supported yet; learned policies \
-                 arrive with `ocirl train` (use `--policy autopilot`)",
-                args.policy
-            );
-        }
+/// `autopilot`, or a trained policy: a run directory of `ocirl train` or its
+/// `policy.safetensors` (with `policy.json` beside it).
+pub fn load_policy_arg(spec: &str) -> Result<Box<dyn Policy>> {
+    if spec == "autopilot" {
+        return Ok(Box::new(Autopilot::new(AutopilotConfig::default())?));
+    }
+    let p = Path::new(spec);
+    if !p.exists() {
         bail!(
-            "unknown policy `{}`: use `autopilot` (checkpoints of learned policies arrive \
-             with `ocirl train`)",
-            args.policy
+            "unknown policy `{spec}`: use `autopilot`, a run directory of `ocirl train`, or \
+             its policy.safetensors"
         );
     }
+    let policy = ocirl_agents::train::load_policy(p)
+        .with_context(|| format!("loading the policy {spec}"))?;
+    Ok(Box::new(policy))
+}
+
+/// Runs `ocirl eval`.
+pub fn run(args: &EvalArgs) -> Result<()> {
     let env = env_config(args.config.as_deref(), &args.town, args.vehicle.as_deref())?;
     let mut config = EvalConfig::new(&args.town, args.episodes as usize, args.seed);
     config.env = env;
-    let mut policy = Autopilot::new(AutopilotConfig::default())?;
+    let mut policy = load_policy_arg(&args.policy)?;
     let bar = progress(u64::from(args.episodes), args.json, "eval");
-    let report = evaluate_with(&config, &mut policy, |_| bar.inc(1));
+    let report = evaluate_with(&config, policy.as_mut(), |_| bar.inc(1));
     bar.finish_and_clear();
     let report = report.context("evaluation failed")?;
     if let Some(csv) = &args.csv {

@@ -7,6 +7,7 @@ mod doctor;
 mod eval;
 mod render_map;
 mod town;
+mod train;
 
 use std::process::ExitCode;
 
@@ -33,5 +34,6 @@ fn run(args: cli::Cli) -> anyhow::Result<()> {
         cli::Command::Bench(bench_args) => bench::run(&bench_args),
         cli::Command::Collect(collect_args) => collect::run(&collect_args),
         cli::Command::Eval(eval_args) => eval::run(&eval_args),
+        cli::Command::Train(train_args) => train::run(&train_args),
     }
 }

@@ -1,0 +1,574 @@
+//! [`TrainConfig`]: every hyperparameter of a training run in one documented, serde (TOML)
+//! struct, with dotted `--set a.b=v` overrides and validation.
+//!
+//! Defaults are the paper's where it gives a value (PER buffer 5e4 §5.3, pre-training 150k
+//! updates and training 450k steps for CARLA §5.4, tau = 10,000 and beta = 300 §6) and
+//! Stable-Baselines3's A2C defaults for the optimiser (lr 7e-4, 5 steps, gamma 0.99, value
+//! coefficient 0.5, gradient-norm clip 0.5, RMSprop alpha 0.99, eps 1e-5). Unknown keys are
+//! errors everywhere (`deny_unknown_fields`), in files and in `--set`.
+//!
+//! # Reward scale
+//!
+//! The paper's reward (eq. 10) is about the speed in km/h, capped at 30, per step: an autopilot
+//! episode returns ~18-21k and discounted returns reach ~3000 at gamma 0.99. Regressing V on
+//! targets of that size makes the value loss dominate and explode under a 0.5 gradient-norm
+//! clip, so every learner multiplies the env's reward by [`TrainConfig::reward_scale`] (default
+//! 0.01: per-step rewards at most ~0.3, values at most ~30) before computing returns, TD
+//! targets and losses. Logged episode returns and the trust-region sums of A2CfDoC stay in the
+//! env's own units (the paper's beta = 300 is in those units).
+//!
+//! # Observations
+//!
+//! The sim's observation vector is already normalised: every field is scaled to a documented
+//! range within [-3, 3] and clipped (`ocirl_sim::obs`), so no running normalisation is applied.
+
+use std::fmt;
+use std::str::FromStr;
+
+use ocirl_sim::EnvConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::losses::{A2cLossConfig, ImitationConfig};
+use crate::nets::{NetConfig, TrunkConfig};
+use crate::per::PerConfig;
+use crate::train::TrainError;
+
+/// The four learners of the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Algo {
+    /// Behaviour cloning of the demonstrations.
+    Bc,
+    /// Synchronous n-step advantage actor-critic.
+    #[default]
+    A2c,
+    /// A2C from demonstrations: pre-training on PER demonstrations, then PER-mixed training.
+    A2cfd,
+    /// A2CfD with an Explorer and an Expert network and a trust region (Algorithm 1).
+    A2cfdoc,
+}
+
+impl Algo {
+    /// Lowercase name: "bc", "a2c", "a2cfd", "a2cfdoc".
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Bc => "bc",
+            Algo::A2c => "a2c",
+            Algo::A2cfd => "a2cfd",
+            Algo::A2cfdoc => "a2cfdoc",
+        }
+    }
+
+    /// Whether the algorithm needs demonstrations.
+    pub fn needs_demos(self) -> bool {
+        !matches!(self, Algo::A2c)
+    }
+
+    /// Every algorithm.
+    pub const ALL: [Algo; 4] = [Algo::Bc, Algo::A2c, Algo::A2cfd, Algo::A2cfdoc];
+}
+
+impl fmt::Display for Algo {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Algo {
+    type Err = TrainError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Algo::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| {
+                TrainError::Config(format!(
+                    "unknown algorithm `{s}`: expected one of bc, a2c, a2cfd, a2cfdoc"
+                ))
+            })
+    }
+}
+
+/// How BC scores the expert's action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum BcLoss {
+    /// Negative log-likelihood of the expert action under the Gaussian policy (learns the
+    /// mean and the log-std).
+    #[default]
+    Nll,
+    /// Squared error between the policy mean and the expert action.
+    Mse,
+}
+
+/// Interaction and optimisation of A2C (also the interaction of A2CfD and A2CfDoC).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct A2cConfig {
+    /// Parallel environments of the `VecEnv`; env `i` of a segment gets `seed + i`. Default 8.
+    pub num_envs: usize,
+    /// Threads stepping the envs (0 = rayon's default). Default 0.
+    pub env_threads: usize,
+    /// Steps per env per update (SB3 `n_steps`). Default 5.
+    pub n_steps: usize,
+    /// Discount. Default 0.99.
+    pub gamma: f64,
+    /// GAE lambda; 1.0 gives plain n-step returns (SB3's A2C default). Default 1.0.
+    pub gae_lambda: f64,
+    /// RMSprop learning rate. Default 7e-4.
+    pub lr: f64,
+    /// RMSprop smoothing constant. Default 0.99.
+    pub rms_alpha: f64,
+    /// RMSprop epsilon. Default 1e-5.
+    pub rms_eps: f64,
+    /// Global gradient-norm clip (A2C, A2CfD; A2CfDoC's Explorer uses value clipping instead).
+    /// Default 0.5.
+    pub max_grad_norm: f64,
+    /// Loss coefficients: value 0.5, entropy 0.0.
+    pub loss: A2cLossConfig,
+    /// Sample training actions (true) or act with the mean (false). Default true.
+    pub stochastic: bool,
+}
+
+impl Default for A2cConfig {
+    fn default() -> Self {
+        A2cConfig {
+            num_envs: 8,
+            env_threads: 0,
+            n_steps: 5,
+            gamma: 0.99,
+            gae_lambda: 1.0,
+            lr: 7e-4,
+            rms_alpha: 0.99,
+            rms_eps: 1e-5,
+            max_grad_norm: 0.5,
+            loss: A2cLossConfig::default(),
+            stochastic: true,
+        }
+    }
+}
+
+/// Behaviour cloning.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BcConfig {
+    /// Gradient updates. Default 20,000.
+    pub updates: u64,
+    /// Mini-batch size. Default 256.
+    pub batch_size: usize,
+    /// Adam learning rate. Default 1e-3.
+    pub lr: f64,
+    /// The loss. Default NLL.
+    pub loss: BcLoss,
+    /// Fraction of the demonstration episodes held out for the validation loss (split by
+    /// whole episodes with the run's seed). Default 0.1.
+    pub validation_fraction: f64,
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        BcConfig {
+            updates: 20_000,
+            batch_size: 256,
+            lr: 1e-3,
+            loss: BcLoss::Nll,
+            validation_fraction: 0.1,
+        }
+    }
+}
+
+/// Learning from demonstrations (A2CfD and A2CfDoC).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FdConfig {
+    /// `k`, pre-training gradient updates on demonstrations only. Default 150,000 (the paper's
+    /// 150k pre-training steps for CARLA, §5.4).
+    pub pretrain_updates: u64,
+    /// PER mini-batch size. Default 64.
+    pub batch_size: usize,
+    /// RMSprop learning rate of the pre-training phase. Default 7e-4.
+    pub pretrain_lr: f64,
+    /// `lambda_E`, margin (0.8) and the optional Q-filter of the imitation term. Default
+    /// lambda_E 1.0, margin 0.8, no Q-filter.
+    pub imitation: ImitationConfig,
+    /// Weight of the on-policy n-step A2C loss of the latest rollout added to the PER loss in
+    /// the interaction phase. The paper's Algorithm 1 learns from PER mini-batches only (0.0);
+    /// a replayed transition's policy gradient has no importance correction, so adding the
+    /// on-policy term keeps the actor's gradient unbiased. Default 1.0.
+    pub onpolicy_coef: f64,
+}
+
+impl Default for FdConfig {
+    fn default() -> Self {
+        FdConfig {
+            pretrain_updates: 150_000,
+            batch_size: 64,
+            pretrain_lr: 7e-4,
+            imitation: ImitationConfig::default(),
+            onpolicy_coef: 1.0,
+        }
+    }
+}
+
+/// Logging, evaluation and checkpoints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LogConfig {
+    /// A metrics row every this many updates. Default 100.
+    pub every_updates: u64,
+    /// A checkpoint every this many updates (a *segment*). In the interaction phases every
+    /// episode is ended (truncated, bootstrapped from V) at a segment's end and the envs are
+    /// reset with the next segment's seeds, so that a resumed run sees exactly the episodes
+    /// of an uninterrupted one (mid-episode physics state cannot be saved). Keep it long
+    /// against episodes: default 1000 updates (5000 steps per env at n_steps 5, about 4 min of
+    /// sim time).
+    pub checkpoint_every_updates: u64,
+    /// Evaluation episodes at each evaluation (0 = none). Default 6.
+    pub eval_episodes: usize,
+    /// An evaluation every this many checkpoints (0 = only at the end). Default 1.
+    pub eval_every_checkpoints: u64,
+    /// Evaluation seed (fixed held-out episodes). Default 0.
+    pub eval_seed: u64,
+    /// Training episodes over which the logged return and success rate are averaged.
+    /// Default 20.
+    pub window_episodes: usize,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        LogConfig {
+            every_updates: 100,
+            checkpoint_every_updates: 1000,
+            eval_episodes: 6,
+            eval_every_checkpoints: 1,
+            eval_seed: 0,
+            window_episodes: 20,
+        }
+    }
+}
+
+/// Everything a training run depends on (see the [module documentation](self)).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The algorithm.
+    pub algo: Algo,
+    /// The training town (overrides `env.town`). Default "town1".
+    pub town: String,
+    /// The run's seed: network initialisation (`tch::manual_seed`), action noise and replay
+    /// sampling (`ChaCha8Rng`), the demonstration split and the env seeds all derive from it.
+    /// Must be below 2^31 so every env seed stays in the training half of the seed space.
+    pub seed: u64,
+    /// libtorch intra-op threads. Default 1: results are then bit-reproducible on CPU.
+    pub torch_threads: usize,
+    /// Interaction-phase env steps (summed over envs). Default 450,000 (the paper's CARLA
+    /// training steps, §5.4). Unused by BC.
+    pub env_steps: u64,
+    /// Multiplier of the env's reward inside the learners (see the module docs). Default 0.01.
+    pub reward_scale: f64,
+    /// The environment (its `town` is replaced by [`TrainConfig::town`]).
+    pub env: EnvConfig,
+    /// The network. Default: an MLP trunk of two 256-wide layers for the vector observation,
+    /// heads of 256, batch norm at the end of the trunk, dropout 0.1 (§5).
+    pub net: NetConfig,
+    /// A2C interaction and optimisation.
+    pub a2c: A2cConfig,
+    /// Behaviour cloning.
+    pub bc: BcConfig,
+    /// Learning from demonstrations (A2CfD, A2CfDoC).
+    pub fd: FdConfig,
+    /// Prioritized replay (A2CfD, A2CfDoC). Default capacity 50,000 (§5.3).
+    pub per: PerConfig,
+    /// Logging, evaluation and checkpoints.
+    pub log: LogConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig::defaults(Algo::A2c)
+    }
+}
+
+/// The default network for the vector observation.
+fn default_net() -> NetConfig {
+    NetConfig {
+        trunk: TrunkConfig::Mlp {
+            hidden: vec![256, 256],
+        },
+        actor_hidden: vec![256],
+        critic_hidden: vec![256],
+        dropout: 0.1,
+        ..NetConfig::default()
+    }
+}
+
+impl TrainConfig {
+    /// The defaults of `algo`.
+    pub fn defaults(algo: Algo) -> Self {
+        TrainConfig {
+            algo,
+            town: "town1".into(),
+            seed: 0,
+            torch_threads: 1,
+            env_steps: 450_000,
+            reward_scale: 0.01,
+            env: EnvConfig::default(),
+            net: default_net(),
+            a2c: A2cConfig::default(),
+            bc: BcConfig::default(),
+            fd: FdConfig::default(),
+            per: PerConfig::default(),
+            log: LogConfig::default(),
+        }
+    }
+
+    /// Parses TOML text (`file` names it in errors) and validates it.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Self, TrainError> {
+        let c: TrainConfig = toml::from_str(text).map_err(|e| TrainError::ConfigFile {
+            file: file.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The config as TOML (what `config.toml` of a run holds).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a TrainConfig serialises to TOML")
+    }
+
+    /// Applies one `key=value` override with a dotted key (`a2c.lr=3e-4`,
+    /// `net.trunk.hidden=[64,64]`, `per.replacement=lowest_priority`). The value is read as a
+    /// TOML value, or as a string when it does not parse as one. An unknown key or a value of
+    /// the wrong type is an error naming the key; `self` is unchanged on error.
+    pub fn set(&mut self, key_eq_value: &str) -> Result<(), TrainError> {
+        let bad = |msg: String| TrainError::Set {
+            input: key_eq_value.to_owned(),
+            message: msg,
+        };
+        let (key, raw) = key_eq_value
+            .split_once('=')
+            .ok_or_else(|| bad("expected KEY=VALUE".into()))?;
+        let key = key.trim();
+        let raw = raw.trim();
+        if key.is_empty() || key.split('.').any(str::is_empty) {
+            return Err(bad(format!("`{key}` is not a dotted key")));
+        }
+        let value = parse_value(raw);
+        let mut root = toml::Value::try_from(&*self).map_err(|e| bad(e.to_string()))?;
+        let parts: Vec<&str> = key.split('.').collect();
+        let mut node = &mut root;
+        for (i, part) in parts.iter().enumerate() {
+            let table = node.as_table_mut().ok_or_else(|| {
+                bad(format!(
+                    "`{}` is not a section",
+                    parts[..i].join(".")
+                ))
+            })?;
+            if i + 1 == parts.len() {
+                table.insert((*part).to_owned(), value.clone());
+                break;
+            }
+            if !table.contains_key(*part) {
+                // An absent optional section (e.g. `net.action_grid`): create it, and let
+                // deserialisation judge the key.
+                table.insert((*part).to_owned(), toml::Value::Table(Default::default()));
+            }
+            node = table.get_mut(*part).expect("inserted above");
+        }
+        let text = toml::to_string(&root).map_err(|e| bad(e.to_string()))?;
+        let next: TrainConfig = toml::from_str(&text).map_err(|e| {
+            bad(format!(
+                "{} (is `{key}` a known key with a value of the right type?)",
+                first_line(&e.to_string())
+            ))
+        })?;
+        *self = next;
+        Ok(())
+    }
+
+    /// The env config actually trained on: [`TrainConfig::env`] with [`TrainConfig::town`].
+    pub fn env_config(&self) -> EnvConfig {
+        let mut env = self.env.clone();
+        env.town = self.town.clone();
+        env
+    }
+
+    /// Checks ranges and cross-field rules; the error names the key.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let err = |key: &str, why: &str| Err(TrainError::Config(format!("`{key}` {why}")));
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        let unit = |v: f64| (0.0..=1.0).contains(&v);
+        if self.town.trim().is_empty() {
+            return err("town", "is empty");
+        }
+        if self.seed >= 1 << 31 {
+            return err("seed", "must be below 2^31");
+        }
+        if self.torch_threads == 0 {
+            return err("torch_threads", "must be at least 1");
+        }
+        if !pos(self.reward_scale) {
+            return err("reward_scale", "must be finite and > 0");
+        }
+        let a = &self.a2c;
+        if a.num_envs == 0 {
+            return err("a2c.num_envs", "must be at least 1");
+        }
+        if a.n_steps == 0 {
+            return err("a2c.n_steps", "must be at least 1");
+        }
+        if a.num_envs * a.n_steps < 2 && self.net.batch_norm {
+            return err(
+                "a2c.num_envs",
+                "times a2c.n_steps must be at least 2 with batch norm (net.batch_norm)",
+            );
+        }
+        if !unit(a.gamma) {
+            return err("a2c.gamma", "must lie in [0, 1]");
+        }
+        if !unit(a.gae_lambda) {
+            return err("a2c.gae_lambda", "must lie in [0, 1]");
+        }
+        for (k, v) in [
+            ("a2c.lr", a.lr),
+            ("a2c.rms_eps", a.rms_eps),
+            ("a2c.max_grad_norm", a.max_grad_norm),
+            ("bc.lr", self.bc.lr),
+            ("fd.pretrain_lr", self.fd.pretrain_lr),
+        ] {
+            if !pos(v) {
+                return err(k, "must be finite and > 0");
+            }
+        }
+        if !(0.0..1.0).contains(&a.rms_alpha) {
+            return err("a2c.rms_alpha", "must lie in [0, 1)");
+        }
+        for (k, v) in [
+            ("a2c.loss.value_coef", a.loss.value_coef),
+            ("a2c.loss.entropy_coef", a.loss.entropy_coef),
+            ("fd.imitation.lambda_e", self.fd.imitation.lambda_e),
+            ("fd.imitation.margin", self.fd.imitation.margin),
+            ("fd.onpolicy_coef", self.fd.onpolicy_coef),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return err(k, "must be finite and >= 0");
+            }
+        }
+        if self.bc.batch_size < 2 {
+            return err("bc.batch_size", "must be at least 2");
+        }
+        if !(0.0..1.0).contains(&self.bc.validation_fraction) {
+            return err("bc.validation_fraction", "must lie in [0, 1)");
+        }
+        if self.fd.batch_size < 2 {
+            return err("fd.batch_size", "must be at least 2");
+        }
+        let l = &self.log;
+        if l.every_updates == 0 {
+            return err("log.every_updates", "must be at least 1");
+        }
+        if l.checkpoint_every_updates == 0 {
+            return err("log.checkpoint_every_updates", "must be at least 1");
+        }
+        if l.window_episodes == 0 {
+            return err("log.window_episodes", "must be at least 1");
+        }
+        if l.eval_seed > crate::eval::MAX_EVAL_SEED {
+            return err("log.eval_seed", "must be at most 2^31 - 1");
+        }
+        if matches!(self.algo, Algo::A2cfd | Algo::A2cfdoc) && self.per.capacity < 2 {
+            return err("per.capacity", "must be at least 2");
+        }
+        self.env_config()
+            .validate()
+            .map_err(|e| TrainError::Config(format!("env: {e}")))?;
+        // The network config is checked where the network is built (it needs the obs shape).
+        Ok(())
+    }
+}
+
+fn first_line(s: &str) -> String {
+    s.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Reads a `--set` value: TOML (`3e-4`, `true`, `[64, 64]`, `"x"`), else a bare string.
+fn parse_value(raw: &str) -> toml::Value {
+    let doc = format!("v = {raw}");
+    match toml::from_str::<toml::Table>(&doc) {
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.into())),
+        Err(_) => toml::Value::String(raw.to_owned()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_round_trip() {
+        for algo in Algo::ALL {
+            let c = TrainConfig::defaults(algo);
+            let back = TrainConfig::from_toml_str(&c.to_toml(), "x.toml").unwrap();
+            assert_eq!(back, c);
+        }
+    }
+
+    #[test]
+    fn set_dotted_keys() {
+        let mut c = TrainConfig::defaults(Algo::A2c);
+        c.set("a2c.lr=3e-4").unwrap();
+        assert_eq!(c.a2c.lr, 3e-4);
+        c.set("net.trunk.hidden=[64, 64]").unwrap();
+        assert_eq!(c.net.trunk, TrunkConfig::Mlp { hidden: vec![64, 64] });
+        c.set("per.replacement=lowest_priority").unwrap();
+        assert_eq!(c.per.replacement, crate::per::Replacement::LowestPriority);
+        c.set("town=town2").unwrap();
+        assert_eq!(c.town, "town2");
+        c.set("env.episode.route_kind=straight").unwrap();
+        c.set("algo=bc").unwrap();
+        assert_eq!(c.algo, Algo::Bc);
+        c.set("a2c.lr = 1e-3").unwrap();
+        assert_eq!(c.a2c.lr, 1e-3);
+    }
+
+    #[test]
+    fn set_errors_name_the_key_and_change_nothing() {
+        let mut c = TrainConfig::defaults(Algo::A2c);
+        let before = c.clone();
+        for (input, needle) in [
+            ("a2c.lrr=1", "a2c.lrr"),
+            ("a2c.lr=fast", "a2c.lr"),
+            ("nope=1", "nope"),
+            ("a2c.lr", "KEY=VALUE"),
+            ("a2c..lr=1", "dotted"),
+            ("a2c.lr.x=1", "a2c.lr"),
+        ] {
+            let e = c.set(input).unwrap_err().to_string();
+            assert!(e.contains(needle), "{input}: {e}");
+        }
+        assert_eq!(c, before);
+    }
+
+    #[test]
+    fn file_errors_name_the_file_and_key() {
+        let e = TrainConfig::from_toml_str("[a2c]\nlrr = 1\n", "my.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("my.toml") && e.contains("lrr"), "{e}");
+        let e = TrainConfig::from_toml_str("[a2c]\ngamma = 2.0\n", "my.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a2c.gamma"), "{e}");
+    }
+
+    #[test]
+    fn algo_parses() {
+        assert_eq!("a2cfdoc".parse::<Algo>().unwrap(), Algo::A2cfdoc);
+        assert!("ppo".parse::<Algo>().unwrap_err().to_string().contains("ppo"));
+        assert_eq!(Algo::Bc.to_string(), "bc");
+    }
+}

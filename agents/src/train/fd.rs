@@ -1,0 +1,180 @@
+//! A2CfD: A2C from demonstrations (§5.1, eq. 6-8).
+//!
+//! 1. **Pre-training** (`fd.pretrain_updates` = k updates): the replay holds only the
+//!    demonstrations; each update samples a prioritized mini-batch and minimises the A2C loss
+//!    on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with RMSprop at
+//!    `fd.pretrain_lr` and the gradient-norm clip.
+//! 2. **Training while interacting**: the A2C loop of [`crate::train::a2c`], where every update
+//!    also stores the segment's transitions in the replay (replacing the oldest, or the
+//!    lowest-priority, self-generated ones; demonstrations stay) and adds the loss of a
+//!    replayed mini-batch of demonstrations and self-generated transitions (`lambda_E` only on
+//!    demonstrations) to `fd.onpolicy_coef` times the on-policy loss.
+//!
+//! Checkpoints in pre-training fall at multiples of `log.checkpoint_every_updates` as well.
+
+use rand_chacha::ChaCha8Rng;
+
+use crate::dataset::{Dataset, EnvSpec};
+use crate::train::a2c::{Interaction, rmsprop};
+use crate::train::common::{
+    Counters, Net, Rates, evaluate_net, finite, fresh_rng, load_net, log_row, restore, row,
+    save_net, state,
+};
+use crate::train::metrics::{EpisodeWindow, LossMeans};
+use crate::train::optim::Optimizer;
+use crate::train::policy::{env_spec, obs_shape};
+use crate::train::replay::Replay;
+use crate::train::rollout::Rollouts;
+use crate::train::{Context, Outcome, Phase, TrainError, seed_torch_for_update};
+
+/// Runs A2CfD.
+pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome, TrainError> {
+    let config = ctx.config;
+    tch::manual_seed(config.seed as i64);
+    let mut rollouts = Rollouts::new(
+        config.env_config(),
+        config.a2c.num_envs,
+        config.a2c.env_threads,
+    )?;
+    let spec = env_spec(rollouts.env());
+    demos.check_compatible(&spec)?;
+    let shape = obs_shape(rollouts.env());
+    let mut net = Net::new(shape, config)?;
+    let mut opt = rmsprop(&net, config);
+    let mut rng = fresh_rng(config);
+    let mut counters = Counters {
+        phase: Phase::Pretrain,
+        ..Counters::default()
+    };
+    let mut window = EpisodeWindow::new(config.log.window_episodes);
+    let mut replay = match ctx.run.resume_from.take() {
+        Some((st, dir)) => {
+            (counters, rng) = restore(&st, &dir)?;
+            load_net(&mut net, &dir.join("net.safetensors"))?;
+            opt.load(&dir.join("optim.safetensors"))?;
+            window = st.windows.get("policy").cloned().unwrap_or(window);
+            Replay::load(&dir.join("per.safetensors"), config, rollouts.dim())?
+        }
+        None => {
+            let mut r = Replay::new(config, rollouts.dim())?;
+            r.push_demos(demos, config.a2c.gamma)?;
+            r
+        }
+    };
+    if let Some(stopped) = pretrain(
+        ctx,
+        &mut Pretrain {
+            net: &mut net,
+            opt: &mut opt,
+            rng: &mut rng,
+            counters: &mut counters,
+            replay: &mut replay,
+            spec: &spec,
+            extra_nets: &[],
+        },
+    )? {
+        return Ok(stopped);
+    }
+    let mut run = Interaction {
+        net: &mut net,
+        opt: &mut opt,
+        rng: &mut rng,
+        counters: &mut counters,
+        window: &mut window,
+        replay: Some(&mut replay),
+        spec: &spec,
+        shape,
+        update_offset: config.fd.pretrain_updates,
+    };
+    run.interact(ctx, &mut rollouts)
+}
+
+/// What pre-training works on.
+pub(crate) struct Pretrain<'a> {
+    pub net: &'a mut Net,
+    pub opt: &'a mut Optimizer,
+    pub rng: &'a mut ChaCha8Rng,
+    pub counters: &'a mut Counters,
+    pub replay: &'a mut Replay,
+    pub spec: &'a EnvSpec,
+    /// Further networks saved with each checkpoint under these names (A2CfDoC's Expert,
+    /// equal to the trained one during pre-training).
+    pub extra_nets: &'a [&'a str],
+}
+
+/// Pre-trains to `fd.pretrain_updates` (continuing a resumed run). Returns `Some` when
+/// stopped early by `stop_after_updates`.
+pub(crate) fn pretrain(
+    ctx: &mut Context<'_, '_>,
+    p: &mut Pretrain<'_>,
+) -> Result<Option<Outcome>, TrainError> {
+    let config = ctx.config;
+    let k = config.fd.pretrain_updates;
+    if p.counters.updates >= k {
+        return Ok(None);
+    }
+    let total = k + crate::train::a2c::interaction_updates(config);
+    let totals = (config.env_steps, total);
+    p.counters.phase = Phase::Pretrain;
+    p.opt.set_lr(config.fd.pretrain_lr);
+    let per_segment = config.log.checkpoint_every_updates;
+    let mut losses = LossMeans::default();
+    let mut rates = Rates::new(p.counters);
+    let empty = EpisodeWindow::new(1);
+    while p.counters.updates < k {
+        let u = p.counters.updates;
+        seed_torch_for_update(config.seed, u);
+        let loss = p.replay.step_loss(&p.net.net, config, p.rng, u)?;
+        let t = finite(u, "the pre-training loss", &loss.total)?;
+        p.opt.zero_grad();
+        loss.total.backward();
+        let norm = p.opt.clip_grad_norm(config.a2c.max_grad_norm);
+        p.opt.step();
+        p.replay.commit_priorities()?;
+        let mut terms: Vec<(&str, f64)> = loss.values.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        terms.push(("total", t));
+        terms.push(("grad_norm", norm));
+        losses.add(&terms);
+        p.counters.updates += 1;
+        let u = p.counters.updates;
+        let checkpoint = u % per_segment == 0 || u == k;
+        if u % config.log.every_updates == 0 || checkpoint {
+            let mut r = row(p.counters, "policy", &empty);
+            r.losses = losses.take();
+            r.losses.insert("log_std".into(), p.net.log_std());
+            rates.fill(p.counters, &mut r);
+            if checkpoint
+                && u == k
+                && let Some((sr, ret)) = evaluate_net(config, &p.net.net, p.spec)?
+            {
+                r.eval_success_rate = Some(sr);
+                r.eval_return = Some(ret);
+            }
+            log_row(ctx, r, totals)?;
+        }
+        if checkpoint {
+            let mut files = vec!["net.safetensors", "optim.safetensors", "per.safetensors"];
+            files.extend_from_slice(p.extra_nets);
+            let st = state(config, p.counters, p.rng, &files);
+            let (net, opt, replay, extra) = (&*p.net, &*p.opt, &*p.replay, p.extra_nets);
+            ctx.run.save_checkpoint(st, |dir| {
+                save_net(net, &dir.join("net.safetensors"))?;
+                for name in extra {
+                    save_net(net, &dir.join(name))?;
+                }
+                opt.save(&dir.join("optim.safetensors"))?;
+                replay.save(&dir.join("per.safetensors"))
+            })?;
+            if u < total && ctx.should_stop(u) {
+                return Ok(Some(Outcome {
+                    finished: false,
+                    curve: ctx.run.metrics.curve("policy"),
+                    trust_checks: Vec::new(),
+                    env_steps: p.counters.env_steps,
+                    updates: u,
+                }));
+            }
+        }
+    }
+    Ok(None)
+}

@@ -1,0 +1,324 @@
+//! Training: BC, A2C, A2CfD and A2CfDoC (§4-§6, Algorithm 1) on the building blocks of this
+//! crate (`nets`, `losses`, `per`, `returns`, `dataset`, `eval`), into a run directory.
+//!
+//! # Run directory
+//!
+//! - `config.toml`: the [`TrainConfig`] of the run (a resumed run must have the same).
+//! - `metrics.jsonl`, `metrics.csv`: one row every `log.every_updates` updates (env steps,
+//!   updates, phase, mean training episode return and success rate over the last
+//!   `log.window_episodes` episodes, every loss term, evaluation results, throughput). For
+//!   A2CfDoC each row carries a `series` (`expert` or `explorer`).
+//! - `checks.csv` (A2CfDoC): every trust-region check.
+//! - `checkpoint/`: the latest checkpoint ([`checkpoint`]).
+//! - `policy.safetensors` + `policy.json`: the final policy ([`policy`]).
+//!
+//! # Determinism and resume
+//!
+//! With `torch_threads = 1` (default) a run is a function of its config on CPU: network
+//! initialisation follows `tch::manual_seed(seed)`, dropout masks `tch::manual_seed` of a value
+//! derived from the seed and the update number (so no libtorch generator state needs saving),
+//! action noise and replay sampling one `ChaCha8Rng`, and env seeds the seed and the segment
+//! number. Checkpoints are taken at segment ends, where every episode ends
+//! ([`LogConfig::checkpoint_every_updates`]), so `--resume` continues bit-identically.
+
+pub mod a2c;
+pub mod bc;
+pub mod checkpoint;
+mod common;
+pub mod config;
+pub mod doc;
+pub mod fd;
+pub mod metrics;
+pub mod optim;
+pub mod policy;
+pub mod replay;
+pub mod rollout;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+pub use config::{A2cConfig, Algo, BcConfig, BcLoss, FdConfig, LogConfig, TrainConfig};
+pub use policy::{NetPolicy, PolicyFile, env_spec, load_policy};
+
+use crate::dataset::{Dataset, DatasetError};
+
+/// Errors of training and of trained policies.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// An invalid configuration value.
+    #[error("invalid training config: {0}")]
+    Config(String),
+    /// A config file that does not parse.
+    #[error("config file {file}: {message}")]
+    ConfigFile {
+        /// The file.
+        file: String,
+        /// What is wrong (with line and column).
+        message: String,
+    },
+    /// A bad `--set` override.
+    #[error("--set `{input}`: {message}")]
+    Set {
+        /// The override as given.
+        input: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The run directory cannot be used (exists without resume, or resume without a
+    /// checkpoint, or a different config).
+    #[error("run directory {path}: {message}")]
+    RunDir {
+        /// The directory.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A checkpoint or policy file that cannot be read or does not fit.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Reading or writing a file failed.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// Demonstrations missing, unusable or incompatible.
+    #[error("demonstrations: {0}")]
+    Demos(String),
+    /// A dataset error.
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    /// The simulator failed.
+    #[error(transparent)]
+    Sim(#[from] ocirl_sim::SimError),
+    /// The network failed.
+    #[error(transparent)]
+    Net(#[from] crate::nets::NetError),
+    /// A loss got inconsistent inputs.
+    #[error(transparent)]
+    Loss(#[from] crate::losses::LossError),
+    /// The replay failed.
+    #[error(transparent)]
+    Per(#[from] crate::per::PerError),
+    /// Return computations failed.
+    #[error(transparent)]
+    Returns(#[from] crate::returns::ReturnsError),
+    /// Periodic evaluation failed.
+    #[error("evaluation: {0}")]
+    Eval(#[from] crate::eval::EvalError),
+    /// libtorch failed.
+    #[error(transparent)]
+    Torch(#[from] tch::TchError),
+    /// Training diverged (a NaN loss).
+    #[error("training diverged at update {update}: {what} is not finite")]
+    Diverged {
+        /// The update.
+        update: u64,
+        /// Which value.
+        what: String,
+    },
+}
+
+/// Phase of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Pre-training on demonstrations only (A2CfD, A2CfDoC).
+    Pretrain,
+    /// Training (interaction, or BC's supervised updates).
+    #[default]
+    Train,
+}
+
+impl Phase {
+    /// "pretrain" or "train".
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Pretrain => "pretrain",
+            Phase::Train => "train",
+        }
+    }
+}
+
+/// What the progress callback receives (after each logged row and each checkpoint).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainProgress {
+    /// Current phase.
+    pub phase: Phase,
+    /// Env steps so far (summed over envs).
+    pub env_steps: u64,
+    /// The run's env-step budget.
+    pub total_env_steps: u64,
+    /// Gradient updates so far (all phases).
+    pub updates: u64,
+    /// The run's update budget (all phases).
+    pub total_updates: u64,
+    /// Mean training-episode return over the logging window (env units), if any ended.
+    pub mean_return: Option<f64>,
+    /// Success rate over the logging window (or the last evaluation for BC).
+    pub success_rate: Option<f64>,
+}
+
+/// Options of [`train`] that are not part of the experiment.
+#[derive(Default)]
+pub struct TrainOptions<'a> {
+    /// Continue from `out/checkpoint` (the config must be the run's).
+    pub resume: bool,
+    /// Called with progress after each logged row.
+    pub progress: Option<&'a mut dyn FnMut(&TrainProgress)>,
+    /// Stop cleanly after the first checkpoint at or past this many updates, without writing
+    /// the final policy (for time-sliced runs and the resume tests). `None`: run to the end.
+    pub stop_after_updates: Option<u64>,
+}
+
+/// One point of the learning curve.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Env steps at this point.
+    pub env_steps: u64,
+    /// Updates at this point.
+    pub updates: u64,
+    /// Phase.
+    pub phase: Phase,
+    /// Mean episode return over the last logging window (env units). For A2CfDoC: the
+    /// Expert's. For BC: the mean return of the evaluation episodes.
+    pub episode_return: f64,
+    /// Episodes finished so far (for BC: evaluation episodes of this point).
+    pub episodes: u64,
+    /// Success rate over the window, if known.
+    pub success_rate: Option<f64>,
+}
+
+/// One trust-region check of A2CfDoC, as logged to `checks.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrustCheckRow {
+    /// Env step of the check.
+    pub step: u64,
+    /// Explorer's reward summed over the window.
+    pub r_explorer: f64,
+    /// Expert's reward summed over the window.
+    pub r_expert: f64,
+    /// The margin the difference was compared with.
+    pub threshold: f64,
+    /// Whether the Expert took the Explorer's weights.
+    pub accepted: bool,
+}
+
+/// The result of [`train`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainSummary {
+    /// `out/policy.safetensors` (absent when stopped early by `stop_after_updates`).
+    pub policy_path: PathBuf,
+    /// Whether the run finished (false when stopped by `stop_after_updates`).
+    pub finished: bool,
+    /// The learning curve.
+    pub curve: Vec<CurvePoint>,
+    /// A2CfDoC's trust-region checks (empty otherwise).
+    pub trust_checks: Vec<TrustCheckRow>,
+    /// Env steps.
+    pub env_steps: u64,
+    /// Gradient updates.
+    pub updates: u64,
+    /// Wall time of this call, s.
+    pub wall_s: f64,
+}
+
+/// Trains `config` into the run directory `out` (see the [module documentation](self)).
+/// `demos` is required by BC, A2CfD and A2CfDoC and is checked against the env. Refuses an
+/// existing non-empty `out` unless `options.resume`.
+pub fn train(
+    config: &TrainConfig,
+    demos: Option<&Dataset>,
+    out: &Path,
+    options: TrainOptions<'_>,
+) -> Result<TrainSummary, TrainError> {
+    config.validate()?;
+    if config.algo.needs_demos() && demos.is_none() {
+        return Err(TrainError::Demos(format!(
+            "{} needs demonstrations (pass a dataset directory, e.g. from `ocirl collect`)",
+            config.algo
+        )));
+    }
+    tch::set_num_threads(config.torch_threads as i32);
+    let mut run = checkpoint::RunDir::open(out, config, options.resume)?;
+    let started = std::time::Instant::now();
+    let mut ctx = Context {
+        config,
+        run: &mut run,
+        progress: options.progress,
+        stop_after: options.stop_after_updates,
+    };
+    let outcome = match config.algo {
+        Algo::Bc => bc::run(&mut ctx, demos.expect("checked above"))?,
+        Algo::A2c => a2c::run(&mut ctx)?,
+        Algo::A2cfd => fd::run(&mut ctx, demos.expect("checked above"))?,
+        Algo::A2cfdoc => doc::run(&mut ctx, demos.expect("checked above"))?,
+    };
+    Ok(TrainSummary {
+        policy_path: out.join(policy::POLICY_FILE),
+        finished: outcome.finished,
+        curve: outcome.curve,
+        trust_checks: outcome.trust_checks,
+        env_steps: outcome.env_steps,
+        updates: outcome.updates,
+        wall_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// What an algorithm's loop hands back to [`train`].
+pub(crate) struct Outcome {
+    pub finished: bool,
+    pub curve: Vec<CurvePoint>,
+    pub trust_checks: Vec<TrustCheckRow>,
+    pub env_steps: u64,
+    pub updates: u64,
+}
+
+/// What every algorithm's loop needs from [`train`].
+pub(crate) struct Context<'a, 'b> {
+    pub config: &'a TrainConfig,
+    pub run: &'a mut checkpoint::RunDir,
+    pub progress: Option<&'b mut dyn FnMut(&TrainProgress)>,
+    pub stop_after: Option<u64>,
+}
+
+impl Context<'_, '_> {
+    /// Reports progress to the callback, if any.
+    pub fn report(&mut self, p: TrainProgress) {
+        if let Some(f) = self.progress.as_mut() {
+            f(&p);
+        }
+    }
+
+    /// Whether to stop after a checkpoint at `updates`.
+    pub fn should_stop(&self, updates: u64) -> bool {
+        self.stop_after.is_some_and(|s| updates >= s)
+    }
+}
+
+/// A seed derived from the run seed and a purpose (splitmix64), below 2^62 so every env seed
+/// `derived + i + k * N` stays in the training half of the seed space.
+pub(crate) fn derive_seed(seed: u64, purpose: u64, index: u64) -> u64 {
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(purpose.wrapping_mul(0xD1B5_4A32_D192_ED03))
+        .wrapping_add(index.wrapping_mul(0x94D0_49BB_1331_11EB))
+        .wrapping_add(0x632B_E59B_D9B4_E019);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    z >> 2
+}
+
+/// Seeds libtorch's generator for the dropout masks of update `update` (see the module docs).
+pub(crate) fn seed_torch_for_update(seed: u64, update: u64) {
+    tch::manual_seed((derive_seed(seed, 7, update) >> 1) as i64);
+}

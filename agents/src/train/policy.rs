@@ -1,0 +1,309 @@
+//! A trained policy on disk and as an evaluation [`Policy`].
+//!
+//! A final policy is two files in the run directory: `policy.safetensors` (the network's
+//! weights, [`crate::nets::save_weights`]) and `policy.json` ([`PolicyFile`]: the network config,
+//! the observation shape, and the [`EnvSpec`] it was trained on: vehicle, observation layout
+//! and version, reward, raster shape). Loading checks the JSON against the weights, and
+//! driving an env checks the env's spec against the JSON, so a policy is never run on an
+//! observation it was not trained on: the error lists every difference.
+//!
+//! The network's input row is the raster (when enabled, channel-major) followed by the
+//! observation vector ([`flat_obs_row`]).
+
+use std::path::{Path, PathBuf};
+
+use ocirl_sim::{Action, Env, Obs, RewardKind};
+use serde::{Deserialize, Serialize};
+use tch::nn::VarStore;
+use tch::{Device, Tensor};
+
+use crate::dataset::{EnvSpec, ObsField, ObsLayout, RasterShape, RewardSpec};
+use crate::eval::{Policy, PolicyError};
+use crate::nets::{ActorCritic, NetConfig, ObsShape, load_weights};
+use crate::train::{Algo, TrainError};
+
+/// File name of the final policy's weights in a run directory.
+pub const POLICY_FILE: &str = "policy.safetensors";
+/// File name of the final policy's description in a run directory.
+pub const POLICY_JSON: &str = "policy.json";
+/// `format` of a `policy.json`.
+pub const POLICY_FORMAT: &str = "ocirl-policy";
+
+/// The contents of `policy.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyFile {
+    /// Always [`POLICY_FORMAT`].
+    pub format: String,
+    /// Format version (1).
+    pub format_version: u32,
+    /// The ocirl version that wrote it.
+    pub ocirl_version: String,
+    /// The algorithm that trained it.
+    pub algo: Algo,
+    /// The training town.
+    pub town: String,
+    /// The network config.
+    pub net: NetConfig,
+    /// The network's input shape.
+    pub obs_shape: ObsShape,
+    /// What the env must match.
+    pub env_spec: EnvSpec,
+    /// Updates and env steps of training.
+    pub updates: u64,
+    /// Env steps of training.
+    pub env_steps: u64,
+}
+
+/// The reward's kind name and term names, as `ocirl collect` records them.
+fn reward_spec(kind: RewardKind, params: serde_json::Value) -> RewardSpec {
+    let (name, terms): (&str, &[&str]) = match kind {
+        RewardKind::Carla => (
+            "carla",
+            &[
+                "capped_speed",
+                "other_lane",
+                "off_road",
+                "collision",
+                "steer",
+            ],
+        ),
+        RewardKind::CarRacing => (
+            "car_racing",
+            &["heading_cos", "heading_sin", "lateral", "off_track"],
+        ),
+    };
+    RewardSpec {
+        kind: format!("{name} {params}"),
+        terms: terms.iter().map(|s| s.to_string()).collect(),
+    }
+}
+
+/// The [`EnvSpec`] of `env` (vehicle, observation layout, reward, raster), identical to the
+/// one `ocirl collect` writes into a dataset manifest.
+pub fn env_spec(env: &Env) -> EnvSpec {
+    let c = env.config();
+    let params = match c.reward.kind {
+        RewardKind::Carla => serde_json::to_value(c.reward.carla),
+        RewardKind::CarRacing => serde_json::to_value(c.reward.car_racing),
+    }
+    .unwrap_or(serde_json::Value::Null);
+    EnvSpec {
+        vehicle: c.vehicle.clone(),
+        obs_layout: ObsLayout {
+            version: ocirl_sim::OBS_LAYOUT_VERSION,
+            fields: env
+                .obs_layout()
+                .into_iter()
+                .map(|f| ObsField {
+                    name: f.name.to_owned(),
+                    offset: f.offset,
+                    len: f.len,
+                })
+                .collect(),
+        },
+        reward: reward_spec(c.reward.kind, params),
+        raster: env
+            .raster_shape()
+            .map(|[channels, height, width]| RasterShape {
+                channels,
+                height,
+                width,
+            }),
+    }
+}
+
+/// The network input shape for `env`: the vector, or the raster plus the vector as extra.
+pub fn obs_shape(env: &Env) -> ObsShape {
+    let dim = env.obs_dim() as i64;
+    match env.raster_shape() {
+        None => ObsShape::Vector { dim },
+        Some([c, h, w]) => ObsShape::Raster {
+            channels: c as i64,
+            height: h as i64,
+            width: w as i64,
+            extra: dim,
+        },
+    }
+}
+
+/// One network input row: `raster ++ vector` (the raster only when present).
+pub fn flat_obs_row(vector: &[f32], raster: Option<&[f32]>, out: &mut Vec<f32>) {
+    if let Some(r) = raster {
+        out.extend_from_slice(r);
+    }
+    out.extend_from_slice(vector);
+}
+
+/// The paths of a policy given as a run directory or a `.safetensors` file: `(weights, json)`.
+fn policy_paths(path: &Path) -> (PathBuf, PathBuf) {
+    if path.is_dir() {
+        (path.join(POLICY_FILE), path.join(POLICY_JSON))
+    } else {
+        (path.to_path_buf(), path.with_extension("json"))
+    }
+}
+
+/// Writes `policy.json` and `policy.safetensors` of `vs` into `dir`, each atomically.
+pub fn save_policy(dir: &Path, vs: &VarStore, file: &PolicyFile) -> Result<PathBuf, TrainError> {
+    let weights = dir.join(POLICY_FILE);
+    crate::nets::save_weights(vs, &weights)?;
+    let json = serde_json::to_string_pretty(file).expect("a policy file serialises");
+    crate::train::metrics::write_atomic(&dir.join(POLICY_JSON), json.as_bytes())?;
+    Ok(weights)
+}
+
+/// A trained network driving with its mean action (owns its weights).
+#[derive(Debug)]
+pub struct NetPolicy {
+    name: String,
+    file: PolicyFile,
+    _vs: VarStore,
+    net: ActorCritic,
+}
+
+/// Loads a final policy from a run directory or its `policy.safetensors` (with the
+/// `policy.json` beside it) as an evaluation [`Policy`] (mean action).
+pub fn load_policy(path: &Path) -> Result<NetPolicy, TrainError> {
+    let (weights, json) = policy_paths(path);
+    let bad = |p: &Path, message: String| TrainError::Checkpoint {
+        path: p.to_path_buf(),
+        message,
+    };
+    if !weights.exists() {
+        return Err(bad(
+            &weights,
+            "no such policy file (give a run directory holding policy.safetensors, or the file)"
+                .into(),
+        ));
+    }
+    let text = std::fs::read_to_string(&json)
+        .map_err(|e| bad(&json, format!("cannot read the policy description: {e}")))?;
+    let file: PolicyFile =
+        serde_json::from_str(&text).map_err(|e| bad(&json, format!("not a policy.json: {e}")))?;
+    if file.format != POLICY_FORMAT || file.format_version != 1 {
+        return Err(bad(
+            &json,
+            format!(
+                "format `{}` v{} is not {POLICY_FORMAT} v1",
+                file.format, file.format_version
+            ),
+        ));
+    }
+    let mut vs = VarStore::new(Device::Cpu);
+    let net = ActorCritic::new(&vs.root(), file.obs_shape, &file.net)?;
+    load_weights(&mut vs, &weights)?;
+    let name = match path.file_name() {
+        Some(n) if path.is_dir() => n.to_string_lossy().into_owned(),
+        _ => weights.display().to_string(),
+    };
+    Ok(NetPolicy {
+        name: format!("{} ({})", name, file.algo),
+        file,
+        _vs: vs,
+        net,
+    })
+}
+
+impl NetPolicy {
+    /// The policy's description.
+    pub fn file(&self) -> &PolicyFile {
+        &self.file
+    }
+
+    /// The network.
+    pub fn net(&self) -> &ActorCritic {
+        &self.net
+    }
+
+    /// Refuses an env whose spec differs from the one the policy was trained on.
+    pub fn check_env(&self, env: &Env) -> Result<(), PolicyError> {
+        check_spec(&self.file.env_spec, env)
+    }
+}
+
+/// Compares a policy's spec with an env's; the error lists every difference.
+pub(crate) fn check_spec(trained: &EnvSpec, env: &Env) -> Result<(), PolicyError> {
+    let here = env_spec(env);
+    if &here == trained {
+        return Ok(());
+    }
+    let mut diffs = Vec::new();
+    if trained.obs_layout != here.obs_layout {
+        diffs.push(format!(
+            "observation layout: trained on v{} with {} values, this env has v{} with {}",
+            trained.obs_layout.version,
+            trained.obs_layout.dim(),
+            here.obs_layout.version,
+            here.obs_layout.dim()
+        ));
+    }
+    if trained.raster != here.raster {
+        diffs.push(format!(
+            "raster: trained on {:?}, this env has {:?}",
+            trained.raster, here.raster
+        ));
+    }
+    if trained.vehicle != here.vehicle {
+        diffs.push(format!(
+            "vehicle: trained on `{}`, this env uses `{}`",
+            trained.vehicle, here.vehicle
+        ));
+    }
+    if trained.reward != here.reward {
+        diffs.push(format!(
+            "reward: trained with `{}`, this env has `{}`",
+            trained.reward.kind, here.reward.kind
+        ));
+    }
+    Err(PolicyError::Config(format!(
+        "the policy does not fit this environment: {}",
+        diffs.join("; ")
+    )))
+}
+
+/// The mean action of `net` for one observation.
+pub(crate) fn mean_action(net: &ActorCritic, obs: &Obs) -> Result<Action, PolicyError> {
+    let mut row = Vec::with_capacity(obs.vector.len() + obs.raster.as_ref().map_or(0, Vec::len));
+    flat_obs_row(&obs.vector, obs.raster.as_deref(), &mut row);
+    let x = Tensor::from_slice(&row).reshape([1, row.len() as i64]);
+    // The deterministic path draws nothing from the generator.
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let out = net.act(&x, true, &mut rng)?;
+    let a = out.env_action_rows()?[0];
+    Ok(Action::new(a[0], a[1]))
+}
+
+impl Policy for NetPolicy {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn reset(&mut self, env: &Env) -> Result<(), PolicyError> {
+        self.check_env(env)
+    }
+
+    fn act(&mut self, obs: &Obs, _env: &Env) -> Result<Action, PolicyError> {
+        mean_action(&self.net, obs)
+    }
+}
+
+/// A borrowed network as a [`Policy`], for the periodic evaluations of a run.
+pub(crate) struct BorrowedPolicy<'a> {
+    pub net: &'a ActorCritic,
+    pub spec: &'a EnvSpec,
+}
+
+impl Policy for BorrowedPolicy<'_> {
+    fn name(&self) -> String {
+        "training".into()
+    }
+
+    fn reset(&mut self, env: &Env) -> Result<(), PolicyError> {
+        check_spec(self.spec, env)
+    }
+
+    fn act(&mut self, obs: &Obs, _env: &Env) -> Result<Action, PolicyError> {
+        mean_action(self.net, obs)
+    }
+}

@@ -1,0 +1,408 @@
+//! The replay memory `D^PER` of A2CfD and A2CfDoC: demonstrations first (never overwritten),
+//! then self-generated transitions, sampled in prioritized mini-batches; the mini-batch loss
+//! (A2C on one-step TD targets plus `lambda_E * L_E` on demonstrations, eq. 6-8); and its
+//! checkpoint file.
+//!
+//! # The loss of a replayed mini-batch
+//!
+//! For sampled transitions `(s, a, r, s', terminated)` with importance weights `w`:
+//! `y = r + gamma V(s')` (`y = r` when terminated; `V(s')` without gradient), `A = y - V(s)`
+//! (detached), and `L = a2c_loss(log pi(a|s), H, V(s), y, A, w) + lambda_E L_E`, where
+//! `L_E` is applied only to demonstrations (`lambda_E = 0` on self-generated data, §5.1):
+//!
+//! - always the continuous adaptation `-log pi(a_E|s)` ([`crate::losses::nll_imitation`]),
+//!   with the optional Q-filter (`fd.imitation.q_filter`) comparing the demonstration's
+//!   discounted return-to-go in its episode (computed when loading; a truncated demonstration
+//!   episode is treated as ending there) with `V(s)`;
+//! - plus, when the network has a discrete head (`net.action_grid`), DQfD's large margin on its
+//!   scores with margin `fd.imitation.margin` (0.8) against the grid action nearest the
+//!   expert's. The margin alone would train only the discrete head and the trunk, never the
+//!   Gaussian actor that drives, so it comes on top of the NLL term rather than replacing it.
+//!
+//! New priorities `|y - V(s)|` are written after the optimiser step ([`Replay::commit_priorities`]).
+//! The priority exponent's `beta` anneals with the update count ([`crate::per::PerConfig::beta_at`]).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use rand_chacha::ChaCha8Rng;
+use tch::{Kind, Tensor};
+
+use crate::dataset::Dataset;
+use crate::losses::{a2c_loss, margin_imitation, nll_imitation};
+use crate::nets::{ActionGrid, ActorCritic};
+use crate::per::{PerSnapshot, PrioritizedReplay, Sample};
+use crate::returns::td_targets;
+use crate::train::rollout::Segment;
+use crate::train::{TrainConfig, TrainError};
+
+/// One stored transition. Rewards are in env units (scaled when used).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transition {
+    /// Network input row of `s`.
+    pub obs: Vec<f32>,
+    /// The action taken (the expert's for demonstrations), in `[-1, 1]`.
+    pub action: [f32; 2],
+    /// Reward, env units.
+    pub reward: f32,
+    /// Network input row of the real `s'`.
+    pub next_obs: Vec<f32>,
+    /// The MDP ended after this transition.
+    pub terminated: bool,
+    /// Discounted return-to-go in env units (demonstrations; 0 for self-generated).
+    pub mc_return: f32,
+}
+
+/// A mini-batch as tensors.
+#[derive(Debug)]
+pub struct Batch {
+    /// `[B, D]`.
+    pub obs: Tensor,
+    /// `[B, D]`.
+    pub next_obs: Tensor,
+    /// `[B, 2]`.
+    pub actions: Tensor,
+    /// `[B]` scaled rewards.
+    pub rewards: Vec<f32>,
+    /// `[B]`.
+    pub terminated: Vec<bool>,
+    /// `[B]` scaled returns-to-go.
+    pub mc_return: Tensor,
+    /// `[B]` importance weights.
+    pub weights: Tensor,
+    /// `[B]` demonstration flags.
+    pub is_demo: Tensor,
+    /// `[B]` nearest grid action of each action (with a discrete head).
+    pub grid_actions: Option<Tensor>,
+}
+
+/// Turns a PER sample into tensors (rows in sample order).
+pub fn assemble(
+    per: &PrioritizedReplay<Transition>,
+    sample: &Sample,
+    dim: usize,
+    reward_scale: f64,
+    grid: Option<&ActionGrid>,
+) -> Result<Batch, TrainError> {
+    let n = sample.indices.len();
+    let mut obs = Vec::with_capacity(n * dim);
+    let mut next = Vec::with_capacity(n * dim);
+    let mut actions = Vec::with_capacity(2 * n);
+    let mut rewards = Vec::with_capacity(n);
+    let mut terminated = Vec::with_capacity(n);
+    let mut mc = Vec::with_capacity(n);
+    let mut grid_idx = Vec::with_capacity(n);
+    for &i in &sample.indices {
+        let t = per.get(i).ok_or(crate::per::PerError::Index {
+            index: i,
+            len: per.len(),
+        })?;
+        if t.obs.len() != dim || t.next_obs.len() != dim {
+            return Err(TrainError::Demos(format!(
+                "replay slot {i} holds a {}-wide observation, the network takes {dim}",
+                t.obs.len()
+            )));
+        }
+        obs.extend_from_slice(&t.obs);
+        next.extend_from_slice(&t.next_obs);
+        actions.extend_from_slice(&t.action);
+        rewards.push((f64::from(t.reward) * reward_scale) as f32);
+        terminated.push(t.terminated);
+        mc.push((f64::from(t.mc_return) * reward_scale) as f32);
+        if let Some(g) = grid {
+            grid_idx.push(g.nearest(t.action) as i64);
+        }
+    }
+    let (n, d) = (n as i64, dim as i64);
+    Ok(Batch {
+        obs: Tensor::from_slice(&obs).reshape([n, d]),
+        next_obs: Tensor::from_slice(&next).reshape([n, d]),
+        actions: Tensor::from_slice(&actions).reshape([n, 2]),
+        rewards,
+        terminated,
+        mc_return: Tensor::from_slice(&mc),
+        weights: Tensor::from_slice(&sample.weights),
+        is_demo: Tensor::from_slice(&sample.is_demo),
+        grid_actions: grid.map(|_| Tensor::from_slice(&grid_idx)),
+    })
+}
+
+/// The loss of one replayed mini-batch.
+pub struct ReplayLoss {
+    /// What to minimise (with gradient).
+    pub total: Tensor,
+    /// Every term for logging.
+    pub values: Vec<(String, f64)>,
+}
+
+/// The replay memory with its mini-batch loss (see the [module documentation](self)).
+pub struct Replay {
+    per: PrioritizedReplay<Transition>,
+    dim: usize,
+    /// Priorities to write after the optimiser step.
+    pending: Option<(Vec<usize>, Vec<f32>)>,
+}
+
+impl Replay {
+    /// An empty replay of `config.per` for `dim`-wide network inputs.
+    pub fn new(config: &TrainConfig, dim: usize) -> Result<Self, TrainError> {
+        Ok(Replay {
+            per: PrioritizedReplay::new(config.per.clone())?,
+            dim,
+            pending: None,
+        })
+    }
+
+    /// The prioritized buffer.
+    pub fn per(&self) -> &PrioritizedReplay<Transition> {
+        &self.per
+    }
+
+    /// Loads every demonstration (with its discounted return-to-go) into the protected part.
+    /// The buffer must keep room for self-generated data.
+    pub fn push_demos(&mut self, demos: &Dataset, gamma: f64) -> Result<(), TrainError> {
+        let cap = self.per.config().capacity;
+        if demos.len() >= cap {
+            return Err(TrainError::Demos(format!(
+                "{} demonstration transitions do not leave room in a replay of capacity {cap} \
+                 (raise per.capacity or use fewer episodes)",
+                demos.len()
+            )));
+        }
+        let mc = returns_to_go(demos, gamma);
+        for i in 0..demos.len() {
+            let t = demos.get(i).expect("index in range");
+            let row = |v: &[f32], r: Option<&[u8]>| {
+                let mut out = Vec::with_capacity(self.dim);
+                if let Some(r) = r {
+                    out.extend(r.iter().map(|&b| f32::from(b) / 255.0));
+                }
+                out.extend_from_slice(v);
+                out
+            };
+            let obs = row(t.obs, t.raster);
+            if obs.len() != self.dim {
+                return Err(TrainError::Demos(format!(
+                    "demonstration rows are {} wide, the network takes {}",
+                    obs.len(),
+                    self.dim
+                )));
+            }
+            self.per.push_demo(Transition {
+                obs,
+                action: t.action,
+                reward: t.reward,
+                next_obs: row(t.next_obs, t.next_raster),
+                terminated: t.terminated,
+                mc_return: mc[i],
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Stores every transition of a segment (time-major order).
+    pub fn push_segment(&mut self, seg: &Segment) -> Result<(), TrainError> {
+        let d = seg.dim;
+        for t in 0..seg.t {
+            for b in 0..seg.b {
+                let i = t * seg.b + b;
+                self.per.push(Transition {
+                    obs: seg.obs[i * d..(i + 1) * d].to_vec(),
+                    action: [seg.env_actions[2 * i], seg.env_actions[2 * i + 1]],
+                    reward: seg.raw_rewards[i],
+                    next_obs: seg.next_obs[i * d..(i + 1) * d].to_vec(),
+                    terminated: seg.terminated[i],
+                    mc_return: 0.0,
+                })?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Samples a mini-batch and computes its loss; remembers the new priorities.
+    pub fn step_loss(
+        &mut self,
+        net: &ActorCritic,
+        config: &TrainConfig,
+        rng: &mut ChaCha8Rng,
+        update: u64,
+    ) -> Result<ReplayLoss, TrainError> {
+        let beta = self.per.config().beta_at(update);
+        let sample = self.per.sample(config.fd.batch_size, beta, rng)?;
+        let grid = net.action_grid().cloned();
+        let b = assemble(&self.per, &sample, self.dim, config.reward_scale, grid.as_ref())?;
+        let e = net.evaluate_actions(&b.obs, &b.actions, true)?;
+        let next_v: Vec<f32> = {
+            let _g = tch::no_grad_guard();
+            Vec::try_from(&net.value(&b.next_obs, false)?)?
+        };
+        let y = td_targets(&b.rewards, &next_v, &b.terminated, config.a2c.gamma as f32)?;
+        let y = Tensor::from_slice(&y);
+        let adv = &y - e.value.detach();
+        let a2c = a2c_loss(
+            &e.log_prob,
+            &e.entropy,
+            &e.value,
+            &y,
+            &adv,
+            Some(&b.weights),
+            &config.a2c.loss,
+        )?;
+        let imit = &config.fd.imitation;
+        let nll = nll_imitation(
+            &e.log_prob,
+            &b.is_demo,
+            imit.q_filter.then_some((&b.mc_return, &e.value)),
+            Some(&b.weights),
+            imit,
+        )?;
+        let mut total = &a2c.total + &nll.weighted;
+        let mut values: Vec<(String, f64)> = a2c
+            .values()
+            .into_iter()
+            .map(|(k, v)| (if k == "total" { "a2c_total" } else { k }.to_string(), v))
+            .collect();
+        values.extend(nll.values().into_iter().map(|(k, v)| (k.to_string(), v)));
+        if let (Some(logits), Some(idx)) = (&e.logits, &b.grid_actions) {
+            let m = margin_imitation(logits, idx, &b.is_demo, Some(&b.weights), imit)?;
+            total = total + &m.weighted;
+            values.push(("margin_loss".into(), m.loss.double_value(&[])));
+        }
+        values.push((
+            "demo_fraction".into(),
+            b.is_demo.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]),
+        ));
+        let td: Vec<f32> = Vec::try_from(&a2c.td_error)?;
+        self.pending = Some((sample.indices, td));
+        Ok(ReplayLoss { total, values })
+    }
+
+    /// Writes the priorities of the last mini-batch (after the optimiser step).
+    pub fn commit_priorities(&mut self) -> Result<(), TrainError> {
+        if let Some((idx, td)) = self.pending.take() {
+            self.per.update_priorities(&idx, &td)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the buffer (items, priorities, cursor) to `path` (`.safetensors`).
+    pub fn save(&self, path: &Path) -> Result<(), TrainError> {
+        let s = self.per.snapshot();
+        let n = s.items.len() as i64;
+        let d = self.dim as i64;
+        let flat = |f: &dyn Fn(&Transition) -> &[f32]| -> Vec<f32> {
+            s.items.iter().flat_map(|t| f(t).iter().copied()).collect()
+        };
+        let obs = flat(&|t| &t.obs);
+        let next = flat(&|t| &t.next_obs);
+        let actions = flat(&|t| &t.action);
+        let rewards: Vec<f32> = s.items.iter().map(|t| t.reward).collect();
+        let term: Vec<u8> = s.items.iter().map(|t| u8::from(t.terminated)).collect();
+        let mc: Vec<f32> = s.items.iter().map(|t| t.mc_return).collect();
+        let meta = [s.n_demo as i64, s.ring as i64, d];
+        let tensors: Vec<(&str, Tensor)> = vec![
+            ("obs", Tensor::from_slice(&obs).reshape([n, d])),
+            ("next_obs", Tensor::from_slice(&next).reshape([n, d])),
+            ("actions", Tensor::from_slice(&actions).reshape([n, 2])),
+            ("rewards", Tensor::from_slice(&rewards)),
+            ("terminated", Tensor::from_slice(&term)),
+            ("mc_return", Tensor::from_slice(&mc)),
+            ("priorities", Tensor::from_slice(&s.priorities)),
+            ("max_priority", Tensor::from_slice(&[s.max_priority])),
+            ("meta", Tensor::from_slice(&meta)),
+        ];
+        let refs: Vec<(&str, &Tensor)> = tensors.iter().map(|(k, t)| (*k, t)).collect();
+        Tensor::write_safetensors(&refs, path).map_err(|e| TrainError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Reads a buffer written by [`Replay::save`] for the run's `config`.
+    pub fn load(path: &Path, config: &TrainConfig, dim: usize) -> Result<Self, TrainError> {
+        let corrupt = |message: String| TrainError::Checkpoint {
+            path: path.to_path_buf(),
+            message,
+        };
+        let file: BTreeMap<String, Tensor> = Tensor::read_safetensors(path)
+            .map_err(|e| corrupt(e.to_string()))?
+            .into_iter()
+            .collect();
+        let get = |k: &str| {
+            file.get(k)
+                .ok_or_else(|| corrupt(format!("replay file lacks `{k}`")))
+        };
+        let f32s = |k: &str| -> Result<Vec<f32>, TrainError> {
+            Vec::try_from(&get(k)?.flatten(0, -1)).map_err(|e| corrupt(format!("`{k}`: {e}")))
+        };
+        let meta: Vec<i64> =
+            Vec::try_from(get("meta")?).map_err(|e| corrupt(format!("`meta`: {e}")))?;
+        if meta.len() != 3 || meta[2] != dim as i64 {
+            return Err(corrupt(format!(
+                "replay meta {meta:?} does not fit a {dim}-wide network input"
+            )));
+        }
+        let (obs, next, actions) = (f32s("obs")?, f32s("next_obs")?, f32s("actions")?);
+        let rewards = f32s("rewards")?;
+        let mc = f32s("mc_return")?;
+        let term: Vec<u8> =
+            Vec::try_from(get("terminated")?).map_err(|e| corrupt(format!("`terminated`: {e}")))?;
+        let priorities: Vec<f64> =
+            Vec::try_from(get("priorities")?).map_err(|e| corrupt(format!("`priorities`: {e}")))?;
+        let max_p: Vec<f64> = Vec::try_from(get("max_priority")?)
+            .map_err(|e| corrupt(format!("`max_priority`: {e}")))?;
+        let n = rewards.len();
+        if obs.len() != n * dim
+            || next.len() != n * dim
+            || actions.len() != 2 * n
+            || term.len() != n
+            || mc.len() != n
+            || priorities.len() != n
+            || max_p.len() != 1
+        {
+            return Err(corrupt("replay columns have inconsistent lengths".into()));
+        }
+        let items = (0..n)
+            .map(|i| Transition {
+                obs: obs[i * dim..(i + 1) * dim].to_vec(),
+                action: [actions[2 * i], actions[2 * i + 1]],
+                reward: rewards[i],
+                next_obs: next[i * dim..(i + 1) * dim].to_vec(),
+                terminated: term[i] != 0,
+                mc_return: mc[i],
+            })
+            .collect();
+        let snapshot = PerSnapshot {
+            config: config.per.clone(),
+            items,
+            n_demo: usize::try_from(meta[0]).map_err(|e| corrupt(e.to_string()))?,
+            priorities,
+            ring: usize::try_from(meta[1]).map_err(|e| corrupt(e.to_string()))?,
+            max_priority: max_p[0],
+        };
+        let per = PrioritizedReplay::from_snapshot(snapshot).map_err(|e| corrupt(e.to_string()))?;
+        Ok(Replay {
+            per,
+            dim,
+            pending: None,
+        })
+    }
+}
+
+/// Discounted return-to-go of every demonstration row within its episode (env units).
+pub fn returns_to_go(demos: &Dataset, gamma: f64) -> Vec<f32> {
+    let mut by_episode: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+    for (i, &e) in demos.episode().iter().enumerate() {
+        by_episode.entry(e).or_default().push(i);
+    }
+    let mut out = vec![0.0f32; demos.len()];
+    let rewards = demos.rewards();
+    for rows in by_episode.values() {
+        let mut g = 0.0f64;
+        for &i in rows.iter().rev() {
+            g = f64::from(rewards[i]) + gamma * g;
+            out[i] = g as f32;
+        }
+    }
+    out
+}

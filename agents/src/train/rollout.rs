@@ -1,0 +1,203 @@
+//! Batched acting on a [`VecEnv`]: one policy forward over all envs per step, n-step segments
+//! in the time-major layout of [`crate::returns`], and the episode bookkeeping.
+//!
+//! An ending step's "next observation" is the real final one ([`VecEnv::final_obs`]), never
+//! the reset observation, both for bootstrapping (`final_values`: `V(s_final)` of truncated
+//! episodes) and for the transitions given to the replay.
+
+use ocirl_sim::{EnvConfig, VecEnv};
+use rand_chacha::ChaCha8Rng;
+use tch::Tensor;
+
+use crate::nets::ActorCritic;
+use crate::returns::Rollout;
+use crate::train::TrainError;
+use crate::train::metrics::EpisodeWindow;
+
+/// One n-step segment of `t` steps from `b` envs, time-major (`[T, B]` at `t * B + b`).
+#[derive(Debug, Clone, Default)]
+pub struct Segment {
+    /// Steps `T`.
+    pub t: usize,
+    /// Envs `B`.
+    pub b: usize,
+    /// Network input width `D`.
+    pub dim: usize,
+    /// `[T, B, D]` observations the actions were taken in.
+    pub obs: Vec<f32>,
+    /// `[T, B, 2]` actions as sampled (unclipped: what `log pi` refers to).
+    pub actions: Vec<f32>,
+    /// `[T, B, 2]` actions as sent to the env (clipped to `[-1, 1]`).
+    pub env_actions: Vec<f32>,
+    /// `[T, B]` rewards times the reward scale.
+    pub rewards: Vec<f32>,
+    /// `[T, B]` rewards in env units.
+    pub raw_rewards: Vec<f32>,
+    /// `[T, B]` `V(s_t)` at acting time.
+    pub values: Vec<f32>,
+    /// `[T, B]` the MDP ended after the step.
+    pub terminated: Vec<bool>,
+    /// `[T, B]` the episode was cut after the step (time limit).
+    pub truncated: Vec<bool>,
+    /// `[T, B]` `V(s_final)` where truncated.
+    pub final_values: Vec<f32>,
+    /// `[T, B, D]` the real next observations (final ones where an episode ended).
+    pub next_obs: Vec<f32>,
+    /// `[B]` `V(s_T)` after the segment.
+    pub bootstrap: Vec<f32>,
+}
+
+impl Segment {
+    /// The segment as a [`Rollout`] for the return computations.
+    pub fn rollout(&self) -> Rollout<'_> {
+        Rollout {
+            t: self.t,
+            b: self.b,
+            rewards: &self.rewards,
+            values: &self.values,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+            final_values: &self.final_values,
+            bootstrap_values: &self.bootstrap,
+        }
+    }
+
+    /// Whether env `b` ended (terminated or truncated) at step `t`.
+    pub fn ended(&self, t: usize, b: usize) -> bool {
+        let i = t * self.b + b;
+        self.terminated[i] || self.truncated[i]
+    }
+}
+
+/// A [`VecEnv`] with its network-input buffer and running episode returns.
+pub struct Rollouts {
+    venv: VecEnv,
+    dim: usize,
+    /// `[B, D]` the current network inputs.
+    current: Vec<f32>,
+    /// Running return (env units) of each env's episode.
+    returns: Vec<f64>,
+}
+
+impl Rollouts {
+    /// `n` envs of `config` on `threads` threads (0 = rayon's default).
+    pub fn new(config: EnvConfig, n: usize, threads: usize) -> Result<Self, TrainError> {
+        let venv = VecEnv::new(config, n, threads)?;
+        let dim = venv.obs_dim() + venv.raster_len();
+        Ok(Rollouts {
+            venv,
+            dim,
+            current: Vec::new(),
+            returns: vec![0.0; n],
+        })
+    }
+
+    /// The env (for its spec and shape).
+    pub fn env(&self) -> &ocirl_sim::Env {
+        &self.venv.envs()[0]
+    }
+
+    /// Number of envs.
+    pub fn num_envs(&self) -> usize {
+        self.venv.num_envs()
+    }
+
+    /// Network input width.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Resets env `i` with `seed + i` (every running episode is dropped).
+    pub fn reset(&mut self, seed: u64) {
+        self.venv.reset(seed);
+        self.returns.fill(0.0);
+        self.current = self.rows(false);
+    }
+
+    /// Network input rows of the current (or final) observations.
+    fn rows(&self, final_obs: bool) -> Vec<f32> {
+        let (obs, raster) = if final_obs {
+            (self.venv.final_obs(), self.venv.final_raster())
+        } else {
+            (self.venv.obs(), self.venv.raster())
+        };
+        let (od, rl) = (self.venv.obs_dim(), self.venv.raster_len());
+        let mut out = Vec::with_capacity(self.venv.num_envs() * self.dim);
+        for i in 0..self.venv.num_envs() {
+            let r = (rl > 0).then(|| &raster[i * rl..(i + 1) * rl]);
+            crate::train::policy::flat_obs_row(&obs[i * od..(i + 1) * od], r, &mut out);
+        }
+        out
+    }
+
+    fn tensor(&self, rows: &[f32]) -> Tensor {
+        Tensor::from_slice(rows).reshape([(rows.len() / self.dim) as i64, self.dim as i64])
+    }
+
+    /// Plays `t` steps with `net` (one batched forward per step, in evaluation mode, without
+    /// gradient), sampling from `rng` when `stochastic`. Finished episodes go into `window`.
+    pub fn collect(
+        &mut self,
+        net: &ActorCritic,
+        rng: &mut ChaCha8Rng,
+        stochastic: bool,
+        t: usize,
+        reward_scale: f64,
+        window: &mut EpisodeWindow,
+    ) -> Result<Segment, TrainError> {
+        let b = self.venv.num_envs();
+        let d = self.dim;
+        let mut s = Segment {
+            t,
+            b,
+            dim: d,
+            obs: Vec::with_capacity(t * b * d),
+            next_obs: Vec::with_capacity(t * b * d),
+            ..Segment::default()
+        };
+        for _ in 0..t {
+            let x = self.tensor(&self.current);
+            let out = net.act(&x, !stochastic, rng)?;
+            let actions: Vec<f32> = Vec::try_from(&out.action.flatten(0, -1))?;
+            let env_actions: Vec<f32> = Vec::try_from(&out.env_action.flatten(0, -1))?;
+            let values: Vec<f32> = Vec::try_from(&out.value)?;
+            self.venv.step(&env_actions)?;
+            s.obs.extend_from_slice(&self.current);
+            s.actions.extend_from_slice(&actions);
+            s.env_actions.extend_from_slice(&env_actions);
+            s.values.extend_from_slice(&values);
+            let finals = self.rows(true);
+            let next = self.rows(false);
+            let mut fin_vals = vec![0.0f32; b];
+            let truncated_any = self.venv.truncated().iter().any(|&x| x > 0.5);
+            if truncated_any {
+                let _g = tch::no_grad_guard();
+                let v = net.value(&self.tensor(&finals), false)?;
+                fin_vals = Vec::try_from(&v)?;
+            }
+            for i in 0..b {
+                let raw = self.venv.rewards()[i];
+                let term = self.venv.terminated()[i] > 0.5;
+                let trunc = self.venv.truncated()[i] > 0.5;
+                s.raw_rewards.push(raw);
+                s.rewards.push((f64::from(raw) * reward_scale) as f32);
+                s.terminated.push(term);
+                s.truncated.push(trunc);
+                s.final_values.push(if trunc { fin_vals[i] } else { 0.0 });
+                self.returns[i] += f64::from(raw);
+                if term || trunc {
+                    s.next_obs.extend_from_slice(&finals[i * d..(i + 1) * d]);
+                    window.push(self.returns[i], self.venv.infos()[i].success);
+                    self.returns[i] = 0.0;
+                } else {
+                    s.next_obs.extend_from_slice(&next[i * d..(i + 1) * d]);
+                }
+            }
+            self.current = next;
+        }
+        let _g = tch::no_grad_guard();
+        let v = net.value(&self.tensor(&self.current), false)?;
+        s.bootstrap = Vec::try_from(&v)?;
+        Ok(s)
+    }
+}
