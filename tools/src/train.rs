@@ -57,7 +57,10 @@ pub fn config(args: &TrainArgs) -> Result<TrainConfig> {
         (None, true) => {
             let p = args.out.join("config.toml");
             let text = std::fs::read_to_string(&p).with_context(|| {
-                format!("cannot resume: {} is unreadable (is --out a run directory?)", p.display())
+                format!(
+                    "cannot resume: {} is unreadable (is --out a run directory?)",
+                    p.display()
+                )
             })?;
             TrainConfig::from_toml_str(&text, &p.display().to_string())?
         }
@@ -95,9 +98,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let mut on_progress = |p: &TrainProgress| {
         bar.set_length(p.total_updates.max(1));
         bar.set_position(p.updates);
-        let ret = p
-            .mean_return
-            .map_or("-".to_string(), |r| format!("{r:.0}"));
+        let ret = p.mean_return.map_or("-".to_string(), |r| format!("{r:.0}"));
         let sr = p
             .success_rate
             .map_or("-".to_string(), |s| format!("{:.0}%", 100.0 * s));

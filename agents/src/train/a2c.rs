@@ -146,8 +146,8 @@ impl Interaction<'_> {
         let mut rates = Rates::new(self.counters);
         while self.counters.updates < total {
             rollouts.reset(derive_seed(config.seed, 2, self.counters.segment));
-            let seg_end = (self.update_offset + (self.counters.segment + 1) * per_segment)
-                .min(total);
+            let seg_end =
+                (self.update_offset + (self.counters.segment + 1) * per_segment).min(total);
             while self.counters.updates < seg_end {
                 let seg = rollouts.collect(
                     &self.net.net,
@@ -158,8 +158,16 @@ impl Interaction<'_> {
                     self.window,
                 )?;
                 seed_torch_for_update(config.seed, self.counters.updates);
-                let terms = self.update(config, &seg)?;
-                losses.add(&terms.iter().map(|(k, v)| (k.as_str(), *v)).collect::<Vec<_>>());
+                let mut terms = self.update(config, &seg)?;
+                let mean_reward = seg.raw_rewards.iter().map(|&r| f64::from(r)).sum::<f64>()
+                    / seg.raw_rewards.len() as f64;
+                terms.push(("reward_per_step".into(), mean_reward));
+                losses.add(
+                    &terms
+                        .iter()
+                        .map(|(k, v)| (k.as_str(), *v))
+                        .collect::<Vec<_>>(),
+                );
                 self.counters.updates += 1;
                 self.counters.env_steps += (seg.t * seg.b) as u64;
                 let u = self.counters.updates;

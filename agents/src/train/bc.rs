@@ -86,7 +86,11 @@ fn bc_loss(
 }
 
 /// Mean validation loss over all held-out rows (evaluation mode), or `None` without any.
-fn validation_loss(net: &ActorCritic, rows: &Rows, loss: BcLoss) -> Result<Option<f64>, TrainError> {
+fn validation_loss(
+    net: &ActorCritic,
+    rows: &Rows,
+    loss: BcLoss,
+) -> Result<Option<f64>, TrainError> {
     let n = rows.len();
     if n == 0 {
         return Ok(None);
@@ -181,7 +185,12 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
             log_row(ctx, r, totals)?;
         }
         if checkpoint {
-            let st = state(config, &counters, &rng, &["net.safetensors", "optim.safetensors"]);
+            let st = state(
+                config,
+                &counters,
+                &rng,
+                &["net.safetensors", "optim.safetensors"],
+            );
             let (netr, optr) = (&net, &opt);
             ctx.run.save_checkpoint(st, |dir| {
                 save_net(netr, &dir.join("net.safetensors"))?;

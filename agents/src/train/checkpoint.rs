@@ -246,7 +246,10 @@ pub fn read_state(dir: &Path, algo: Algo) -> Result<State, TrainError> {
     let state: State = serde_json::from_slice(&bytes)
         .map_err(|e| corrupt(format!("corrupt checkpoint state: {e}")))?;
     if state.format != STATE_FORMAT {
-        return Err(corrupt(format!("format `{}` is not {STATE_FORMAT}", state.format)));
+        return Err(corrupt(format!(
+            "format `{}` is not {STATE_FORMAT}",
+            state.format
+        )));
     }
     if state.algo != algo {
         return Err(corrupt(format!(

@@ -11,9 +11,9 @@ use tch::{Device, Kind, Tensor};
 use crate::dataset::EnvSpec;
 use crate::eval::{EvalConfig, evaluate};
 use crate::nets::{ActorCritic, ObsShape, load_weights, save_weights};
-use crate::train::checkpoint::{RngState, State, STATE_FORMAT};
+use crate::train::checkpoint::{RngState, STATE_FORMAT, State};
 use crate::train::metrics::{EpisodeWindow, MetricsRow};
-use crate::train::policy::{BorrowedPolicy, PolicyFile, POLICY_FORMAT, save_policy};
+use crate::train::policy::{BorrowedPolicy, POLICY_FORMAT, PolicyFile, save_policy};
 use crate::train::{Context, Phase, TrainConfig, TrainError, TrainProgress, derive_seed};
 
 /// A network with its variable store.
@@ -132,12 +132,7 @@ pub(crate) fn log_row(
 }
 
 /// A checkpoint state with the counters and generator filled in.
-pub(crate) fn state(
-    config: &TrainConfig,
-    c: &Counters,
-    rng: &ChaCha8Rng,
-    files: &[&str],
-) -> State {
+pub(crate) fn state(config: &TrainConfig, c: &Counters, rng: &ChaCha8Rng, files: &[&str]) -> State {
     State {
         format: STATE_FORMAT.into(),
         algo: config.algo,
@@ -156,10 +151,13 @@ pub(crate) fn state(
 
 /// Restores counters and the generator from a checkpoint state.
 pub(crate) fn restore(state: &State, dir: &Path) -> Result<(Counters, ChaCha8Rng), TrainError> {
-    let rng = state.rng.restore().map_err(|message| TrainError::Checkpoint {
-        path: dir.join("state.json"),
-        message,
-    })?;
+    let rng = state
+        .rng
+        .restore()
+        .map_err(|message| TrainError::Checkpoint {
+            path: dir.join("state.json"),
+            message,
+        })?;
     Ok((
         Counters {
             phase: state.phase,

@@ -358,12 +358,9 @@ impl TrainConfig {
         let parts: Vec<&str> = key.split('.').collect();
         let mut node = &mut root;
         for (i, part) in parts.iter().enumerate() {
-            let table = node.as_table_mut().ok_or_else(|| {
-                bad(format!(
-                    "`{}` is not a section",
-                    parts[..i].join(".")
-                ))
-            })?;
+            let table = node
+                .as_table_mut()
+                .ok_or_else(|| bad(format!("`{}` is not a section", parts[..i].join("."))))?;
             if i + 1 == parts.len() {
                 table.insert((*part).to_owned(), value.clone());
                 break;
@@ -499,7 +496,9 @@ fn first_line(s: &str) -> String {
 fn parse_value(raw: &str) -> toml::Value {
     let doc = format!("v = {raw}");
     match toml::from_str::<toml::Table>(&doc) {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.into())),
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.into())),
         Err(_) => toml::Value::String(raw.to_owned()),
     }
 }
@@ -523,12 +522,17 @@ mod tests {
         c.set("a2c.lr=3e-4").unwrap();
         assert_eq!(c.a2c.lr, 3e-4);
         c.set("net.trunk.hidden=[64, 64]").unwrap();
-        assert_eq!(c.net.trunk, TrunkConfig::Mlp { hidden: vec![64, 64] });
+        assert_eq!(
+            c.net.trunk,
+            TrunkConfig::Mlp {
+                hidden: vec![64, 64]
+            }
+        );
         c.set("per.replacement=lowest_priority").unwrap();
         assert_eq!(c.per.replacement, crate::per::Replacement::LowestPriority);
         c.set("town=town2").unwrap();
         assert_eq!(c.town, "town2");
-        c.set("env.episode.route_kind=straight").unwrap();
+        c.set("env.episode.route_kind=Straight").unwrap();
         c.set("algo=bc").unwrap();
         assert_eq!(c.algo, Algo::Bc);
         c.set("a2c.lr = 1e-3").unwrap();
@@ -568,7 +572,13 @@ mod tests {
     #[test]
     fn algo_parses() {
         assert_eq!("a2cfdoc".parse::<Algo>().unwrap(), Algo::A2cfdoc);
-        assert!("ppo".parse::<Algo>().unwrap_err().to_string().contains("ppo"));
+        assert!(
+            "ppo"
+                .parse::<Algo>()
+                .unwrap_err()
+                .to_string()
+                .contains("ppo")
+        );
         assert_eq!(Algo::Bc.to_string(), "bc");
     }
 }

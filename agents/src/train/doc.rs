@@ -5,5 +5,7 @@ use crate::train::{Context, Outcome, TrainError};
 
 /// Runs A2CfDoC.
 pub(crate) fn run(_ctx: &mut Context<'_, '_>, _demos: &Dataset) -> Result<Outcome, TrainError> {
-    Err(TrainError::Config("a2cfdoc is not available in this build yet".into()))
+    Err(TrainError::Config(
+        "a2cfdoc is not available in this build yet".into(),
+    ))
 }

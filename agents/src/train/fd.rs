@@ -131,7 +131,8 @@ pub(crate) fn pretrain(
         let norm = p.opt.clip_grad_norm(config.a2c.max_grad_norm);
         p.opt.step();
         p.replay.commit_priorities()?;
-        let mut terms: Vec<(&str, f64)> = loss.values.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        let mut terms: Vec<(&str, f64)> =
+            loss.values.iter().map(|(k, v)| (k.as_str(), *v)).collect();
         terms.push(("total", t));
         terms.push(("grad_norm", norm));
         losses.add(&terms);

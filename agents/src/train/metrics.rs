@@ -50,9 +50,8 @@ impl EpisodeWindow {
 
     /// Success rate over the window.
     pub fn success_rate(&self) -> Option<f64> {
-        (!self.recent.is_empty()).then(|| {
-            self.recent.iter().filter(|r| r.1).count() as f64 / self.recent.len() as f64
-        })
+        (!self.recent.is_empty())
+            .then(|| self.recent.iter().filter(|r| r.1).count() as f64 / self.recent.len() as f64)
     }
 }
 
@@ -100,8 +99,10 @@ impl MetricsRow {
     }
 }
 
-/// Loss columns of `metrics.csv`, in order (the JSONL has every term).
-pub const CSV_LOSSES: [&str; 11] = [
+/// Loss columns of `metrics.csv`, in order (the JSONL has every term); `reward_per_step` is
+/// the mean env reward per step of the interval's rollouts (env units).
+pub const CSV_LOSSES: [&str; 12] = [
+    "reward_per_step",
     "total",
     "value_loss",
     "policy_loss",
@@ -297,7 +298,16 @@ mod tests {
         m.push(row.clone()).unwrap();
         let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
         assert_eq!(csv.lines().count(), 3);
-        assert!(csv.lines().nth(1).unwrap().starts_with("5,0,train,policy,0,2,"));
+        assert!(
+            csv.lines()
+                .nth(1)
+                .unwrap()
+                .starts_with("5,0,train,policy,0,2,")
+        );
+        assert_eq!(
+            csv.lines().next().unwrap().split(',').count(),
+            11 + CSV_LOSSES.len()
+        );
         let j = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
         let back: MetricsRow = serde_json::from_str(j.lines().next().unwrap()).unwrap();
         assert_eq!(back, row);

@@ -323,8 +323,7 @@ mod tests {
                     opt.save(&path).unwrap();
                     crate::nets::save_weights(&vs, &dir.path().join("w.safetensors")).unwrap();
                     vs = store();
-                    crate::nets::load_weights(&mut vs, &dir.path().join("w.safetensors"))
-                        .unwrap();
+                    crate::nets::load_weights(&mut vs, &dir.path().join("w.safetensors")).unwrap();
                     opt = Optimizer::new(&vs, OptimKind::Adam, 0.05);
                     opt.load(&path).unwrap();
                 }

@@ -230,7 +230,13 @@ impl Replay {
         let beta = self.per.config().beta_at(update);
         let sample = self.per.sample(config.fd.batch_size, beta, rng)?;
         let grid = net.action_grid().cloned();
-        let b = assemble(&self.per, &sample, self.dim, config.reward_scale, grid.as_ref())?;
+        let b = assemble(
+            &self.per,
+            &sample,
+            self.dim,
+            config.reward_scale,
+            grid.as_ref(),
+        )?;
         let e = net.evaluate_actions(&b.obs, &b.actions, true)?;
         let next_v: Vec<f32> = {
             let _g = tch::no_grad_guard();
@@ -270,7 +276,10 @@ impl Replay {
         }
         values.push((
             "demo_fraction".into(),
-            b.is_demo.to_kind(Kind::Float).mean(Kind::Float).double_value(&[]),
+            b.is_demo
+                .to_kind(Kind::Float)
+                .mean(Kind::Float)
+                .double_value(&[]),
         ));
         let td: Vec<f32> = Vec::try_from(&a2c.td_error)?;
         self.pending = Some((sample.indices, td));
