@@ -44,7 +44,7 @@ fn demos(episodes: u64, seed: u64) -> Dataset {
         let mut data = Dataset::new(spec, source).unwrap();
         for e in 0..episodes.div_ceil(2) {
             let mut pcfg = AutopilotConfig::default();
-            if e % 2 == 1 {
+            if !e.is_multiple_of(2) {
                 pcfg.noise = Some(SteerNoise::default());
             }
             let mut pilot = Autopilot::new(pcfg).unwrap();
@@ -138,7 +138,7 @@ fn replay_batches_hold_the_sampled_transitions() {
         action: [k as f32 / 10.0, -(k as f32) / 10.0],
         reward: 100.0 * k as f32,
         next_obs: vec![k as f32 + 0.5; 3],
-        terminated: k % 2 == 0,
+        terminated: k.is_multiple_of(2),
         mc_return: if demo { 7.0 } else { 0.0 },
     };
     for k in 0..3 {
@@ -164,7 +164,7 @@ fn replay_batches_hold_the_sampled_transitions() {
         assert_eq!(next[3 * row], k + 0.5);
         assert_eq!(actions[2 * row], k / 10.0);
         assert!((b.rewards[row] - k).abs() < 1e-4, "reward scaled by 0.01");
-        assert_eq!(b.terminated[row], i % 2 == 0);
+        assert_eq!(b.terminated[row], i.is_multiple_of(2));
         assert_eq!(demo[row], i < 3);
         assert_eq!(weights[row], s.weights[row]);
         assert!((mc[row] - if i < 3 { 0.07 } else { 0.0 }).abs() < 1e-6);

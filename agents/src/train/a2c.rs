@@ -172,7 +172,7 @@ impl Interaction<'_> {
                 self.counters.env_steps += (seg.t * seg.b) as u64;
                 let u = self.counters.updates;
                 let last_of_segment = u == seg_end;
-                if u % config.log.every_updates == 0 && !last_of_segment {
+                if u.is_multiple_of(config.log.every_updates) && !last_of_segment {
                     let mut r = row(self.counters, "policy", self.window);
                     r.losses = losses.take();
                     r.losses.insert("log_std".into(), self.net.log_std());
@@ -188,11 +188,11 @@ impl Interaction<'_> {
             rates.fill(self.counters, &mut r);
             let every = config.log.eval_every_checkpoints;
             let done = self.counters.updates >= total;
-            if done || (every > 0 && self.counters.segment % every == 0) {
-                if let Some((sr, ret)) = evaluate_net(config, &self.net.net, self.spec)? {
-                    r.eval_success_rate = Some(sr);
-                    r.eval_return = Some(ret);
-                }
+            if (done || (every > 0 && self.counters.segment.is_multiple_of(every)))
+                && let Some((sr, ret)) = evaluate_net(config, &self.net.net, self.spec)?
+            {
+                r.eval_success_rate = Some(sr);
+                r.eval_return = Some(ret);
             }
             log_row(ctx, r, totals)?;
             self.checkpoint(ctx)?;

@@ -159,8 +159,8 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
         losses.add(&[("bc_loss", l)]);
         counters.updates += 1;
         let u = counters.updates;
-        let checkpoint = u % per_segment == 0 || u == bc.updates;
-        if u % config.log.every_updates == 0 || checkpoint {
+        let checkpoint = u.is_multiple_of(per_segment) || u == bc.updates;
+        if u.is_multiple_of(config.log.every_updates) || checkpoint {
             let mut r = row(&counters, "policy", &no_episodes);
             r.losses = losses.take();
             r.losses.insert("log_std".into(), net.log_std());
@@ -171,7 +171,7 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
             if checkpoint {
                 counters.segment += 1;
                 let every = config.log.eval_every_checkpoints;
-                if (u == bc.updates || (every > 0 && counters.segment % every == 0))
+                if (u == bc.updates || (every > 0 && counters.segment.is_multiple_of(every)))
                     && let Some((sr, ret)) = evaluate_net(config, &net.net, &spec)?
                 {
                     r.eval_success_rate = Some(sr);

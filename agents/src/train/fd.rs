@@ -138,8 +138,8 @@ pub(crate) fn pretrain(
         losses.add(&terms);
         p.counters.updates += 1;
         let u = p.counters.updates;
-        let checkpoint = u % per_segment == 0 || u == k;
-        if u % config.log.every_updates == 0 || checkpoint {
+        let checkpoint = u.is_multiple_of(per_segment) || u == k;
+        if u.is_multiple_of(config.log.every_updates) || checkpoint {
             let mut r = row(p.counters, "policy", &empty);
             r.losses = losses.take();
             r.losses.insert("log_std".into(), p.net.log_std());

@@ -170,7 +170,7 @@ impl Replay {
             )));
         }
         let mc = returns_to_go(demos, gamma);
-        for i in 0..demos.len() {
+        for (i, &mc_i) in mc.iter().enumerate() {
             let t = demos.get(i).expect("index in range");
             let row = |v: &[f32], r: Option<&[u8]>| {
                 let mut out = Vec::with_capacity(self.dim);
@@ -194,7 +194,7 @@ impl Replay {
                 reward: t.reward,
                 next_obs: row(t.next_obs, t.next_raster),
                 terminated: t.terminated,
-                mc_return: mc[i],
+                mc_return: mc_i,
             })?;
         }
         Ok(())
@@ -271,7 +271,7 @@ impl Replay {
         values.extend(nll.values().into_iter().map(|(k, v)| (k.to_string(), v)));
         if let (Some(logits), Some(idx)) = (&e.logits, &b.grid_actions) {
             let m = margin_imitation(logits, idx, &b.is_demo, Some(&b.weights), imit)?;
-            total = total + &m.weighted;
+            total += &m.weighted;
             values.push(("margin_loss".into(), m.loss.double_value(&[])));
         }
         values.push((
