@@ -1,0 +1,148 @@
+//! `ocirl train` for bc, a2c and a2cfd with tiny budgets: train, refuse to overwrite, resume,
+//! reject bad `--set` keys, and `ocirl eval --policy RUN_DIR`.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn ocirl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ocirl"))
+        .args(args)
+        .output()
+        .expect("ocirl runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = ocirl(args);
+    assert!(
+        out.status.success(),
+        "ocirl {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn err(args: &[&str]) -> String {
+    let out = ocirl(args);
+    assert!(!out.status.success(), "ocirl {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+const TINY: &[&str] = &[
+    "--set",
+    "net.trunk.hidden=[16,16]",
+    "--set",
+    "net.actor_hidden=[16]",
+    "--set",
+    "net.critic_hidden=[16]",
+    "--set",
+    "a2c.num_envs=2",
+    "--set",
+    "env_steps=100",
+    "--set",
+    "fd.pretrain_updates=10",
+    "--set",
+    "bc.updates=20",
+    "--set",
+    "per.capacity=20000",
+    "--set",
+    "log.every_updates=5",
+    "--set",
+    "log.checkpoint_every_updates=10",
+    "--set",
+    "log.eval_episodes=1",
+    "--quiet",
+];
+
+#[test]
+fn each_algorithm_trains_resumes_and_is_evaluated() {
+    let tmp = tempfile::tempdir().unwrap();
+    let demos = tmp.path().join("demos");
+    let d = demos.to_str().unwrap();
+    ok(&["collect", "--town", "town1", "--episodes", "2", "-o", d]);
+    for algo in ["bc", "a2c", "a2cfd"] {
+        let run = tmp.path().join(algo);
+        let r = run.to_str().unwrap();
+        let mut args = vec![
+            "train", "--algo", algo, "--town", "town1", "--demos", d, "--out", r,
+        ];
+        args.extend_from_slice(TINY);
+        let stdout = ok(&args);
+        assert!(stdout.contains(&format!("trained {algo}")), "{stdout}");
+        for f in [
+            "config.toml",
+            "metrics.jsonl",
+            "metrics.csv",
+            "policy.json",
+            "policy.safetensors",
+        ] {
+            assert!(Path::new(r).join(f).exists(), "{algo}: {f} missing");
+        }
+        assert!(Path::new(r).join("checkpoint/state.json").exists());
+        // The run is not overwritten without --resume; with it, it continues (here: finishes at once).
+        let e = err(&args);
+        assert!(e.contains("--resume"), "{e}");
+        let mut resume = vec![
+            "train", "--algo", algo, "--town", "town1", "--demos", d, "--out", r, "--resume",
+            "--quiet",
+        ];
+        let stdout = ok(&resume);
+        assert!(stdout.contains(&format!("trained {algo}")), "{stdout}");
+        resume.extend_from_slice(&["--set", "a2c.lr=0.1"]);
+        let e = err(&resume);
+        assert!(e.contains("different config"), "{e}");
+        let json = ok(&[
+            "eval",
+            "--policy",
+            r,
+            "--town",
+            "town1",
+            "--episodes",
+            "1",
+            "--json",
+        ]);
+        let v: serde_json::Value = serde_json::from_str(json.trim()).unwrap();
+        assert_eq!(v["episodes"], 1);
+        let file = run.join("policy.safetensors");
+        ok(&[
+            "eval",
+            "--policy",
+            file.to_str().unwrap(),
+            "--town",
+            "town2",
+            "--episodes",
+            "1",
+        ]);
+    }
+    let e = err(&[
+        "train",
+        "--algo",
+        "a2c",
+        "--town",
+        "town1",
+        "--out",
+        tmp.path().join("x").to_str().unwrap(),
+        "--set",
+        "a2c.lrr=1",
+    ]);
+    assert!(e.contains("a2c.lrr"), "{e}");
+    let e = err(&[
+        "train",
+        "--algo",
+        "bc",
+        "--town",
+        "town1",
+        "--out",
+        tmp.path().join("y").to_str().unwrap(),
+    ]);
+    assert!(e.contains("demonstrations"), "{e}");
+    let e = err(&["train", "--algo", "ppo", "--town", "town1", "--out", "z"]);
+    assert!(e.contains("ppo"), "{e}");
+    let e = err(&[
+        "eval",
+        "--policy",
+        tmp.path().join("nothing").to_str().unwrap(),
+        "--town",
+        "town1",
+    ]);
+    assert!(e.contains("unknown policy"), "{e}");
+}
