@@ -12,6 +12,7 @@ mod eval;
 mod plot;
 mod render_map;
 mod town;
+mod train;
 
 use std::process::ExitCode;
 
@@ -38,5 +39,6 @@ fn run(args: cli::Cli) -> anyhow::Result<()> {
         cli::Command::Bench(bench_args) => bench::run(&bench_args),
         cli::Command::Collect(collect_args) => collect::run(&collect_args),
         cli::Command::Eval(eval_args) => eval::run(&eval_args),
+        cli::Command::Train(train_args) => train::run(&train_args),
     }
 }
