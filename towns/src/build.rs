@@ -170,8 +170,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
     }
 
     // Junction radius (trim distance): edges of neighbouring arms must not meet before the
-    // mouths, plus the curb corner radius.
-    let rc = layout.defaults.corner_radius;
+    // mouths, plus the junction's curb corner radius.
     let mut trim = vec![0.0; nj];
     for (j, ja) in arms.iter().enumerate() {
         let m = ja.len();
@@ -211,7 +210,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                 }
             }
         }
-        trim[j] = need + rc;
+        trim[j] = need + layout.junction_corner_radius(j);
     }
     diags_err(std::mem::take(&mut diags))?;
 

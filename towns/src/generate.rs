@@ -8,6 +8,14 @@
 //! nodes where three or four streets meet become junctions; where a street turns a corner
 //! it bends with a rounded curve (the outer ring's corners too). Everything is drawn from
 //! `ChaCha8Rng` seeded with the seed, so a seed always gives the same town.
+//!
+//! So that held-out towns do not all share one junction geometry, each grid node
+//! (junction or street corner) is then moved by up to [`GenParams::jitter`] metres in x and
+//! y, which turns streets a few degrees off the grid and varies the angles at which they
+//! meet, and each junction gets its own curb corner radius drawn from
+//! [`GenParams::corner_radius`], which varies the radii of the turns through it. These are
+//! drawn from a second generator (seeded from the seed), so the street plan of a seed does
+//! not depend on them.
 
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -37,6 +45,15 @@ pub struct GenParams {
     pub sidewalk_width: f64,
     /// Radius of rounded street corners, metres (default 20).
     pub curve_radius: f64,
+    /// Range `[low, high]` of the junctions' curb corner radii, metres, drawn uniformly per
+    /// junction (default `[4.5, 10.0]`; the layout default, used by the presets, is 6). The
+    /// right turn through a junction follows a curve of about this radius plus half a lane,
+    /// the left turn one about a lane and a half wider. `0.5 <= low <= high <= min_block / 4`.
+    pub corner_radius: [f64; 2],
+    /// Largest displacement of each grid node (junction or street corner) along x and along
+    /// y, metres, drawn uniformly (default 7.0: streets up to about 13 degrees off the grid
+    /// on 60 m blocks). 0 to `min_block / 8`; 0 keeps the plan rectilinear.
+    pub jitter: f64,
     /// Fraction of interior streets removed at random before the length is trimmed (default 0.15);
     /// higher gives larger, more irregular blocks.
     pub removal: f64,
@@ -56,6 +73,8 @@ impl Default for GenParams {
             lane_width: 3.5,
             sidewalk_width: 2.0,
             curve_radius: 20.0,
+            corner_radius: [4.5, 10.0],
+            jitter: 7.0,
             removal: 0.15,
             t_bias: 0.6,
             scenery: true,
@@ -92,6 +111,20 @@ impl GenParams {
                 "curve_radius = {} m (more than {:.1}, at most min_block / 2 - 10)",
                 self.curve_radius,
                 max_half + 0.5
+            ));
+        }
+        let [lo, hi] = self.corner_radius;
+        if !(lo >= 0.5 && lo <= hi && hi <= self.min_block / 4.0) {
+            return bad(format!(
+                "corner_radius = [{lo}, {hi}] m (0.5 <= low <= high <= min_block / 4 = {})",
+                self.min_block / 4.0
+            ));
+        }
+        if !(self.jitter >= 0.0 && self.jitter <= self.min_block / 8.0) {
+            return bad(format!(
+                "jitter = {} m (0 to min_block / 8 = {})",
+                self.jitter,
+                self.min_block / 8.0
             ));
         }
         Ok(())
@@ -360,6 +393,31 @@ fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
     let hh = ny + 1;
     let is_j = |i: usize, j: usize| plan.degree(i, j) >= 3;
     let jname = |i: usize, j: usize| format!("j{i}_{j}");
+    // Geometry variety from its own stream: node offsets in grid order, then one corner
+    // radius per junction in grid order.
+    let mut geo = ChaCha8Rng::seed_from_u64(seed ^ 0x7A1E_6E0D_C0A5_E5ED);
+    let offsets: Vec<Vec<Vec2>> = (0..=nx)
+        .map(|_| {
+            (0..=ny)
+                .map(|_| {
+                    if p.jitter > 0.0 {
+                        [
+                            geo.random_range(-p.jitter..=p.jitter),
+                            geo.random_range(-p.jitter..=p.jitter),
+                        ]
+                    } else {
+                        [0.0, 0.0]
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let pos = |i: usize, j: usize| {
+        let [x, y] = plan.pos(i, j);
+        let [dx, dy] = offsets[i][j];
+        [x + dx, y + dy]
+    };
+    let [r_lo, r_hi] = p.corner_radius;
     let mut layout = Layout::new(&format!("generated-{seed}"));
     layout.defaults = Defaults {
         lane_width: p.lane_width,
@@ -371,9 +429,15 @@ fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
     for i in 0..=nx {
         for j in 0..=ny {
             if is_j(i, j) {
+                let corner_radius = if r_hi > r_lo {
+                    geo.random_range(r_lo..=r_hi)
+                } else {
+                    r_lo
+                };
                 layout.junctions.push(JunctionDef {
                     id: jname(i, j),
-                    pos: plan.pos(i, j),
+                    pos: pos(i, j),
+                    corner_radius: Some(corner_radius),
                 });
             }
         }
@@ -423,7 +487,7 @@ fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
                         (Edge::H(..), Edge::H(..)) | (Edge::V(..), Edge::V(..))
                     );
                     if !straight {
-                        via.push(plan.pos(next.0, next.1));
+                        via.push(pos(next.0, next.1));
                     }
                     at = next;
                     e = e2;

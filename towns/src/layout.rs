@@ -62,6 +62,10 @@ pub struct JunctionDef {
     pub id: String,
     /// Centre, metres: `[x, y]`.
     pub pos: Vec2,
+    /// Radius of this junction's curb corners, metres (default: `defaults.corner_radius`);
+    /// 0.5 to 50. Larger gives a wider junction and gentler turns through it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corner_radius: Option<f64>,
 }
 
 /// A two-way road between two junctions.
@@ -271,6 +275,13 @@ impl Layout {
             .unwrap_or(self.defaults.sidewalk_width)
     }
 
+    /// Curb corner radius of junction `j`, metres.
+    pub fn junction_corner_radius(&self, j: usize) -> f64 {
+        self.junctions[j]
+            .corner_radius
+            .unwrap_or(self.defaults.corner_radius)
+    }
+
     /// Bend radius of road `i`, metres.
     pub fn road_curve_radius(&self, i: usize) -> f64 {
         self.roads[i]
@@ -325,6 +336,9 @@ impl Layout {
             let what = format!("junction `{}`", j.id);
             for v in j.pos {
                 self.check_range(&what, "pos", v, -COORD_MAX, COORD_MAX, loc, &mut diags);
+            }
+            if let Some(c) = j.corner_radius {
+                self.check_range(&what, "corner_radius", c, 0.5, 50.0, loc, &mut diags);
             }
         }
         let mut ends = vec![0usize; self.junctions.len()];
@@ -561,6 +575,8 @@ struct RawDefaults {
 struct RawJunction {
     id: String,
     pos: Vec2,
+    #[serde(default)]
+    corner_radius: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -631,6 +647,7 @@ pub fn parse(text: &str, source_name: &str) -> Result<Layout, LayoutError> {
             JunctionDef {
                 id: j.id,
                 pos: j.pos,
+                corner_radius: j.corner_radius,
             }
         })
         .collect();

@@ -1,7 +1,7 @@
 //! Presets (lengths, junctions, fingerprints) and the generator (validity for 200 seeds,
 //! determinism).
 
-use ocirl_towns::{Area, GenParams, JunctionKind, PropKind, Town, TownError};
+use ocirl_towns::{Area, GenParams, JunctionKind, LaneKind, PropKind, Town, TownError, Turn};
 
 /// Checks everything a valid town promises.
 fn assert_valid(t: &Town, what: &str) {
@@ -179,10 +179,142 @@ fn bad_generator_parameters() {
             curve_radius: 2.0,
             ..GenParams::default()
         },
+        GenParams {
+            corner_radius: [8.0, 5.0],
+            ..GenParams::default()
+        },
+        GenParams {
+            corner_radius: [0.2, 5.0],
+            ..GenParams::default()
+        },
+        GenParams {
+            corner_radius: [5.0, 20.0],
+            ..GenParams::default()
+        },
+        GenParams {
+            jitter: -1.0,
+            ..GenParams::default()
+        },
+        GenParams {
+            jitter: 10.0,
+            ..GenParams::default()
+        },
     ] {
         assert!(
             matches!(Town::generate(&p, 1), Err(TownError::BadParams(_))),
             "{p:?}"
         );
     }
+}
+
+/// Mean radius of each left and right turn through the town's junctions: arc length over the
+/// heading change of the connection's centreline.
+fn turn_radii(t: &Town) -> (Vec<f64>, Vec<f64>) {
+    let (mut left, mut right) = (Vec::new(), Vec::new());
+    for l in t.lanes() {
+        if let LaneKind::Connection { turn, .. } = l.kind {
+            let c = &l.centerline;
+            let mut dh = c.heading_at(c.length()) - c.heading_at(0.0);
+            dh = (dh + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            match turn {
+                Turn::Left => left.push(c.length() / dh.abs()),
+                Turn::Right => right.push(c.length() / dh.abs()),
+                Turn::Straight => {}
+            }
+        }
+    }
+    (left, right)
+}
+
+/// Degrees off the nearest multiple of 90 of each road's heading where it leaves a junction.
+fn arm_skews(t: &Town) -> Vec<f64> {
+    t.lanes()
+        .iter()
+        .filter(|l| {
+            matches!(
+                l.kind,
+                LaneKind::Connection {
+                    turn: Turn::Straight,
+                    ..
+                }
+            )
+        })
+        .map(|l| {
+            let h = l.centerline.heading_at(0.0).to_degrees();
+            let off = h.rem_euclid(90.0);
+            off.min(90.0 - off)
+        })
+        .collect()
+}
+
+fn spread(v: &[f64]) -> f64 {
+    let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let min = v.iter().copied().fold(f64::INFINITY, f64::min);
+    max - min
+}
+
+#[test]
+fn generated_junction_geometry_varies_within_and_across_towns() {
+    let (mut all_left, mut all_right, mut all_skews) = (Vec::new(), Vec::new(), Vec::new());
+    for seed in 2000..2012u64 {
+        let t = Town::from_spec(&format!("seed:{seed}")).unwrap();
+        let (left, right) = turn_radii(&t);
+        assert!(!left.is_empty() && !right.is_empty(), "seed {seed}");
+        // Within one town the junctions differ.
+        assert!(spread(&right) > 1.0, "seed {seed}: right radii {right:?}");
+        // Drivable: no turn tighter than a car's ~5 m kerb-to-kerb radius.
+        for &r in left.iter().chain(&right) {
+            assert!(r > 5.5, "seed {seed}: a {r:.2} m turn");
+        }
+        all_left.extend(left);
+        all_right.extend(right);
+        all_skews.extend(arm_skews(&t));
+    }
+    // Across towns: radii spread over several metres (they were all ~8.0 m right and
+    // ~11.65 m left), and streets meet off the right angle.
+    assert!(
+        spread(&all_right) > 4.0,
+        "right radii spread {}",
+        spread(&all_right)
+    );
+    assert!(
+        spread(&all_left) > 4.0,
+        "left radii spread {}",
+        spread(&all_left)
+    );
+    let skewed = all_skews.iter().filter(|&&d| d > 3.0).count();
+    assert!(
+        skewed * 4 > all_skews.len(),
+        "{skewed} of {} arms more than 3 degrees off the grid",
+        all_skews.len()
+    );
+    // With no jitter and a fixed corner radius the generator is back to one geometry.
+    let fixed = GenParams {
+        corner_radius: [6.0, 6.0],
+        jitter: 0.0,
+        ..GenParams::default()
+    };
+    let (mut left, mut right) = (Vec::new(), Vec::new());
+    for seed in 2000..2004u64 {
+        let t = Town::generate(&fixed, seed).unwrap();
+        assert!(arm_skews(&t).iter().all(|&d| d < 1e-6), "seed {seed}");
+        let (l, r) = turn_radii(&t);
+        left.extend(l);
+        right.extend(r);
+    }
+    assert!(
+        spread(&right) < 0.05 && spread(&left) < 0.05,
+        "{right:?} {left:?}"
+    );
+}
+
+#[test]
+fn a_generated_layout_round_trips_through_toml_with_its_corner_radii() {
+    let t = Town::from_spec("seed:2003").unwrap();
+    let text = t.layout().to_toml();
+    assert!(text.contains("corner_radius"), "{text}");
+    let back =
+        Town::from_layout(&ocirl_towns::layout::parse(&text, "seed-2003.toml").unwrap()).unwrap();
+    assert_eq!(back.fingerprint(), t.fingerprint());
 }
