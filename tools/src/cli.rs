@@ -25,6 +25,8 @@ pub enum Command {
     Collect(crate::collect::CollectArgs),
     /// Evaluate a policy on N episodes of a town (CoRL2017-style metrics).
     Eval(crate::eval::EvalArgs),
+    /// The paper's study end to end: Table 1, Fig. 7, Fig. 8, generalization, report.md.
+    Reproduce(crate::reproduce::ReproduceArgs),
 }
 
 /// Flags of `ocirl doctor`.

@@ -5,12 +5,9 @@ mod cli;
 mod collect;
 mod doctor;
 mod eval;
-#[allow(
-    dead_code,
-    reason = "the chart API is used by `ocirl reproduce` and `ocirl train` (next commits)"
-)]
 mod plot;
 mod render_map;
+mod reproduce;
 mod town;
 
 use std::process::ExitCode;
@@ -38,5 +35,6 @@ fn run(args: cli::Cli) -> anyhow::Result<()> {
         cli::Command::Bench(bench_args) => bench::run(&bench_args),
         cli::Command::Collect(collect_args) => collect::run(&collect_args),
         cli::Command::Eval(eval_args) => eval::run(&eval_args),
+        cli::Command::Reproduce(args) => reproduce::run(&args),
     }
 }

@@ -1,0 +1,455 @@
+//! The study's size: one documented serde struct, [`Profile`], with two built-in settings
+//! (`quick`, `full`) that a TOML file (`--config`) and dotted `--set key=value` overrides
+//! change field by field.
+//!
+//! **Seeds.** Training seeds are small integers (`seeds`), passed to the learners as their run
+//! seed. Evaluation episodes use the evaluation half of the seed space
+//! ([`ocirl_agents::eval`]: bit 63 set), so no evaluation episode is a training episode.
+//! Generated towns are `seed:N` for `N` in `generated_first ..` (`generated_count` towns):
+//! the default `5000..5020` is disjoint from every town seed used elsewhere in the project
+//! (the autopilot was tuned on `town1`, `figure8` and `seed:1000..1005`; its bar was measured
+//! on `seed:2000..2019`), and no learner ever trains on a generated town.
+//!
+//! **Success.** Table 1's main column is the paper's success (§6.3: a drive of fixed duration
+//! without a blocking collision): the sim's duration mode ([`ocirl_sim::EpisodeKind::Duration`]),
+//! `duration_s` seconds (default 60 s, about 300-500 m at the autopilot's speeds) along a
+//! long sampled navigation route; the sim also fails the drive when the car leaves the road for
+//! longer than its grace period, turns backwards or leaves the route, which is stricter than
+//! the paper's wording. Beside it, CoRL2017-style navigation success: route mode, reaching the
+//! goal of a straight, one-turn or navigation route (in turn) within the time limit.
+
+use std::collections::BTreeMap;
+
+use anyhow::{Context, Result, bail, ensure};
+use serde::{Deserialize, Serialize};
+
+/// The algorithms a study may train, in Table 1's order.
+pub const ALGOS: [&str; 4] = ["bc", "a2c", "a2cfd", "a2cfdoc"];
+
+/// Everything that sizes a reproduction. `ocirl reproduce --profile quick` (default) or
+/// `full` picks the built-in values; `--config FILE.toml` and `--set key=value` change them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    /// The profile's name, written into the report ("quick", "full", or your own).
+    pub name: String,
+    /// The training town (also where demonstrations are collected).
+    pub train_town: String,
+    /// Algorithms to train, from [`ALGOS`], in table order. Empty: only the autopilot's
+    /// reference rows.
+    pub algos: Vec<String>,
+    /// Training seeds; every algorithm is trained once per seed. quick: 0, 1; full: 0..5.
+    pub seeds: Vec<u64>,
+    /// Stages run at the same time (0: one per core).
+    pub jobs: usize,
+    /// Demonstrations.
+    pub collect: CollectProfile,
+    /// Training budgets.
+    pub train: TrainProfile,
+    /// Evaluation.
+    pub eval: EvalProfile,
+    /// Fig. 7's beta sweep of A2CfDoC.
+    pub sweep: SweepProfile,
+    /// Confidence intervals.
+    pub bootstrap: BootstrapProfile,
+}
+
+/// Autopilot demonstrations on the training town.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectProfile {
+    /// Episodes (tasks straight, one turn, navigation in turn).
+    pub episodes: usize,
+    /// First episode seed (episode `i` uses `seed + i`), in the training half of the seed
+    /// space.
+    pub seed: u64,
+    /// CARLA-style steering noise on the applied action (the recorded action stays the
+    /// expert's), so demonstrations include recoveries.
+    pub noise: bool,
+}
+
+/// Training budgets and settings, as `key=value` overrides of the learners' `TrainConfig`
+/// (the same dotted keys as `ocirl train --set`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainProfile {
+    /// Applied to every run first.
+    pub common: Vec<String>,
+    /// Applied after `common`, per algorithm name.
+    pub per_algo: BTreeMap<String, Vec<String>>,
+}
+
+/// Evaluation episodes and towns.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalProfile {
+    /// Named towns, each evaluated with `episodes` episodes (the paper: Town1 and Town2).
+    pub towns: Vec<String>,
+    /// Episodes per named town (the paper: 100).
+    pub episodes: usize,
+    /// Evaluation seed `S` (episode `i` resets with `2^63 | S << 32 | i`), at most 2^31 - 1.
+    pub seed: u64,
+    /// First generated town, `seed:generated_first`.
+    pub generated_first: u64,
+    /// Number of generated towns (0: none).
+    pub generated_count: u64,
+    /// Episodes per generated town.
+    pub generated_episodes: usize,
+    /// Length of the paper-style fixed-duration drive, s.
+    pub duration_s: f64,
+    /// Also evaluate CoRL2017-style navigation (route mode) beside the fixed-duration drive.
+    pub navigation: bool,
+}
+
+/// Fig. 7: A2CfDoC trained with several trust margins.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepProfile {
+    /// Absolute margins in the env's reward units (the paper's 100, 300, 1000).
+    pub absolute: Vec<f64>,
+    /// Margins as a fraction of the Expert's return over the trust window: the paper's
+    /// absolute values depend on CARLA's reward scale, a fraction does not.
+    pub fraction: Vec<f64>,
+    /// Training seeds of the sweep runs.
+    pub seeds: Vec<u64>,
+}
+
+/// The percentile bootstrap behind every 95% interval (see `stats`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BootstrapProfile {
+    /// Resamples.
+    pub resamples: usize,
+    /// Seed of the resampling RNG (ChaCha8), so intervals repeat exactly.
+    pub seed: u64,
+}
+
+impl Profile {
+    /// The `quick` profile: the README's first command, sized to finish within 20 minutes on
+    /// a 2-core CPU machine in release (what it costs is measured in the report).
+    pub fn quick() -> Self {
+        Self {
+            name: "quick".into(),
+            train_town: "town1".into(),
+            algos: ALGOS.iter().map(|s| s.to_string()).collect(),
+            seeds: vec![0, 1],
+            jobs: 0,
+            collect: CollectProfile {
+                episodes: 30,
+                seed: 100_000,
+                noise: true,
+            },
+            train: TrainProfile {
+                common: vec![
+                    "env_steps=20000".into(),
+                    "a2c.env_threads=1".into(),
+                    "log.eval_episodes=0".into(),
+                ],
+                per_algo: BTreeMap::from([
+                    ("bc".to_string(), vec!["bc.updates=2000".to_string()]),
+                    (
+                        "a2cfd".to_string(),
+                        vec!["fd.pretrain_updates=2000".to_string()],
+                    ),
+                    (
+                        "a2cfdoc".to_string(),
+                        vec!["fd.pretrain_updates=2000".to_string()],
+                    ),
+                ]),
+            },
+            eval: EvalProfile {
+                towns: vec!["town1".into(), "town2".into()],
+                episodes: 100,
+                seed: 7,
+                generated_first: 5000,
+                generated_count: 20,
+                generated_episodes: 5,
+                duration_s: 60.0,
+                navigation: true,
+            },
+            sweep: SweepProfile {
+                absolute: vec![100.0, 300.0, 1000.0],
+                fraction: vec![0.01, 0.03, 0.1],
+                seeds: vec![0],
+            },
+            bootstrap: BootstrapProfile {
+                resamples: 2000,
+                seed: 0,
+            },
+        }
+    }
+
+    /// The `full` profile: 5 training seeds, larger budgets, 100 episodes per named town and
+    /// 20 per generated town.
+    pub fn full() -> Self {
+        let mut p = Self::quick();
+        p.name = "full".into();
+        p.seeds = (0..5).collect();
+        p.collect.episodes = 200;
+        p.train.common = vec![
+            "env_steps=450000".into(),
+            "a2c.env_threads=1".into(),
+            "log.eval_episodes=6".into(),
+        ];
+        p.train.per_algo = BTreeMap::from([
+            ("bc".to_string(), vec!["bc.updates=20000".to_string()]),
+            (
+                "a2cfd".to_string(),
+                vec!["fd.pretrain_updates=50000".to_string()],
+            ),
+            (
+                "a2cfdoc".to_string(),
+                vec!["fd.pretrain_updates=50000".to_string()],
+            ),
+        ]);
+        p.eval.generated_episodes = 20;
+        p.sweep.seeds = vec![0, 1];
+        p
+    }
+
+    /// A built-in profile by name.
+    pub fn named(name: &str) -> Result<Self> {
+        match name {
+            "quick" => Ok(Self::quick()),
+            "full" => Ok(Self::full()),
+            _ => bail!("unknown profile `{name}`: expected quick or full"),
+        }
+    }
+
+    /// The profile as TOML (what `DIR/profile.toml` holds).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a Profile serialises to TOML")
+    }
+
+    /// Overlays the keys of a TOML document (`file` names it in errors): tables merge key by
+    /// key, every other value replaces the profile's. Unknown keys are errors.
+    pub fn overlay_toml(&mut self, text: &str, file: &str) -> Result<()> {
+        let patch: toml::Table =
+            toml::from_str(text).with_context(|| format!("parsing the profile file {file}"))?;
+        let mut root = toml::Value::try_from(&*self).context("serialising the profile")?;
+        merge(&mut root, toml::Value::Table(patch));
+        let next = Self::from_value(root).with_context(|| format!("applying {file}"))?;
+        *self = next;
+        Ok(())
+    }
+
+    /// Applies one `key=value` override with a dotted key (`eval.episodes=50`,
+    /// `seeds=[0,1,2]`, `train.per_algo.bc=["bc.updates=500"]`). The value is read as TOML,
+    /// or as a string when it does not parse as one.
+    pub fn set(&mut self, key_eq_value: &str) -> Result<()> {
+        let (key, raw) = key_eq_value
+            .split_once('=')
+            .with_context(|| format!("`--set {key_eq_value}`: expected KEY=VALUE"))?;
+        let (key, raw) = (key.trim(), raw.trim());
+        ensure!(
+            !key.is_empty() && !key.split('.').any(str::is_empty),
+            "`--set {key_eq_value}`: `{key}` is not a dotted key"
+        );
+        let value = parse_value(raw);
+        // Build `{a = {b = value}}` and overlay it.
+        let mut patch = value;
+        for part in key.rsplit('.') {
+            let mut t = toml::Table::new();
+            t.insert(part.to_owned(), patch);
+            patch = toml::Value::Table(t);
+        }
+        let mut root = toml::Value::try_from(&*self).context("serialising the profile")?;
+        merge(&mut root, patch);
+        let next = Self::from_value(root)
+            .with_context(|| format!("`--set {key_eq_value}` (is `{key}` a profile key?)"))?;
+        *self = next;
+        Ok(())
+    }
+
+    fn from_value(v: toml::Value) -> Result<Self> {
+        let text = toml::to_string(&v).context("serialising the profile")?;
+        let p: Self = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Checks ranges and names; the error names the key.
+    pub fn validate(&self) -> Result<()> {
+        for a in &self.algos {
+            ensure!(
+                ALGOS.contains(&a.as_str()),
+                "`algos`: unknown algorithm `{a}` (expected {})",
+                ALGOS.join(", ")
+            );
+        }
+        for a in self.train.per_algo.keys() {
+            ensure!(
+                ALGOS.contains(&a.as_str()),
+                "`train.per_algo.{a}`: unknown algorithm (expected {})",
+                ALGOS.join(", ")
+            );
+        }
+        ensure!(
+            self.algos.is_empty() || !self.seeds.is_empty(),
+            "`seeds` is empty but `algos` is not: every algorithm needs a training seed"
+        );
+        ensure!(
+            has_unique(&self.seeds) && has_unique(&self.algos),
+            "`seeds` and `algos` must not repeat an entry"
+        );
+        ensure!(
+            self.seeds
+                .iter()
+                .chain(&self.sweep.seeds)
+                .all(|&s| s < 1 << 31),
+            "training seeds must be below 2^31"
+        );
+        ensure!(
+            self.eval.seed <= ocirl_agents::eval::MAX_EVAL_SEED,
+            "`eval.seed` must be at most {}",
+            ocirl_agents::eval::MAX_EVAL_SEED
+        );
+        ensure!(
+            self.eval.duration_s.is_finite() && self.eval.duration_s > 0.0,
+            "`eval.duration_s` must be finite and > 0"
+        );
+        ensure!(
+            self.eval.episodes > 0 || self.eval.towns.is_empty(),
+            "`eval.episodes` must be at least 1"
+        );
+        ensure!(
+            self.eval.generated_episodes > 0 || self.eval.generated_count == 0,
+            "`eval.generated_episodes` must be at least 1"
+        );
+        ensure!(
+            self.eval
+                .generated_first
+                .checked_add(self.eval.generated_count)
+                .is_some(),
+            "`eval.generated_first + eval.generated_count` overflows"
+        );
+        ensure!(
+            self.sweep
+                .absolute
+                .iter()
+                .chain(&self.sweep.fraction)
+                .all(|b| b.is_finite() && *b > 0.0),
+            "`sweep` margins must be finite and > 0"
+        );
+        ensure!(
+            self.bootstrap.resamples >= 100,
+            "`bootstrap.resamples` must be at least 100"
+        );
+        ensure!(!self.train_town.trim().is_empty(), "`train_town` is empty");
+        Ok(())
+    }
+
+    /// The generated towns' specs, `seed:N`.
+    pub fn generated_towns(&self) -> Vec<String> {
+        (0..self.eval.generated_count)
+            .map(|i| format!("seed:{}", self.eval.generated_first + i))
+            .collect()
+    }
+
+    /// The worker count: `jobs`, or the number of cores.
+    pub fn workers(&self) -> usize {
+        if self.jobs > 0 {
+            self.jobs
+        } else {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        }
+    }
+}
+
+fn has_unique<T: PartialEq>(v: &[T]) -> bool {
+    v.iter().enumerate().all(|(i, a)| !v[..i].contains(a))
+}
+
+/// Recursive merge: tables key by key, anything else replaced.
+fn merge(base: &mut toml::Value, patch: toml::Value) {
+    match (base, patch) {
+        (toml::Value::Table(b), toml::Value::Table(p)) => {
+            for (k, v) in p {
+                match b.get_mut(&k) {
+                    Some(slot) if slot.is_table() && v.is_table() => merge(slot, v),
+                    _ => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, p) => *b = p,
+    }
+}
+
+/// A `--set` value: TOML if it parses as one, else a plain string.
+fn parse_value(raw: &str) -> toml::Value {
+    toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_owned()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtins_are_valid_and_round_trip_through_toml() {
+        for p in [Profile::quick(), Profile::full()] {
+            p.validate().unwrap();
+            let mut q = Profile::quick();
+            q.overlay_toml(&p.to_toml(), "test").unwrap();
+            assert_eq!(q, p);
+        }
+        assert_eq!(Profile::full().seeds.len(), 5);
+        assert!(Profile::named("huge").is_err());
+    }
+
+    #[test]
+    fn set_changes_one_key_and_rejects_unknown_ones() {
+        let mut p = Profile::quick();
+        p.set("eval.episodes=7").unwrap();
+        p.set("seeds=[3, 4, 5]").unwrap();
+        p.set("train_town=town2").unwrap();
+        p.set("train.per_algo.bc=[\"bc.updates=5\"]").unwrap();
+        assert_eq!(p.eval.episodes, 7);
+        assert_eq!(p.seeds, vec![3, 4, 5]);
+        assert_eq!(p.train_town, "town2");
+        assert_eq!(p.train.per_algo["bc"], vec!["bc.updates=5".to_string()]);
+        // Other keys kept.
+        assert_eq!(p.eval.towns, Profile::quick().eval.towns);
+        let before = p.clone();
+        for bad in [
+            "eval.episodez=3",
+            "eval.episodes=many",
+            "algos=[\"ppo\"]",
+            "eval.duration_s=-1",
+            "noequals",
+            "a..b=1",
+        ] {
+            let err = p.set(bad).unwrap_err();
+            assert!(format!("{err:#}").contains("--set") || format!("{err:#}").contains('`'));
+            assert_eq!(p, before, "`{bad}` left the profile unchanged");
+        }
+    }
+
+    #[test]
+    fn overlay_merges_tables() {
+        let mut p = Profile::quick();
+        p.overlay_toml("[eval]\nepisodes = 3\n[bootstrap]\nseed = 9\n", "x.toml")
+            .unwrap();
+        assert_eq!(p.eval.episodes, 3);
+        assert_eq!(p.eval.duration_s, 60.0);
+        assert_eq!(p.bootstrap.seed, 9);
+        let err = p.overlay_toml("[eval]\nbogus = 1\n", "x.toml").unwrap_err();
+        assert!(format!("{err:#}").contains("x.toml"), "{err:#}");
+    }
+
+    #[test]
+    fn generated_towns_are_disjoint_from_the_autopilot_tuning_and_bar_seeds() {
+        let p = Profile::quick();
+        let towns = p.generated_towns();
+        assert_eq!(towns.len(), 20);
+        assert_eq!(towns[0], "seed:5000");
+        for t in &towns {
+            let n: u64 = t.trim_start_matches("seed:").parse().unwrap();
+            assert!(!(1000..1006).contains(&n) && !(2000..2020).contains(&n));
+        }
+    }
+}

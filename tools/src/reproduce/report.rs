@@ -1,0 +1,187 @@
+//! `report.md`: what was run (the exact command, the profile, versions, the machine), how long
+//! it took, Table 1 and the figures, and how every number is defined.
+
+use std::fmt::Write as _;
+
+use super::learn;
+use super::profile::Profile;
+use super::stages::{State, format_secs};
+
+/// What the report is built from.
+pub struct ReportInput<'a> {
+    /// The command line, as typed (program name first).
+    pub command: &'a [String],
+    /// The profile in effect.
+    pub profile: &'a Profile,
+    /// The runner's state (stages, sessions).
+    pub state: &'a State,
+    /// Table 1 as markdown.
+    pub table_md: &'a str,
+    /// The figure files written, relative to the folder.
+    pub figures: &'a [String],
+    /// The libtorch version, if it could be read.
+    pub libtorch: Option<String>,
+}
+
+/// Shell-quotes one argument when it needs it.
+fn quote(a: &str) -> String {
+    if !a.is_empty()
+        && a.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./:=,+@%".contains(c))
+    {
+        a.to_owned()
+    } else {
+        format!("'{}'", a.replace('\'', r"'\''"))
+    }
+}
+
+/// The report's markdown.
+pub fn render(input: &ReportInput<'_>) -> String {
+    let p = input.profile;
+    let st = input.state;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# ocirl reproduction: Fenjiro & Benbrahim (2019), profile `{}`\n",
+        p.name
+    );
+    let cmd: Vec<String> = input.command.iter().map(|a| quote(a)).collect();
+    let _ = writeln!(s, "Command:\n\n```sh\n{}\n```\n", cmd.join(" "));
+    if !learn::AVAILABLE {
+        let _ = writeln!(
+            s,
+            "**This build has no learners yet**: only the autopilot's reference rows were \
+             evaluated; training (BC, A2C, A2CfD, A2CfDoC), Fig. 7 and Fig. 8 need \
+             `ocirl_agents::train` (issue 6).\n"
+        );
+    }
+    // Wall time.
+    let total: f64 = st.sessions.iter().map(|x| x.wall_s).sum();
+    let by = |prefix: &str| -> (usize, f64) {
+        let v: Vec<f64> = st
+            .stages
+            .iter()
+            .filter(|(k, _)| k.starts_with(prefix))
+            .map(|(_, r)| r.wall_s)
+            .collect();
+        (v.len(), v.iter().sum())
+    };
+    let _ = writeln!(s, "## Cost\n");
+    let _ = writeln!(
+        s,
+        "Wall time {} over {} invocation{} ({} stages done). Stage time summed over workers \
+         ({} at a time):\n",
+        format_secs(total),
+        st.sessions.len(),
+        if st.sessions.len() == 1 { "" } else { "s" },
+        st.stages.len(),
+        p.workers()
+    );
+    let _ = writeln!(s, "| stages | count | summed wall time |\n|---|---|---|");
+    for (name, prefix) in [
+        ("collection", "collect"),
+        ("training", "train/"),
+        ("evaluation", "eval/"),
+    ] {
+        let (n, t) = by(prefix);
+        let _ = writeln!(s, "| {name} | {n} | {} |", format_secs(t));
+    }
+    let _ = writeln!(s);
+    // Results.
+    let _ = writeln!(s, "## Table 1\n\n{}", input.table_md);
+    let _ = writeln!(s, "## Figures\n");
+    for f in input.figures {
+        let _ = writeln!(s, "![{f}]({f})\n");
+    }
+    // Definitions.
+    let _ = writeln!(s, "## What the numbers mean\n");
+    let _ = writeln!(
+        s,
+        "- **Success (paper §6.3)**: the sim's duration mode, a {:.0} s drive along a long \
+         sampled navigation route; a success when the time is up (or the sampled route ran \
+         out) without a blocking collision; leaving the road past the grace period, turning \
+         backwards or leaving the route also fail it (stricter than the paper's wording).",
+        p.eval.duration_s
+    );
+    let _ = writeln!(
+        s,
+        "- **Navigation (CoRL2017 style)**: route mode, straight / one-turn / navigation routes \
+         in turn, success = the goal reached within the time limit (route length at 10 km/h \
+         plus 10 s)."
+    );
+    let _ = writeln!(
+        s,
+        "- **Intervals**: mean over training seeds of each seed's success rate; 95% two-level \
+         percentile bootstrap ({} resamples, ChaCha8 seed {}), drawing seeds, then each drawn \
+         seed's episodes, with replacement. `table1.json` also has the Wilson interval of the \
+         pooled episodes (a bootstrap interval collapses when every episode succeeded).",
+        p.bootstrap.resamples, p.bootstrap.seed
+    );
+    let _ = writeln!(
+        s,
+        "- **Episodes**: {} per named town ({}), {} on each of {} generated towns `seed:{}` .. \
+         `seed:{}` (never trained on; disjoint from the autopilot's tuning towns seed:1000..1005 \
+         and its bar seed:2000..2019); evaluation seed {} (episodes reset in the evaluation \
+         half of the seed space, bit 63 set, so never a training episode).",
+        p.eval.episodes,
+        p.eval.towns.join(", "),
+        p.eval.generated_episodes,
+        p.eval.generated_count,
+        p.eval.generated_first,
+        (p.eval.generated_first + p.eval.generated_count).saturating_sub(1),
+        p.eval.seed
+    );
+    let _ = writeln!(
+        s,
+        "- **Infractions**: collision events (contact after a step without) per km, and the \
+         footprint-weighted share of distance in the opposite lane and off road, over the \
+         fixed-duration drives."
+    );
+    let _ = writeln!(s);
+    // Versions.
+    let _ = writeln!(s, "## Versions and machine\n");
+    let _ = writeln!(s, "- ocirl {}", env!("CARGO_PKG_VERSION"));
+    let _ = writeln!(s, "- {}", env!("OCIRL_RUSTC_VERSION"));
+    let _ = writeln!(
+        s,
+        "- libtorch {}",
+        input
+            .libtorch
+            .as_deref()
+            .unwrap_or("(version not readable)")
+    );
+    let _ = writeln!(
+        s,
+        "- {} cores available, {} workers, {} {}",
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        p.workers(),
+        std::env::consts::OS,
+        std::env::consts::ARCH
+    );
+    let _ = writeln!(
+        s,
+        "- build: {}",
+        if cfg!(debug_assertions) {
+            "debug (timings are not representative)"
+        } else {
+            "release"
+        }
+    );
+    let _ = writeln!(s, "\n## Profile\n\n```toml\n{}```", p.to_toml());
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quoting_keeps_plain_arguments_and_quotes_the_rest() {
+        assert_eq!(quote("--set"), "--set");
+        assert_eq!(quote("eval.episodes=3"), "eval.episodes=3");
+        assert_eq!(quote("a b"), "'a b'");
+        assert_eq!(quote("algos=[]"), "'algos=[]'");
+        assert_eq!(quote("it's"), r"'it'\''s'");
+        assert_eq!(quote(""), "''");
+    }
+}

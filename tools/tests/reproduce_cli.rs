@@ -1,0 +1,182 @@
+//! `ocirl reproduce` end to end on a tiny profile (the autopilot's reference rows on town2
+//! and two generated towns, a few short drives): the outputs exist and decode, a finished
+//! folder is not overwritten, and `--resume` redoes only the stages that did not finish.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// A tiny study: seconds, not minutes.
+const TINY: &str = r#"
+algos = []
+seeds = []
+jobs = 2
+[eval]
+towns = ["town2"]
+episodes = 2
+generated_count = 2
+generated_episodes = 1
+duration_s = 4.0
+navigation = true
+[sweep]
+seeds = []
+[bootstrap]
+resamples = 200
+"#;
+
+fn ocirl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ocirl"))
+        .args(args)
+        .output()
+        .expect("runs the ocirl binary")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn reproduce(config: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "reproduce",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    ocirl(&args)
+}
+
+fn state(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("state.json")).unwrap()).unwrap()
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    let file = std::fs::File::open(path).unwrap();
+    let decoder = png::Decoder::new(std::io::BufReader::new(file));
+    let mut reader = decoder.read_info().expect("a PNG header");
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).expect("a PNG frame");
+    (info.width, info.height)
+}
+
+#[test]
+fn tiny_study_writes_every_output_and_resumes_only_unfinished_stages() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tmp.path().join("tiny.toml");
+    std::fs::write(&config, TINY).unwrap();
+    let out = tmp.path().join("study");
+
+    let first = reproduce(&config, &out, &["--quiet"]);
+    assert!(first.status.success(), "stderr: {}", stderr(&first));
+    let table = String::from_utf8_lossy(&first.stdout).into_owned();
+    assert!(table.contains("| autopilot |"), "{table}");
+    for f in [
+        "table1.md",
+        "table1.csv",
+        "table1.json",
+        "report.md",
+        "profile.toml",
+    ] {
+        assert!(out.join(f).is_file(), "{f} is missing");
+    }
+    assert_eq!(png_size(&out.join("generalization.png")), (1000, 600));
+    // table1.json: a list of rows with the documented keys, one per town column.
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("table1.json")).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 2, "town2 and the generated towns");
+    for r in rows {
+        for k in ["algo", "town", "success_rate", "ci95", "seeds", "episodes"] {
+            assert!(r.get(k).is_some(), "row lacks `{k}`: {r}");
+        }
+        assert_eq!(r["algo"], "autopilot");
+        assert_eq!(r["seeds"], 1);
+    }
+    assert_eq!(rows[0]["episodes"], 2);
+    assert_eq!(rows[1]["town"], "generated");
+    assert_eq!(
+        rows[1]["episodes"], 2,
+        "1 episode on each of 2 generated towns"
+    );
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        report.contains("reproduce --config"),
+        "the exact command is in the report"
+    );
+    assert!(report.contains("[eval]"), "the profile is in the report");
+
+    // 3 towns x 2 modes.
+    let s1 = state(&out);
+    let stages = s1["stages"].as_object().unwrap();
+    assert_eq!(stages.len(), 6, "{stages:?}");
+    for k in stages.keys() {
+        assert!(k.starts_with("eval/autopilot/"), "{k}");
+    }
+
+    // A finished folder is not overwritten without --resume.
+    let again = reproduce(&config, &out, &["--quiet"]);
+    assert!(!again.status.success());
+    assert!(stderr(&again).contains("--resume"), "{}", stderr(&again));
+    // Nor resumed with another profile.
+    let other = reproduce(
+        &config,
+        &out,
+        &["--quiet", "--resume", "--set", "eval.episodes=3"],
+    );
+    assert!(!other.status.success());
+    assert!(
+        stderr(&other).contains("different profile"),
+        "{}",
+        stderr(&other)
+    );
+
+    // Simulate a kill during one stage: its record and output are gone.
+    let killed = "eval/autopilot/seed:5001/duration";
+    let mut s = s1.clone();
+    s["stages"].as_object_mut().unwrap().remove(killed);
+    std::fs::write(out.join("state.json"), serde_json::to_string(&s).unwrap()).unwrap();
+    std::fs::remove_file(out.join("eval/autopilot/seed-5001.duration.json")).unwrap();
+    let resumed = reproduce(&config, &out, &["--quiet", "--resume"]);
+    assert!(resumed.status.success(), "stderr: {}", stderr(&resumed));
+    let s2 = state(&out);
+    let sessions = s2["sessions"].as_array().unwrap();
+    assert_eq!(sessions.len(), 2);
+    assert_eq!(
+        sessions[1]["stages_run"], 1,
+        "only the unfinished stage ran"
+    );
+    for (k, v) in s1["stages"].as_object().unwrap() {
+        if k != killed {
+            assert_eq!(&s2["stages"][k], v, "{k} was not redone");
+        }
+    }
+    assert!(s2["stages"].get(killed).is_some());
+    assert!(out.join("eval/autopilot/seed-5001.duration.json").is_file());
+    // The rebuilt table is the same as the first one: evaluation is deterministic.
+    let table2 = String::from_utf8_lossy(&resumed.stdout).into_owned();
+    assert_eq!(table, table2);
+}
+
+#[test]
+fn bad_profiles_are_refused_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("never");
+    for (set, want) in [
+        ("eval.episodez=3", "eval.episodez"),
+        ("algos=[\"ppo\"]", "ppo"),
+        ("eval.towns=[\"nowhere\"]", "nowhere"),
+    ] {
+        let o = ocirl(&["reproduce", "--out", out.to_str().unwrap(), "--set", set]);
+        assert!(!o.status.success(), "`{set}` was accepted");
+        assert!(stderr(&o).contains(want), "`{set}`: {}", stderr(&o));
+        assert!(!out.join("state.json").exists(), "`{set}` started work");
+    }
+    let o = ocirl(&[
+        "reproduce",
+        "--profile",
+        "huge",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(stderr(&o).contains("unknown profile"), "{}", stderr(&o));
+}
