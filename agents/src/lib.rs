@@ -3,6 +3,7 @@
 #![warn(missing_docs)]
 
 pub mod autopilot;
+pub mod collect;
 pub mod dataset;
 pub mod eval;
 pub mod losses;
@@ -10,6 +11,7 @@ pub mod nets;
 pub mod per;
 pub mod returns;
 pub mod torch_check;
+pub mod trust;
 
 pub use autopilot::{Autopilot, AutopilotConfig, AutopilotOutput, SteerNoise};
 pub use eval::{EvalConfig, EvalError, EvalReport, Policy, PolicyError, evaluate};
