@@ -455,8 +455,18 @@ impl BarChart {
                 (lo, hi + 0.12 * (hi - lo))
             }
         };
-        let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, (FAMILY, 28))
+        // The legend gets its own column right of the plot, so it never hides a bar.
+        let legend_w = self
+            .series
+            .iter()
+            .map(|s| estimate_text_width(&s.name, 16) + estimate_text_width(" (no data)", 16))
+            .max()
+            .map_or(0, |w| w + 48)
+            .min(self.width as i32 / 3);
+        let body = root.margin(12, 0, 0, 0).titled(&self.title, (FAMILY, 28))?;
+        let (body_w, _) = body.dim_in_pixel();
+        let (plot, legend) = body.split_horizontally(body_w as i32 - legend_w);
+        let mut chart = ChartBuilder::on(&plot)
             .margin(16)
             .x_label_area_size(40)
             .y_label_area_size(86)
@@ -482,22 +492,15 @@ impl BarChart {
         for (i, s) in self.series.iter().enumerate() {
             let [r, g, b] = series_color(i);
             let color = RGBColor(r, g, b);
-            let mut first = true;
             for (gi, bar) in s.bars.iter().enumerate().take(self.groups.len()) {
                 let left = gi as f64 + 0.1 + i as f64 * bar_w;
                 let mid = left + bar_w / 2.0;
                 if bar.value.is_finite() {
                     let v = bar.value.clamp(y0, y1);
-                    let drawn = chart.draw_series(std::iter::once(Rectangle::new(
+                    chart.draw_series(std::iter::once(Rectangle::new(
                         [(left + bar_w * 0.06, base), (left + bar_w * 0.94, v)],
                         color.filled(),
                     )))?;
-                    if first {
-                        drawn.label(s.name.clone()).legend(move |(x, y)| {
-                            Rectangle::new([(x, y - 7), (x + 16, y + 7)], color.filled())
-                        });
-                        first = false;
-                    }
                 } else {
                     let (px, py) = chart.backend_coord(&(mid, base));
                     root.draw(&Text::new(
@@ -536,14 +539,6 @@ impl BarChart {
                     ))?;
                 }
             }
-            if first {
-                chart
-                    .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())?
-                    .label(format!("{} (no data)", s.name))
-                    .legend(move |(x, y)| {
-                        Rectangle::new([(x, y - 7), (x + 16, y + 7)], color.filled())
-                    });
-            }
         }
         for (gi, g) in self.groups.iter().enumerate() {
             let (px, py) = chart.backend_coord(&(gi as f64 + 0.5, y0));
@@ -554,15 +549,28 @@ impl BarChart {
                 (FAMILY, 18).into_font().color(&text_color),
             ))?;
         }
-        if !self.series.is_empty() {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .label_font((FAMILY, 16))
-                .background_style(WHITE.mix(0.85))
-                .border_style(RGBColor(160, 160, 160))
-                .margin(10)
-                .draw()?;
+        for (i, s) in self.series.iter().enumerate() {
+            let [r, g, b] = series_color(i);
+            let y = 24 + 26 * i as i32;
+            legend.draw(&Rectangle::new(
+                [(4, y - 8), (22, y + 8)],
+                RGBColor(r, g, b).filled(),
+            ))?;
+            let has_data = s
+                .bars
+                .iter()
+                .take(self.groups.len())
+                .any(|b| b.value.is_finite());
+            let name = if has_data {
+                s.name.clone()
+            } else {
+                format!("{} (no data)", s.name)
+            };
+            legend.draw(&Text::new(
+                name,
+                (30, y - 2),
+                (FAMILY, 16).into_font().color(&text_color),
+            ))?;
         }
         Ok(())
     }

@@ -1,14 +1,16 @@
 //! The seam between the study and the learners: collecting demonstrations, training one
 //! (algorithm, seed) run, and loading its final policy for evaluation.
 //!
-//! This build has no learners yet (`ocirl_agents::train` and `ocirl_agents::collect` land
-//! with issue 6 and the collection refactor): [`AVAILABLE`] is false, every function here
-//! says so in its error, and the study plans only the autopilot's reference stages. Nothing
-//! here pretends to train.
+//! Collection is `ocirl_agents::collect`. This build has no learners yet (`ocirl_agents::train`
+//! lands with issue 6): [`AVAILABLE`] is false, training and loading say so in their error,
+//! and the study plans only the autopilot's reference stages. Nothing here pretends to train.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
+use ocirl_agents::autopilot::SteerNoise;
+use ocirl_agents::collect::{CollectConfig, collect_demos};
+use ocirl_agents::dataset::SaveOptions;
 use ocirl_agents::eval::Policy;
 use serde::{Deserialize, Serialize};
 
@@ -74,8 +76,19 @@ pub fn collect(
     out: &Path,
     progress: &dyn Fn(f64),
 ) -> Result<String> {
-    let _ = (town, profile, out, progress);
-    bail!("collecting demonstrations: {MISSING}")
+    let mut config = CollectConfig::new(town, profile.episodes, profile.seed);
+    config.noise = profile.noise.then(SteerNoise::default);
+    let n = profile.episodes.max(1) as f64;
+    let data = collect_demos(&config, |done| progress(done as f64 / n), None)
+        .with_context(|| format!("collecting demonstrations on {town}"))?;
+    // A stage that was killed mid-save left a partial folder: replace it.
+    data.save(out, SaveOptions { overwrite: true })
+        .with_context(|| format!("saving the demonstrations to {}", out.display()))?;
+    Ok(format!(
+        "{} episodes, {} transitions",
+        data.episodes(),
+        data.len()
+    ))
 }
 
 /// Trains `job`; `progress` gets the fraction done.
