@@ -11,6 +11,7 @@ pub mod nets;
 pub mod per;
 pub mod returns;
 pub mod torch_check;
+pub mod train;
 pub mod trust;
 
 pub use autopilot::{Autopilot, AutopilotConfig, AutopilotOutput, SteerNoise};

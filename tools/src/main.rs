@@ -9,6 +9,7 @@ mod plot;
 mod render_map;
 mod reproduce;
 mod town;
+mod train;
 
 use std::process::ExitCode;
 
@@ -35,6 +36,7 @@ fn run(args: cli::Cli) -> anyhow::Result<()> {
         cli::Command::Bench(bench_args) => bench::run(&bench_args),
         cli::Command::Collect(collect_args) => collect::run(&collect_args),
         cli::Command::Eval(eval_args) => eval::run(&eval_args),
+        cli::Command::Train(train_args) => train::run(&train_args),
         cli::Command::Reproduce(args) => reproduce::run(&args),
     }
 }
