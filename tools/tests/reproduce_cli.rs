@@ -13,6 +13,7 @@ jobs = 2
 [eval]
 towns = ["town2"]
 episodes = 2
+navigation_episodes = 2
 generated_count = 2
 generated_episodes = 1
 duration_s = 4.0

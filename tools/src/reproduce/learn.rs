@@ -1,26 +1,26 @@
 //! The seam between the study and the learners: collecting demonstrations, training one
 //! (algorithm, seed) run, and loading its final policy for evaluation.
 //!
-//! Collection is `ocirl_agents::collect`. This build has no learners yet (`ocirl_agents::train`
-//! lands with issue 6): [`AVAILABLE`] is false, training and loading say so in their error,
-//! and the study plans only the autopilot's reference stages. Nothing here pretends to train.
+//! Collection is `ocirl_agents::collect`, training `ocirl_agents::train` (one learners' run
+//! folder per run, resumed from its last checkpoint when the stage was killed), loading
+//! `ocirl_agents::train::load_policy`. The study keeps its own copy of each curve
+//! (`curve.json`, [`TrainedRun`]) so the figures do not depend on the learners' log format.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use ocirl_agents::autopilot::SteerNoise;
 use ocirl_agents::collect::{CollectConfig, collect_demos};
+use ocirl_agents::dataset::Dataset;
 use ocirl_agents::dataset::SaveOptions;
 use ocirl_agents::eval::Policy;
+use ocirl_agents::train::{Algo, Phase, TrainConfig, TrainOptions, TrainProgress};
 use serde::{Deserialize, Serialize};
 
 use super::profile::CollectProfile;
 
 /// Whether this build can collect demonstrations and train.
-pub const AVAILABLE: bool = false;
-
-const MISSING: &str = "this build has no learners (ocirl_agents::train lands with issue 6); \
-                       run with `--set algos=[]` for the autopilot's reference rows only";
+pub const AVAILABLE: bool = true;
 
 /// One training run of the study.
 #[derive(Debug, Clone, PartialEq)]
@@ -91,19 +91,113 @@ pub fn collect(
     ))
 }
 
+/// The learners' config of `job`: the algorithm's defaults, the town and seed, then the
+/// overrides in order.
+pub fn train_config(job: &TrainJob) -> Result<TrainConfig> {
+    let algo: Algo = job.algo.parse()?;
+    let mut config = TrainConfig::defaults(algo);
+    config.town = job.town.clone();
+    config.seed = job.seed;
+    for o in &job.overrides {
+        config
+            .set(o)
+            .with_context(|| format!("training override `{o}`"))?;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// Pre-training updates before the first env step (A2CfD, A2CfDoC), else 0.
+fn pretrain_updates(config: &TrainConfig) -> u64 {
+    match config.algo {
+        Algo::A2cfd | Algo::A2cfdoc => config.fd.pretrain_updates,
+        Algo::Bc | Algo::A2c => 0,
+    }
+}
+
 /// Trains `job`; `progress` gets the fraction done.
 pub fn train(job: &TrainJob, progress: &dyn Fn(f64)) -> Result<TrainedRun> {
-    let _ = progress;
-    bail!("training {} seed {}: {MISSING}", job.algo, job.seed)
+    let config = train_config(job)?;
+    let demos =
+        if config.algo.needs_demos() {
+            Some(Dataset::load(&job.demos_dir).with_context(|| {
+                format!("loading demonstrations from {}", job.demos_dir.display())
+            })?)
+        } else {
+            None
+        };
+    // A run folder with its config is continued from its last checkpoint; anything else left
+    // by a killed stage (no config yet) is the study's own scratch and starts over.
+    let resume = job.run_dir.join("config.toml").is_file();
+    if !resume && job.run_dir.exists() {
+        std::fs::remove_dir_all(&job.run_dir)
+            .with_context(|| format!("clearing {}", job.run_dir.display()))?;
+    }
+    let mut on_progress = |p: &TrainProgress| {
+        if p.total_updates > 0 {
+            progress(p.updates as f64 / p.total_updates as f64);
+        }
+    };
+    let summary = ocirl_agents::train::train(
+        &config,
+        demos.as_ref(),
+        &job.run_dir,
+        TrainOptions {
+            resume,
+            progress: Some(&mut on_progress),
+            ..TrainOptions::default()
+        },
+    )
+    .with_context(|| {
+        format!(
+            "training {} seed {} into {}",
+            job.algo,
+            job.seed,
+            job.run_dir.display()
+        )
+    })?;
+    let k = pretrain_updates(&config) as f64;
+    let curve = summary
+        .curve
+        .iter()
+        .map(|p| CurvePoint {
+            step: match p.phase {
+                Phase::Pretrain => p.updates as f64,
+                Phase::Train => k + p.env_steps as f64,
+            },
+            pretrain: p.phase == Phase::Pretrain,
+            episode_return: p.episode_return,
+        })
+        .collect();
+    Ok(TrainedRun {
+        policy_path: summary.policy_path,
+        curve,
+        pretrain_end: (k > 0.0).then_some(k),
+        env_steps: summary.env_steps,
+        updates: summary.updates,
+        wall_s: summary.wall_s,
+    })
 }
 
 /// The final policy of a run, for evaluation.
 pub fn load_policy(run_dir: &Path) -> Result<Box<dyn Policy>> {
-    bail!("loading the policy of {}: {MISSING}", run_dir.display())
+    let p = ocirl_agents::train::load_policy(run_dir)
+        .with_context(|| format!("loading the policy of {}", run_dir.display()))?;
+    Ok(Box::new(p))
 }
 
-/// The estimated cost of a run, s (for the progress bar), from its overrides.
+/// The estimated cost of a run, s (for the progress bar): env steps at ~1500/s (A2C with
+/// updates, one core) plus gradient updates at ~400/s (batch 64-256, one core); BC has no env
+/// steps. Rough: the bar's remaining time is re-measured as stages finish.
 pub fn estimated_cost(job: &TrainJob) -> f64 {
-    let _ = job;
-    60.0
+    let Ok(c) = train_config(job) else {
+        return 60.0;
+    };
+    match c.algo {
+        Algo::Bc => c.bc.updates as f64 / 400.0,
+        Algo::A2c => c.env_steps as f64 / 1500.0,
+        Algo::A2cfd | Algo::A2cfdoc => {
+            c.env_steps as f64 / 1000.0 + c.fd.pretrain_updates as f64 / 400.0
+        }
+    }
 }

@@ -245,7 +245,8 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Vec<Stage<'s>> {
             }
         }
     }
-    if learn::AVAILABLE {
+    // Fig. 7's sweep trains A2CfDoC: only when the study trains it at all.
+    if learn::AVAILABLE && profile.algos.iter().any(|a| a == "a2cfdoc") {
         for (kind, betas) in sweep_kinds(profile) {
             for beta in betas {
                 for &s in &profile.sweep.seeds {
@@ -271,8 +272,14 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Vec<Stage<'s>> {
         }
     }
     for policy in policies(profile) {
-        for (town, episodes) in eval_towns(profile) {
+        for (town, duration_episodes) in eval_towns(profile) {
             for mode in modes(profile) {
+                let episodes = match mode {
+                    Mode::Navigation if profile.eval.towns.contains(&town) => {
+                        profile.eval.navigation_episodes
+                    }
+                    _ => duration_episodes,
+                };
                 let after = if policy == AUTOPILOT {
                     vec![]
                 } else {
@@ -290,9 +297,13 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Vec<Stage<'s>> {
                         let report = run_eval(ctx, &config, p.as_mut())?;
                         let path = ctx.dir.join(eval_path(&policy, &town, mode));
                         write_atomic(&path, report.to_json().as_bytes())?;
+                        let ok = report
+                            .rows
+                            .iter()
+                            .filter(|e| success(profile, mode, e))
+                            .count();
                         Ok(format!(
-                            "{}/{} {} successes",
-                            report.successes,
+                            "{ok}/{} {} successes",
                             report.episodes,
                             mode.name()
                         ))
@@ -302,6 +313,16 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Vec<Stage<'s>> {
         }
     }
     out
+}
+
+/// Whether an episode is a success of `mode`: navigation, the sim's (goal reached in time);
+/// fixed duration, the sim's (no blocking collision, road and route kept until the time is
+/// up) and a mean speed of at least `eval.min_speed_kmh`.
+pub fn success(profile: &Profile, mode: Mode, e: &ocirl_agents::eval::EpisodeRow) -> bool {
+    match mode {
+        Mode::Navigation => e.success,
+        Mode::Duration => e.success && e.mean_speed_kmh >= profile.eval.min_speed_kmh,
+    }
 }
 
 /// The policy `id`: the autopilot, or a training run's final policy.

@@ -15,7 +15,8 @@
 //! `duration_s` seconds (default 60 s, about 300-500 m at the autopilot's speeds) along a
 //! long sampled navigation route; the sim also fails the drive when the car leaves the road for
 //! longer than its grace period, turns backwards or leaves the route, which is stricter than
-//! the paper's wording. Beside it, CoRL2017-style navigation success: route mode, reaching the
+//! the paper's wording, and a drive slower than `min_speed_kmh` on average (a car standing
+//! still never collides) is a failure too. Beside it, CoRL2017-style navigation success: route mode, reaching the
 //! goal of a straight, one-turn or navigation route (in turn) within the time limit.
 
 use std::collections::BTreeMap;
@@ -97,6 +98,13 @@ pub struct EvalProfile {
     pub generated_episodes: usize,
     /// Length of the paper-style fixed-duration drive, s.
     pub duration_s: f64,
+    /// A fixed-duration drive counts as a success only at this mean speed or more, km/h
+    /// (default 10, the speed CoRL2017's time limit allows): a car that stands still never
+    /// collides, and the sim's duration mode alone would count it a success.
+    pub min_speed_kmh: f64,
+    /// Navigation (route-mode) episodes per named town; generated towns use
+    /// `generated_episodes`.
+    pub navigation_episodes: usize,
     /// Also evaluate CoRL2017-style navigation (route mode) beside the fixed-duration drive.
     pub navigation: bool,
 }
@@ -163,8 +171,10 @@ impl Profile {
                 seed: 7,
                 generated_first: 5000,
                 generated_count: 20,
-                generated_episodes: 5,
+                generated_episodes: 2,
                 duration_s: 60.0,
+                min_speed_kmh: 10.0,
+                navigation_episodes: 30,
                 navigation: true,
             },
             sweep: SweepProfile {
@@ -203,6 +213,7 @@ impl Profile {
             ),
         ]);
         p.eval.generated_episodes = 20;
+        p.eval.navigation_episodes = 100;
         p.sweep.seeds = vec![0, 1];
         p
     }
@@ -307,6 +318,15 @@ impl Profile {
         ensure!(
             self.eval.duration_s.is_finite() && self.eval.duration_s > 0.0,
             "`eval.duration_s` must be finite and > 0"
+        );
+        ensure!(
+            self.eval.min_speed_kmh.is_finite() && self.eval.min_speed_kmh >= 0.0,
+            "`eval.min_speed_kmh` must be finite and >= 0"
+        );
+        ensure!(
+            (self.eval.episodes > 0 && self.eval.navigation_episodes > 0)
+                || self.eval.towns.is_empty(),
+            "`eval.episodes` and `eval.navigation_episodes` must be at least 1"
         );
         ensure!(
             self.eval.episodes > 0 || self.eval.towns.is_empty(),

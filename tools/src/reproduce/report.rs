@@ -100,8 +100,10 @@ pub fn render(input: &ReportInput<'_>) -> String {
         "- **Success (paper §6.3)**: the sim's duration mode, a {:.0} s drive along a long \
          sampled navigation route; a success when the time is up (or the sampled route ran \
          out) without a blocking collision; leaving the road past the grace period, turning \
-         backwards or leaving the route also fail it (stricter than the paper's wording).",
-        p.eval.duration_s
+         backwards or leaving the route also fail it (stricter than the paper's wording), and so \
+         does a mean speed below {} km/h (a car standing still never collides: the sim's \
+         duration mode alone counts it a success).",
+        p.eval.duration_s, p.eval.min_speed_kmh
     );
     let _ = writeln!(
         s,

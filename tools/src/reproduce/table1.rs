@@ -148,20 +148,20 @@ pub fn row(
     profile: &Profile,
 ) -> Row {
     let b = &profile.bootstrap;
-    let successes = |per: &[Option<Vec<EvalReport>>]| -> Vec<Vec<f64>> {
+    let successes = |per: &[Option<Vec<EvalReport>>], mode: Mode| -> Vec<Vec<f64>> {
         per.iter()
             .flatten()
             .map(|reports| {
                 reports
                     .iter()
                     .flat_map(|r| &r.rows)
-                    .map(|e| f64::from(u8::from(e.success)))
+                    .map(|e| f64::from(u8::from(plan::success(profile, mode, e))))
                     .collect()
             })
             .collect()
     };
-    let d = successes(duration);
-    let n = successes(navigation);
+    let d = successes(duration, Mode::Duration);
+    let n = successes(navigation, Mode::Navigation);
     let completion: Vec<Vec<f64>> = navigation
         .iter()
         .flatten()
@@ -239,9 +239,10 @@ pub fn to_markdown(rows: &[Row], profile: &Profile) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "**Success rate** (paper §6.3: a {:.0} s drive without a blocking collision; mean over \
-         training seeds, 95% bootstrap interval over seeds and episodes)\n",
-        profile.eval.duration_s
+        "**Success rate** (paper §6.3: a {:.0} s drive without a blocking collision, at a mean \
+         speed of at least {} km/h; mean over training seeds, 95% bootstrap interval over seeds \
+         and episodes)\n",
+        profile.eval.duration_s, profile.eval.min_speed_kmh
     );
     let _ = write!(s, "| algorithm |");
     for t in &towns {
@@ -444,6 +445,24 @@ mod tests {
                 .starts_with("bc,town1,0.625000,")
         );
         assert!(csv.lines().nth(2).unwrap().starts_with("bc,town1,,,"));
+    }
+
+    #[test]
+    fn standing_still_is_not_a_successful_drive() {
+        let profile = Profile::quick();
+        // The sim calls a drive that never collided a success, even at 0 km/h.
+        let still = report(vec![
+            episode(0, true, 0.0, 0.0, 0),
+            episode(1, true, 1.0, 400.0, 0),
+        ]);
+        let d = vec![Some(vec![still.clone()])];
+        let r = row("a2c", "town1", &d, &d, &profile);
+        assert_eq!(r.success_rate, Some(0.5), "duration mode needs >= 10 km/h");
+        assert_eq!(
+            r.navigation_success_rate,
+            Some(1.0),
+            "navigation is the sim's own"
+        );
     }
 
     #[test]
