@@ -102,6 +102,8 @@ pub struct LineChart {
     pub markers: Vec<Marker>,
     /// Fixed y range; `None` fits the data (with 5% margins).
     pub y_range: Option<(f64, f64)>,
+    /// Start the x axis at 0 even when the data start later (training curves).
+    pub x_from_zero: bool,
     /// Canvas width in pixels, default 1000.
     pub width: u32,
     /// Canvas height in pixels, default 600.
@@ -122,6 +124,7 @@ impl LineChart {
             series: Vec::new(),
             markers: Vec::new(),
             y_range: None,
+            x_from_zero: false,
             width: 1000,
             height: 600,
         }
@@ -158,6 +161,7 @@ impl LineChart {
         let (xs, ys) = self.extent();
         let mut no_data = xs.is_none();
         let (x0, x1) = xs.unwrap_or((0.0, 1.0));
+        let x0 = if self.x_from_zero { x0.min(0.0) } else { x0 };
         let (y0, y1) = match self.y_range {
             Some((a, b)) if a.is_finite() && b.is_finite() && a < b => (a, b),
             _ => pad(ys.unwrap_or((0.0, 1.0)), 0.05),

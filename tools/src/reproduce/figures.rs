@@ -129,6 +129,7 @@ pub fn fig8(dir: &Path, profile: &Profile) -> Result<LineChart> {
         "training steps (pre-training updates, then env steps)",
         "episode return (window mean)",
     );
+    chart.x_from_zero = true;
     let mut ends = Vec::new();
     for (algo, label) in [("a2c", "A2C"), ("a2cfd", "A2CfD"), ("a2cfdoc", "A2CfDoC")] {
         if !profile.algos.iter().any(|a| a == algo) {
@@ -167,6 +168,7 @@ pub fn fig7(dir: &Path, profile: &Profile) -> Result<[LineChart; 2]> {
         ),
     ];
     for (chart, (kind, betas)) in out.iter_mut().zip(super::plan::sweep_kinds(profile)) {
+        chart.x_from_zero = true;
         let mut end = None;
         for beta in betas {
             let mut runs = Vec::new();
