@@ -27,6 +27,8 @@ pub enum Command {
     Eval(crate::eval::EvalArgs),
     /// Train BC, A2C, A2CfD or A2CfDoC into a run directory.
     Train(crate::train::TrainArgs),
+    /// The paper's study end to end: Table 1, Fig. 7, Fig. 8, generalization, report.md.
+    Reproduce(crate::reproduce::ReproduceArgs),
 }
 
 /// Flags of `ocirl doctor`.
