@@ -1,6 +1,7 @@
 //! `ocirl collect`: the thin command line over [`ocirl_agents::collect::collect_demos`]
 //! (what is recorded, the task rotation and the seed rules are documented there), saved
-//! atomically to a dataset directory.
+//! atomically to a dataset directory, optionally recorded to Rerun (`--rerun FILE.rrd`,
+//! `--rerun-spawn`; see [`crate::rerun_log`]).
 //!
 //! Episode `i` is of task `tasks[i % len]` (`--tasks`, default straight, one turn,
 //! navigation) and is reset with seed `seed + i`; these seeds are checked to lie in the
@@ -18,6 +19,7 @@ use ocirl_agents::eval::{EpisodeObserver, EpisodeRow};
 use ocirl_sim::{Action, Env, Step};
 
 use crate::eval::{env_config, print_stdout, progress};
+use crate::rerun_log::RerunArgs;
 
 /// Flags of `ocirl collect`.
 #[derive(Debug, Args)]
@@ -50,6 +52,9 @@ pub struct CollectArgs {
     /// An env config (TOML); `--town` and `--vehicle` override its values.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Rerun recording.
+    #[command(flatten)]
+    pub rerun: RerunArgs,
 }
 
 /// Counts successes and passes every call on to an optional inner observer.
@@ -106,15 +111,25 @@ pub fn run(args: &CollectArgs) -> Result<()> {
         );
     }
     let config = collect_config(args)?;
+    let mut recorder = args
+        .rerun
+        .recorder(&format!("ocirl collect {} seed {}", args.town, args.seed))?;
     let bar = progress(u64::from(args.episodes), false, "collect");
     let mut tally = Tally {
-        inner: None,
+        inner: recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver),
         successes: 0,
     };
     let data = collect_demos(&config, |_| bar.inc(1), Some(&mut tally));
     let successes = tally.successes;
     bar.finish_and_clear();
+    // Close the recording on every path: a failed run still leaves a complete file of the
+    // episodes it drove.
+    let recorded = recorder
+        .as_ref()
+        .and_then(|r| Some((r.path()?.to_path_buf(), r.episodes())));
+    let closed = recorder.map(|r| r.finish()).transpose();
     let data = data.context("collecting demonstrations")?;
+    closed?;
     data.save(
         &args.output,
         SaveOptions {
@@ -122,12 +137,18 @@ pub fn run(args: &CollectArgs) -> Result<()> {
         },
     )
     .with_context(|| format!("saving the dataset to {}", args.output.display()))?;
-    let text = format!(
+    let mut text = format!(
         "collected {} episodes, {} transitions, {successes}/{} successful -> {}\n",
         data.episodes(),
         data.len(),
         args.episodes,
         args.output.display()
     );
+    if let Some((p, n)) = &recorded {
+        text.push_str(&format!(
+            "rerun recording: {} ({n} episodes)\n",
+            p.display()
+        ));
+    }
     print_stdout(&text)
 }

@@ -1,5 +1,6 @@
 //! `ocirl eval`: drive N evaluation episodes of a town with a policy and report the metrics
-//! (the terminal table, one JSON object with `--json`, per-episode rows with `--csv`).
+//! (the terminal table, one JSON object with `--json`, per-episode rows with `--csv`, a Rerun
+//! recording with `--rerun FILE.rrd` or `--rerun-spawn`: [`crate::rerun_log`]).
 //!
 //! Episodes, time budget and seeds are those of [`ocirl_agents::eval`]: evaluation seeds
 //! have bit 63 set, so they never coincide with a training or collection seed.
@@ -11,8 +12,12 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig};
-use ocirl_agents::eval::{EvalConfig, MAX_EVAL_SEED, evaluate_with};
+use ocirl_agents::eval::{
+    EpisodeObserver, EvalConfig, MAX_EVAL_SEED, NoObserver, evaluate_observed,
+};
 use ocirl_sim::EnvConfig;
+
+use crate::rerun_log::RerunArgs;
 
 /// Flags of `ocirl eval`.
 #[derive(Debug, Args)]
@@ -41,6 +46,9 @@ pub struct EvalArgs {
     /// An env config (TOML); `--town` and `--vehicle` override its values.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Rerun recording.
+    #[command(flatten)]
+    pub rerun: RerunArgs,
 }
 
 /// Reads `--config` (or the default env config) and applies `--town` and `--vehicle`.
@@ -122,10 +130,26 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut config = EvalConfig::new(&args.town, args.episodes as usize, args.seed);
     config.env = env;
     let mut policy = Autopilot::new(AutopilotConfig::default())?;
+    let mut recorder = args.rerun.recorder(&format!(
+        "ocirl eval {} on {} seed {}",
+        args.policy, args.town, args.seed
+    ))?;
     let bar = progress(u64::from(args.episodes), args.json, "eval");
-    let report = evaluate_with(&config, &mut policy, |_| bar.inc(1));
+    let mut none = NoObserver;
+    let observer: &mut dyn EpisodeObserver = match recorder.as_mut() {
+        Some(r) => r,
+        None => &mut none,
+    };
+    let report = evaluate_observed(&config, &mut policy, |_| bar.inc(1), observer);
     bar.finish_and_clear();
+    // Close the recording on every path: a failed run still leaves a complete file of the
+    // episodes it drove.
+    let recorded = recorder
+        .as_ref()
+        .and_then(|r| Some((r.path()?.to_path_buf(), r.episodes())));
+    let closed = recorder.map(|r| r.finish()).transpose();
     let report = report.context("evaluation failed")?;
+    closed?;
     if let Some(csv) = &args.csv {
         write_atomic(csv, &report.to_csv())?;
     }
@@ -138,6 +162,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         && let Some(csv) = &args.csv
     {
         text.push_str(&format!("per-episode rows: {}\n", csv.display()));
+    }
+    if !args.json
+        && let Some((p, n)) = &recorded
+    {
+        text.push_str(&format!(
+            "rerun recording: {} ({n} episodes)\n",
+            p.display()
+        ));
     }
     print_stdout(&text)
 }

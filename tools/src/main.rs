@@ -6,6 +6,7 @@ mod collect;
 mod doctor;
 mod eval;
 mod render_map;
+mod rerun_log;
 mod town;
 
 use std::process::ExitCode;

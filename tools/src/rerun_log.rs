@@ -1,0 +1,764 @@
+//! Rerun recordings of driven episodes: `--rerun FILE.rrd` (a file) and `--rerun-spawn` (a
+//! live viewer) on `ocirl collect` and `ocirl eval` (and `ocirl train`, through
+//! [`RerunArgs`]). [`RerunRecorder`] is an [`EpisodeObserver`], so the library's loops
+//! ([`ocirl_agents::eval::evaluate_observed`], [`ocirl_agents::collect::collect_demos`]) drive
+//! it without `ocirl-sim` or `ocirl-agents` ever depending on Rerun: only this crate compiles
+//! the ~440 crates of the `rerun` SDK.
+//!
+//! # Viewing
+//!
+//! The files are written by the `rerun` crate 0.36.3; view them with the viewer of the same
+//! version:
+//!
+//! ```text
+//! pip install rerun-sdk==0.36.3
+//! rerun FILE.rrd
+//! ```
+//!
+//! (`rerun rrd verify FILE.rrd` checks a file, `rerun rrd stats FILE.rrd` lists its
+//! entities.) `--rerun-spawn` starts that viewer itself, so `rerun` must be on `PATH`.
+//!
+//! # What is recorded
+//!
+//! World axes are the simulator's: x forward, y left, z up, metres (ROS REP 103).
+//!
+//! | entity | archetype | when |
+//! |---|---|---|
+//! | `town/<name>/lane_lines` | LineStrips3D: lane boundaries (painted lines) | static |
+//! | `town/<name>/road_edges` | LineStrips3D: road edges (the curbs) | static |
+//! | `town/<name>/junctions` | LineStrips3D: each junction's outline | static |
+//! | `town/<name>/props` | Boxes3D: every prop, its size and yaw | static |
+//! | `episodes/<label>/route` | LineStrips3D: the episode's route | episode start |
+//! | `episodes/<label>/car` | Transform3D (full 3D chassis pose) + Boxes3D the chassis's size | every step |
+//! | `episodes/<label>/rays/{lane,obstacle}` | LineStrips3D: each ray to its hit or its range | every step |
+//! | `episodes/<label>/rays/{lane,obstacle}_hits` | Points3D: the hit points | every step |
+//! | `episodes/<label>/action/{steer,throttle_brake}` | Scalars: the applied action | every step |
+//! | `episodes/<label>/reward/total`, `reward/<term>` | Scalars: the reward and every term of both rewards | every step |
+//! | `episodes/<label>/speed_kmh`, `route_progress` | Scalars | every step |
+//! | `episodes/<label>/events` | TextLog: start, collision, lane invasion, off road, success, end reason, summary | when they happen |
+//! | `episodes/<label>/raster` | Image (RGB) of the bird's-eye raster | every step, when the env renders one |
+//!
+//! `<label>` is the episode's label from the loop (`eval_0003_navigation`,
+//! `collect_0003_navigation`, ...), so every episode has its own entity path (a label seen
+//! twice gets `_2`, ...; [`RerunRecorder::set_group`] puts episodes under
+//! `episodes/<group>/<label>`, for the periodic evaluations of a training run).
+//!
+//! **Timelines.** `sim_time`: simulated seconds since the recording began, episodes one after
+//! another (episode k starts one control step after episode k-1 ended), so the episodes play
+//! in turn; at each episode's end its car, rays, route and raster are cleared so only the
+//! current car is on screen. `episode_time`: the episode's own clock, restarting at 0, for
+//! laying episodes over each other. Rerun adds a wall-clock `log_time` on its own.
+//!
+//! # Closing
+//!
+//! A recording's footer is written only when the stream is closed; a file cut short is
+//! rejected by `rerun rrd verify` ("Missing RRD footer"). So [`RerunRecorder::to_file`] writes
+//! to a hidden temporary name beside the requested one (`.NAME.tmpPID`) and
+//! [`RerunRecorder::finish`] closes the stream (footer written), syncs the file and renames it
+//! into place. The CLI calls `finish` on its error paths too, so a run that fails midway
+//! still leaves a complete recording of the episodes it drove. A recorder dropped without
+//! `finish` (a panic) closes the stream and deletes the temporary file: nothing half-written
+//! ever appears under the requested name (a process killed outright can leave the hidden
+//! temporary file behind).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use ocirl_agents::eval::{EpisodeObserver, EpisodeRow};
+use ocirl_sim::{Action, Env, RasterChannel, Step};
+use ocirl_towns::Town;
+use rerun::{RecordingStream, RecordingStreamBuilder};
+
+/// The application id of every ocirl recording.
+pub const APP_ID: &str = "ocirl";
+
+/// Height of the drawn rays above the ground, m.
+const RAY_Z: f32 = 0.5;
+/// Height of the drawn lane lines and outlines, m (just above the ground).
+const LINE_Z: f32 = 0.02;
+
+/// The `--rerun` and `--rerun-spawn` flags, shared by every command that drives episodes
+/// (`#[command(flatten)]`).
+#[derive(Debug, Clone, Default, Args)]
+pub struct RerunArgs {
+    /// Record the episodes to this Rerun file (.rrd); view it with `rerun FILE.rrd`
+    /// (`pip install rerun-sdk==0.36.3`).
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
+    /// Stream the episodes to a Rerun viewer it starts (`rerun` must be on PATH).
+    #[arg(long, conflicts_with = "rerun")]
+    pub rerun_spawn: bool,
+}
+
+impl RerunArgs {
+    /// The recorder these flags ask for (`None` without either flag). `name` names the
+    /// recording in the viewer ("ocirl eval town2").
+    pub fn recorder(&self, name: &str) -> Result<Option<RerunRecorder>> {
+        RerunRecorder::from_flags(self.rerun.as_deref(), self.rerun_spawn, name)
+    }
+}
+
+/// Where a recording goes.
+#[derive(Debug)]
+enum Target {
+    /// A file: written to `tmp`, renamed to `path` when closed.
+    File { path: PathBuf, tmp: PathBuf },
+    /// A viewer the recorder started.
+    Spawn,
+}
+
+/// The current episode.
+#[derive(Debug)]
+struct EpisodeState {
+    root: String,
+    /// `sim_time` of the episode's start.
+    offset: f64,
+    prev_collision: bool,
+    prev_other_lane: bool,
+    prev_off_road: bool,
+    last_time: f64,
+    /// The env's control period, s.
+    dt: f64,
+    /// Whether the env renders a raster (so there is one to clear at the end).
+    raster: bool,
+}
+
+/// Records episodes into a Rerun stream (module docs). Log errors do not stop the run: the
+/// first one is kept and returned by [`RerunRecorder::finish`].
+pub struct RerunRecorder {
+    rec: Option<RecordingStream>,
+    target: Target,
+    /// Towns already logged (by fingerprint) and their entity names.
+    towns: Vec<(String, String)>,
+    episode: Option<EpisodeState>,
+    /// `sim_time` where the next episode starts.
+    next_offset: f64,
+    episodes: usize,
+    /// Labels used so far and how often (a repeated label gets a `_2`, `_3`, ... suffix).
+    labels: std::collections::HashMap<String, usize>,
+    /// Entity group of the next episodes (`episodes/<group>/<label>`), see
+    /// [`RerunRecorder::set_group`].
+    group: Option<String>,
+    error: Option<String>,
+}
+
+impl std::fmt::Debug for RerunRecorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RerunRecorder")
+            .field("target", &self.target)
+            .field("episodes", &self.episodes)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The hidden temporary name a recording of `path` is written to.
+fn temp_path(path: &Path) -> Result<PathBuf> {
+    let name = path
+        .file_name()
+        .with_context(|| format!("`{}` is not a file path", path.display()))?;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    Ok(dir.join(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    )))
+}
+
+/// An entity-path-safe version of a name: ASCII letters, digits, `_` and `-`; anything else
+/// becomes `_`.
+fn slug(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.is_empty() { "_".into() } else { s }
+}
+
+impl RerunRecorder {
+    /// A recorder that writes `path` (module docs: a temporary name first, renamed by
+    /// [`RerunRecorder::finish`]). `name` names the recording in the viewer.
+    pub fn to_file(path: &Path, name: &str) -> Result<Self> {
+        if path.is_dir() {
+            bail!("--rerun {}: is a directory, not a file", path.display());
+        }
+        let tmp = temp_path(path)?;
+        let rec = RecordingStreamBuilder::new(APP_ID)
+            .recording_name(name)
+            .save(&tmp)
+            .with_context(|| format!("creating the Rerun recording {}", path.display()))?;
+        Self::new(
+            rec,
+            Target::File {
+                path: path.to_path_buf(),
+                tmp,
+            },
+        )
+    }
+
+    /// A recorder that starts a Rerun viewer (`rerun` on `PATH`) and streams to it.
+    pub fn spawn(name: &str) -> Result<Self> {
+        let rec = RecordingStreamBuilder::new(APP_ID)
+            .recording_name(name)
+            .spawn()
+            .context(
+                "starting the Rerun viewer for --rerun-spawn (it needs `rerun` on PATH: \
+                 pip install rerun-sdk==0.36.3)",
+            )?;
+        Self::new(rec, Target::Spawn)
+    }
+
+    /// The recorder for `--rerun FILE` (`file`) or `--rerun-spawn` (`spawn`); `None` for
+    /// neither. Both at once is an error.
+    pub fn from_flags(file: Option<&Path>, spawn: bool, name: &str) -> Result<Option<Self>> {
+        match (file, spawn) {
+            (Some(_), true) => bail!("--rerun and --rerun-spawn exclude each other"),
+            (Some(path), false) => Self::to_file(path, name).map(Some),
+            (None, true) => Self::spawn(name).map(Some),
+            (None, false) => Ok(None),
+        }
+    }
+
+    fn new(rec: RecordingStream, target: Target) -> Result<Self> {
+        rec.log_static("/", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
+            .context("writing the Rerun recording")?;
+        Ok(Self {
+            rec: Some(rec),
+            target,
+            towns: Vec::new(),
+            episode: None,
+            next_offset: 0.0,
+            episodes: 0,
+            labels: std::collections::HashMap::new(),
+            group: None,
+            error: None,
+        })
+    }
+
+    /// The file this recorder writes (after [`RerunRecorder::finish`]), if any.
+    pub fn path(&self) -> Option<&Path> {
+        match &self.target {
+            Target::File { path, .. } => Some(path),
+            Target::Spawn => None,
+        }
+    }
+
+    /// Puts the next episodes under `episodes/<group>/<label>` (`None`: `episodes/<label>`).
+    /// For runs that drive the same labels again, e.g. `ocirl train`'s periodic evaluations
+    /// (`set_group(Some("update_001000"))`). A label repeated in one path still gets its own
+    /// entity: `_2`, `_3`, ... is appended.
+    #[allow(dead_code, reason = "for `ocirl train`'s periodic evaluations")]
+    pub fn set_group(&mut self, group: Option<&str>) {
+        self.group = group.map(slug);
+    }
+
+    /// The entity root of an episode labelled `label` (unique within the recording).
+    fn episode_root(&mut self, label: &str) -> String {
+        let base = match &self.group {
+            Some(g) => format!("episodes/{g}/{}", slug(label)),
+            None => format!("episodes/{}", slug(label)),
+        };
+        let n = self.labels.entry(base.clone()).or_insert(0);
+        *n += 1;
+        if *n == 1 { base } else { format!("{base}_{n}") }
+    }
+
+    /// Episodes recorded so far.
+    pub fn episodes(&self) -> usize {
+        self.episodes
+    }
+
+    /// Closes the recording: the stream is flushed and closed (for a file the footer is
+    /// written, the file synced and renamed to the requested name). Returns the first
+    /// logging error, if any, after closing.
+    pub fn finish(mut self) -> Result<()> {
+        let closed = self.close();
+        let published = match (&self.target, &closed) {
+            (Target::File { path, tmp }, Ok(())) => std::fs::File::open(tmp)
+                .and_then(|f| f.sync_all())
+                .and_then(|()| std::fs::rename(tmp, path))
+                .with_context(|| format!("writing the Rerun recording {}", path.display())),
+            _ => Ok(()),
+        };
+        if published.is_err()
+            && let Target::File { tmp, .. } = &self.target
+        {
+            let _ = std::fs::remove_file(tmp);
+        }
+        // Nothing left for Drop to do.
+        self.target = Target::Spawn;
+        closed?;
+        published?;
+        match self.error.take() {
+            Some(e) => bail!("recording to Rerun: {e}"),
+            None => Ok(()),
+        }
+    }
+
+    /// Flushes and drops the stream (which writes a file's footer and joins its writer).
+    fn close(&mut self) -> Result<()> {
+        if let Some(rec) = self.rec.take() {
+            let flushed = rec.flush_blocking();
+            // Dropping the last handle flushes the batcher, shuts the sink down and joins
+            // it; for a file that writes the footer.
+            drop(rec);
+            flushed.context("flushing the Rerun recording")?;
+        }
+        Ok(())
+    }
+
+    /// Runs one logging call, keeping the first error.
+    fn log(&mut self, f: impl FnOnce(&RecordingStream) -> rerun::RecordingStreamResult<()>) {
+        if let Some(rec) = &self.rec
+            && let Err(e) = f(rec)
+            && self.error.is_none()
+        {
+            self.error = Some(e.to_string());
+        }
+    }
+
+    /// Sets both timelines for episode time `t` of the current episode.
+    fn set_time(&self, t: f64) {
+        if let (Some(rec), Some(ep)) = (&self.rec, &self.episode) {
+            rec.set_duration_secs("sim_time", ep.offset + t);
+            rec.set_duration_secs("episode_time", t);
+        }
+    }
+
+    /// Logs `town` as static geometry, once per town (by fingerprint).
+    fn log_town(&mut self, town: &Town) {
+        let fp = town.fingerprint();
+        if self.towns.iter().any(|(f, _)| *f == fp) {
+            return;
+        }
+        let mut root = format!("town/{}", slug(town.name()));
+        if self.towns.iter().any(|(_, r)| *r == root) {
+            root = format!("{root}_{}", &fp[..fp.len().min(8)]);
+        }
+        self.towns.push((fp, root.clone()));
+        let seg = |s: &ocirl_towns::Segment| {
+            vec![
+                [s.a[0] as f32, s.a[1] as f32, LINE_Z],
+                [s.b[0] as f32, s.b[1] as f32, LINE_Z],
+            ]
+        };
+        let lanes: Vec<Vec<[f32; 3]>> = town.lane_boundaries().iter().map(seg).collect();
+        let edges: Vec<Vec<[f32; 3]>> = town.road_edges().iter().map(seg).collect();
+        let junctions: Vec<Vec<[f32; 3]>> = town
+            .junctions()
+            .iter()
+            .filter(|j| j.boundary.len() >= 2)
+            .map(|j| {
+                let mut strip: Vec<[f32; 3]> = j
+                    .boundary
+                    .iter()
+                    .map(|p| [p[0] as f32, p[1] as f32, LINE_Z])
+                    .collect();
+                strip.push(strip[0]);
+                strip
+            })
+            .collect();
+        let props = town.props();
+        let centers: Vec<[f32; 3]> = props
+            .iter()
+            .map(|p| {
+                [
+                    p.center[0] as f32,
+                    p.center[1] as f32,
+                    0.5 * p.height as f32,
+                ]
+            })
+            .collect();
+        let halves: Vec<[f32; 3]> = props
+            .iter()
+            .map(|p| {
+                [
+                    p.half_extents[0] as f32,
+                    p.half_extents[1] as f32,
+                    0.5 * p.height as f32,
+                ]
+            })
+            .collect();
+        let quats: Vec<rerun::Quaternion> = props.iter().map(|p| yaw_quat(p.yaw)).collect();
+        let r = root.clone();
+        self.log(|rec| {
+            rec.log_static(
+                format!("{r}/lane_lines"),
+                &rerun::LineStrips3D::new(lanes)
+                    .with_colors([rerun::Color::from_rgb(230, 230, 230)])
+                    .with_radii([0.06]),
+            )?;
+            rec.log_static(
+                format!("{r}/road_edges"),
+                &rerun::LineStrips3D::new(edges)
+                    .with_colors([rerun::Color::from_rgb(255, 150, 40)])
+                    .with_radii([0.1]),
+            )?;
+            rec.log_static(
+                format!("{r}/junctions"),
+                &rerun::LineStrips3D::new(junctions)
+                    .with_colors([rerun::Color::from_rgb(240, 220, 60)])
+                    .with_radii([0.08]),
+            )?;
+            rec.log_static(
+                format!("{r}/props"),
+                &rerun::Boxes3D::from_centers_and_half_sizes(centers, halves)
+                    .with_quaternions(quats)
+                    .with_colors([rerun::Color::from_rgb(140, 100, 70)])
+                    .with_fill_mode(rerun::FillMode::Solid),
+            )
+        });
+    }
+}
+
+/// The rotation by `yaw` about z.
+fn yaw_quat(yaw: f64) -> rerun::Quaternion {
+    let h = 0.5 * yaw;
+    rerun::Quaternion::from_xyzw([0.0, 0.0, h.sin() as f32, h.cos() as f32])
+}
+
+/// The raster (C × H × W, values 0..1) as an RGB image, one colour per channel, later
+/// channels painted over earlier ones; rows top to bottom as the sim stores them.
+fn raster_rgb(raster: &[f32], channels: &[RasterChannel], h: usize, w: usize) -> Vec<u8> {
+    let mut rgb = vec![30u8; h * w * 3];
+    for (c, ch) in channels.iter().enumerate() {
+        let color: [u8; 3] = match ch {
+            RasterChannel::Drivable => [90, 90, 90],
+            RasterChannel::LaneMarkings => [240, 240, 240],
+            RasterChannel::Route => [40, 200, 220],
+            RasterChannel::Ego => [60, 110, 255],
+        };
+        let plane = &raster[c * h * w..(c + 1) * h * w];
+        for (i, &v) in plane.iter().enumerate() {
+            if v > 0.5 {
+                rgb[3 * i..3 * i + 3].copy_from_slice(&color);
+            }
+        }
+    }
+    rgb
+}
+
+/// One ray fan as line strips from `origin` and the hit points.
+fn fan(
+    origin: [f64; 2],
+    yaw: f64,
+    angles: &[f64],
+    range: f64,
+    readings: &[f32],
+) -> (Vec<Vec<[f32; 3]>>, Vec<[f32; 3]>) {
+    let o = [origin[0] as f32, origin[1] as f32, RAY_Z];
+    let mut strips = Vec::with_capacity(angles.len());
+    let mut hits = Vec::new();
+    for (&a, &r) in angles.iter().zip(readings) {
+        let d = f64::from(r.clamp(0.0, 1.0)) * range;
+        let (s, c) = (yaw + a).sin_cos();
+        let p = [
+            (origin[0] + c * d) as f32,
+            (origin[1] + s * d) as f32,
+            RAY_Z,
+        ];
+        strips.push(vec![o, p]);
+        if r < 1.0 {
+            hits.push(p);
+        }
+    }
+    (strips, hits)
+}
+
+impl EpisodeObserver for RerunRecorder {
+    fn begin_episode(&mut self, label: &str, env: &Env) {
+        self.log_town(env.town());
+        let root = self.episode_root(label);
+        self.episode = Some(EpisodeState {
+            root: root.clone(),
+            offset: self.next_offset,
+            prev_collision: false,
+            prev_other_lane: false,
+            prev_off_road: false,
+            last_time: 0.0,
+            dt: env.control_dt(),
+            raster: env.raster_shape().is_some(),
+        });
+        self.episodes += 1;
+        self.set_time(0.0);
+        let route: Vec<[f32; 3]> = env
+            .route()
+            .path()
+            .points()
+            .iter()
+            .map(|p| [p[0] as f32, p[1] as f32, LINE_Z + 0.02])
+            .collect();
+        let chassis = &env.vehicle_spec().chassis;
+        let center = chassis.box_center.map(|v| v as f32);
+        let half = chassis.half_extents.map(|v| v as f32);
+        let c = env.config();
+        let text = format!(
+            "start: {} route of {:.0} m on {} ({}), seed {}, time limit {:.0} s",
+            c.episode.route_kind.name(),
+            env.route().length(),
+            c.town,
+            c.vehicle,
+            env.info().seed,
+            env.time_limit()
+        );
+        self.log(|rec| {
+            rec.log(
+                format!("{root}/route"),
+                &rerun::LineStrips3D::new([route])
+                    .with_colors([rerun::Color::from_rgb(40, 200, 220)])
+                    .with_radii([0.15]),
+            )?;
+            rec.log(
+                format!("{root}/car"),
+                &rerun::Boxes3D::from_centers_and_half_sizes([center], [half])
+                    .with_colors([rerun::Color::from_rgb(60, 110, 255)])
+                    .with_fill_mode(rerun::FillMode::Solid),
+            )?;
+            rec.log(
+                format!("{root}/events"),
+                &rerun::TextLog::new(text).with_level(rerun::TextLogLevel::INFO),
+            )
+        });
+        self.log_pose(env);
+    }
+
+    fn step(&mut self, env: &Env, action: &Action, step: &Step) {
+        let Some(ep) = &self.episode else { return };
+        let root = ep.root.clone();
+        let info = &step.info;
+        self.set_time(info.time);
+        self.log_pose(env);
+        let m = &info.measurements;
+        let t = &info.terms;
+        let scalars: [(&str, f64); 16] = [
+            ("action/steer", f64::from(action.steer)),
+            ("action/throttle_brake", f64::from(action.throttle_brake)),
+            ("reward/total", step.reward),
+            ("reward/carla", t.carla),
+            ("reward/capped_speed", t.capped_speed),
+            ("reward/other_lane", t.other_lane),
+            ("reward/off_road", t.off_road),
+            ("reward/collision", t.collision),
+            ("reward/steer", t.steer),
+            ("reward/car_racing", t.car_racing),
+            ("reward/heading_cos", t.heading_cos),
+            ("reward/heading_sin", t.heading_sin),
+            ("reward/lateral", t.lateral),
+            ("reward/off_track", t.off_track),
+            ("speed_kmh", m.speed * 3.6),
+            ("route_progress", m.route_progress),
+        ];
+        // Events: the step each condition starts on, and the end.
+        let mut events: Vec<(String, &str)> = Vec::new();
+        let ep = self.episode.as_mut().expect("checked above");
+        if m.collision && !ep.prev_collision {
+            events.push((
+                format!(
+                    "collision: impulse {:.0} N·s{}",
+                    m.collision_impulse,
+                    if info.blocking_collision {
+                        " (blocking)"
+                    } else {
+                        ""
+                    }
+                ),
+                rerun::TextLogLevel::WARN,
+            ));
+        }
+        let other_lane = m.other_lane_fraction > 0.0;
+        if other_lane && !ep.prev_other_lane {
+            events.push((
+                format!(
+                    "lane invasion: {:.0}% of the footprint in an opposite lane",
+                    100.0 * m.other_lane_fraction
+                ),
+                rerun::TextLogLevel::WARN,
+            ));
+        }
+        let off_road = m.off_road_fraction > 0.0;
+        if off_road && !ep.prev_off_road {
+            events.push((
+                format!(
+                    "off road: {:.0}% of the footprint off the drivable area",
+                    100.0 * m.off_road_fraction
+                ),
+                rerun::TextLogLevel::WARN,
+            ));
+        }
+        ep.prev_collision = m.collision;
+        ep.prev_other_lane = other_lane;
+        ep.prev_off_road = off_road;
+        ep.last_time = info.time;
+        if let Some(end) = info.end {
+            if info.success {
+                events.push(("success".into(), rerun::TextLogLevel::INFO));
+            }
+            events.push((
+                format!(
+                    "end: {} after {:.1} s ({})",
+                    end.name(),
+                    info.time,
+                    if info.success { "success" } else { "failure" }
+                ),
+                if info.success {
+                    rerun::TextLogLevel::INFO
+                } else {
+                    rerun::TextLogLevel::ERROR
+                },
+            ));
+        }
+        let raster = env.config().sensors.raster.as_ref().and_then(|r| {
+            let [_, h, w] = env.raster_shape()?;
+            let data = env.raster();
+            (data.len() == r.channels.len() * h * w)
+                .then(|| (raster_rgb(data, &r.channels, h, w), [w as u32, h as u32]))
+        });
+        self.log(|rec| {
+            for (name, v) in scalars {
+                rec.log(format!("{root}/{name}"), &rerun::Scalars::single(v))?;
+            }
+            for (text, level) in events {
+                rec.log(
+                    format!("{root}/events"),
+                    &rerun::TextLog::new(text).with_level(level),
+                )?;
+            }
+            if let Some((rgb, size)) = raster {
+                rec.log(
+                    format!("{root}/raster"),
+                    &rerun::Image::from_rgb24(rgb, size),
+                )?;
+            }
+            Ok(())
+        });
+    }
+
+    fn end_episode(&mut self, row: &EpisodeRow) {
+        let Some(ep) = self.episode.take() else {
+            return;
+        };
+        let dt = ep.dt;
+        let parts: &[&str] = if ep.raster {
+            &["car", "rays", "route", "raster"]
+        } else {
+            &["car", "rays", "route"]
+        };
+        let end = ep.last_time.max(row.time_s);
+        let text = format!(
+            "summary: {}, route completion {:.1}%, {:.0} m in {:.1} s ({:.1} km/h), {} collisions, \
+             return {:.1}",
+            if row.success { "success" } else { "failure" },
+            100.0 * row.route_completion,
+            row.distance_m,
+            row.time_s,
+            row.mean_speed_kmh,
+            row.collisions,
+            row.reward
+        );
+        let root = ep.root.clone();
+        let offset = ep.offset;
+        self.episode = Some(ep);
+        self.set_time(end);
+        self.log(|rec| {
+            rec.log(
+                format!("{root}/events"),
+                &rerun::TextLog::new(text).with_level(if row.success {
+                    rerun::TextLogLevel::INFO
+                } else {
+                    rerun::TextLogLevel::ERROR
+                }),
+            )
+        });
+        // Clear the episode's scene one control step later, where the next episode starts.
+        self.set_time(end + dt);
+        self.log(|rec| {
+            for part in parts {
+                rec.log(format!("{root}/{part}"), &rerun::Clear::recursive())?;
+            }
+            Ok(())
+        });
+        self.episode = None;
+        self.next_offset = offset + end + dt;
+    }
+}
+
+impl RerunRecorder {
+    /// The car's transform and the ray fans of the env's current state.
+    fn log_pose(&mut self, env: &Env) {
+        let Some(ep) = &self.episode else { return };
+        let root = ep.root.clone();
+        let pose = env.world().pose3();
+        let tr = pose.translation.to_array();
+        let q = pose.rotation.to_array();
+        let p2 = env.pose();
+        let sensors = &env.config().sensors;
+        let obs = env.obs_vector();
+        let nl = sensors.lane.count;
+        let no = sensors.obstacle.count;
+        let origin = [p2.x, p2.y];
+        let (lane, lane_hits) = fan(
+            origin,
+            p2.yaw,
+            &sensors.lane.angles(),
+            sensors.lane.range,
+            &obs[..nl.min(obs.len())],
+        );
+        let (obst, obst_hits) = fan(
+            origin,
+            p2.yaw,
+            &sensors.obstacle.angles(),
+            sensors.obstacle.range,
+            &obs[nl.min(obs.len())..(nl + no).min(obs.len())],
+        );
+        self.log(|rec| {
+            rec.log(
+                format!("{root}/car"),
+                &rerun::Transform3D::from_translation_rotation(tr, rerun::Quaternion::from_xyzw(q)),
+            )?;
+            rec.log(
+                format!("{root}/rays/lane"),
+                &rerun::LineStrips3D::new(lane)
+                    .with_colors([rerun::Color::from_unmultiplied_rgba(80, 220, 120, 140)])
+                    .with_radii([0.03]),
+            )?;
+            rec.log(
+                format!("{root}/rays/lane_hits"),
+                &rerun::Points3D::new(lane_hits)
+                    .with_colors([rerun::Color::from_rgb(80, 220, 120)])
+                    .with_radii([0.15]),
+            )?;
+            rec.log(
+                format!("{root}/rays/obstacle"),
+                &rerun::LineStrips3D::new(obst)
+                    .with_colors([rerun::Color::from_unmultiplied_rgba(240, 80, 80, 110)])
+                    .with_radii([0.03]),
+            )?;
+            rec.log(
+                format!("{root}/rays/obstacle_hits"),
+                &rerun::Points3D::new(obst_hits)
+                    .with_colors([rerun::Color::from_rgb(240, 80, 80)])
+                    .with_radii([0.15]),
+            )
+        });
+    }
+}
+
+impl Drop for RerunRecorder {
+    /// Without [`RerunRecorder::finish`] (a panic): close the stream and delete the
+    /// temporary file, so nothing appears under the requested name.
+    fn drop(&mut self) {
+        let _ = self.close();
+        if let Target::File { tmp, .. } = &self.target {
+            let _ = std::fs::remove_file(tmp);
+        }
+    }
+}

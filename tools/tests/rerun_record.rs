@@ -1,0 +1,229 @@
+//! `--rerun FILE.rrd` end to end: the recording of one short episode is read back with
+//! rerun's own decoder (the same 0.36.3 as the writer), its footer checked, and the expected
+//! entities and timelines found.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::BufReader;
+use std::path::Path;
+use std::process::{Command, Output};
+
+use re_log_encoding::DecoderApp;
+use rerun::log::{Chunk, LogMsg};
+
+fn ocirl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ocirl"))
+        .args(args)
+        .output()
+        .expect("runs the ocirl binary")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// What a recording holds.
+#[derive(Debug, Default)]
+struct Contents {
+    /// Entity path -> rows logged to it.
+    rows: BTreeMap<String, usize>,
+    /// Static entities.
+    statics: BTreeSet<String>,
+    timelines: BTreeSet<String>,
+    /// RRD manifests read from footers.
+    footers: usize,
+}
+
+/// Decodes `path` completely; an error for anything that is not a whole recording.
+fn read(path: &Path) -> Result<Contents, String> {
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let mut it = DecoderApp::decode_eager(BufReader::new(file)).map_err(|e| e.to_string())?;
+    let mut c = Contents::default();
+    for msg in it.by_ref() {
+        if let LogMsg::ArrowMsg(_, arrow) = msg.map_err(|e| e.to_string())? {
+            let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
+            let entity = chunk.entity_path().to_string();
+            *c.rows.entry(entity.clone()).or_default() += chunk.num_rows();
+            if chunk.is_static() {
+                c.statics.insert(entity);
+            }
+            c.timelines
+                .extend(chunk.timelines().keys().map(|t| t.as_str().to_owned()));
+        }
+    }
+    c.footers = it.rrd_manifests().map_err(|e| e.to_string())?.len();
+    Ok(c)
+}
+
+#[test]
+fn eval_records_the_town_the_car_its_rays_rewards_events_and_raster() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("env.toml");
+    std::fs::write(
+        &cfg,
+        "[episode]\nmin_route_length = 60.0\n[sensors.raster]\nsize = 16\n",
+    )
+    .unwrap();
+    let rrd = dir.path().join("one.rrd");
+    let o = ocirl(&[
+        "eval",
+        "--town",
+        "figure8",
+        "--episodes",
+        "1",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--rerun",
+        rrd.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let steps = report["rows"][0]["steps"].as_u64().unwrap() as usize;
+    // Only the recording and the config are left: no temporary file.
+    let mut names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["env.toml", "one.rrd"]);
+
+    let c = read(&rrd).expect("a whole recording");
+    assert!(c.footers >= 1, "the footer is written");
+    for t in ["sim_time", "episode_time"] {
+        assert!(c.timelines.contains(t), "timeline {t} in {:?}", c.timelines);
+    }
+    for e in ["lane_lines", "road_edges", "junctions", "props"] {
+        let path = format!("/town/figure8/{e}");
+        assert!(
+            c.statics.contains(&path),
+            "static {path} in {:?}",
+            c.statics
+        );
+    }
+    let ep = "/episodes/eval_0000_straight";
+    for e in [
+        "car",
+        "route",
+        "rays/lane",
+        "rays/lane_hits",
+        "rays/obstacle",
+        "rays/obstacle_hits",
+        "action/steer",
+        "action/throttle_brake",
+        "reward/total",
+        "reward/capped_speed",
+        "reward/other_lane",
+        "reward/off_road",
+        "reward/collision",
+        "reward/steer",
+        "reward/heading_cos",
+        "speed_kmh",
+        "events",
+        "raster",
+    ] {
+        let path = format!("{ep}/{e}");
+        assert!(c.rows.contains_key(&path), "{path} in {:?}", c.rows.keys());
+    }
+    // One pose per step plus the start (and the box and the end-of-episode clear); one
+    // scalar per step.
+    assert!(c.rows[&format!("{ep}/car")] >= steps + 1, "{:?}", c.rows);
+    assert_eq!(c.rows[&format!("{ep}/action/steer")], steps);
+    assert_eq!(
+        c.rows[&format!("{ep}/raster")],
+        steps + 1,
+        "a raster per step and the clear"
+    );
+
+    // A recording cut short (no footer) is told apart: the reader above is a real check.
+    let cut = dir.path().join("cut.rrd");
+    let bytes = std::fs::read(&rrd).unwrap();
+    std::fs::write(&cut, &bytes[..bytes.len() * 9 / 10]).unwrap();
+    assert!(read(&cut).map(|c| c.footers).unwrap_or(0) == 0);
+}
+
+#[test]
+fn collect_records_each_episode_under_its_own_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("env.toml");
+    std::fs::write(&cfg, "[episode]\nmin_route_length = 40.0\n").unwrap();
+    let rrd = dir.path().join("demos.rrd");
+    let out = dir.path().join("demos");
+    let o = ocirl(&[
+        "collect",
+        "--town",
+        "figure8",
+        "--episodes",
+        "2",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--rerun",
+        rrd.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let c = read(&rrd).expect("a whole recording");
+    assert!(c.footers >= 1);
+    for ep in ["collect_0000_straight", "collect_0001_one_turn"] {
+        let path = format!("/episodes/{ep}/car");
+        assert!(c.rows.contains_key(&path), "{path} in {:?}", c.rows.keys());
+    }
+    assert!(
+        !c.rows.keys().any(|k| k.contains("raster")),
+        "no raster configured"
+    );
+}
+
+#[test]
+fn bad_rerun_targets_fail_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    // A directory that does not exist: an error naming the path, before any driving.
+    let missing = dir.path().join("no/such/dir/x.rrd");
+    let o = ocirl(&[
+        "eval",
+        "--town",
+        "figure8",
+        "--episodes",
+        "1",
+        "--rerun",
+        missing.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("x.rrd"), "{}", stderr(&o));
+    // Both flags at once.
+    let o = ocirl(&[
+        "eval",
+        "--town",
+        "figure8",
+        "--rerun",
+        "a.rrd",
+        "--rerun-spawn",
+    ]);
+    assert!(!o.status.success());
+    // --rerun-spawn without a viewer on PATH says what to install.
+    let o = Command::new(env!("CARGO_BIN_EXE_ocirl"))
+        .args([
+            "eval",
+            "--town",
+            "figure8",
+            "--episodes",
+            "1",
+            "--rerun-spawn",
+        ])
+        .env("PATH", dir.path())
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("rerun-sdk==0.36.3"), "{}", stderr(&o));
+    // A failing run (an unknown town) leaves nothing under the requested name.
+    let rrd = dir.path().join("fail.rrd");
+    let o = ocirl(&[
+        "eval",
+        "--town",
+        "no_such_town",
+        "--rerun",
+        rrd.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+}
