@@ -54,16 +54,16 @@ pub enum CollectError {
     /// The autopilot's config is invalid.
     #[error(transparent)]
     Policy(#[from] PolicyError),
-    /// The env's spec makes no valid dataset.
+    /// The env's spec makes no valid dataset (boxed: a `DatasetError` is large).
     #[error("dataset spec: {0}")]
-    Spec(DatasetError),
+    Spec(Box<DatasetError>),
     /// A transition was refused.
     #[error("recording episode {episode}: {source}")]
     Record {
         /// The episode being recorded.
         episode: usize,
         /// What the dataset said.
-        source: DatasetError,
+        source: Box<DatasetError>,
     },
 }
 
@@ -296,7 +296,7 @@ pub fn collect_demos(
         env_config: serde_json::to_value(&config.env).expect("an EnvConfig serialises"),
         seeds: seeds.clone(),
     };
-    let mut data = Dataset::new(spec, source).map_err(CollectError::Spec)?;
+    let mut data = Dataset::new(spec, source).map_err(|e| CollectError::Spec(Box::new(e)))?;
     let reward_kind = config.env.reward.kind;
     for (episode, &seed) in seeds.iter().enumerate() {
         let kind = config.tasks[episode % config.tasks.len()];
@@ -328,7 +328,10 @@ pub fn collect_demos(
                 raster: raster.as_deref(),
                 next_raster: next_raster.as_deref(),
             })
-            .map_err(|source| CollectError::Record { episode, source })?;
+            .map_err(|e| CollectError::Record {
+                episode,
+                source: Box::new(e),
+            })?;
             if let Some(row) = tracker.record(env, &step) {
                 if let Some(o) = observer.as_deref_mut() {
                     o.end_episode(&row);

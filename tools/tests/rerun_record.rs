@@ -126,7 +126,7 @@ fn eval_records_the_town_the_car_its_rays_rewards_events_and_raster() {
     }
     // One pose per step plus the start (and the box and the end-of-episode clear); one
     // scalar per step.
-    assert!(c.rows[&format!("{ep}/car")] >= steps + 1, "{:?}", c.rows);
+    assert!(c.rows[&format!("{ep}/car")] > steps, "{:?}", c.rows);
     assert_eq!(c.rows[&format!("{ep}/action/steer")], steps);
     assert_eq!(
         c.rows[&format!("{ep}/raster")],
