@@ -54,7 +54,7 @@ pub enum CollectError {
     /// The autopilot's config is invalid.
     #[error(transparent)]
     Policy(#[from] PolicyError),
-    /// The env's spec makes no valid dataset.
+    /// The env's spec makes no valid dataset (boxed: a `DatasetError` is large).
     #[error("dataset spec: {0}")]
     Spec(Box<DatasetError>),
     /// A transition was refused.

@@ -8,6 +8,7 @@ mod eval;
 mod plot;
 mod render_map;
 mod reproduce;
+mod rerun_log;
 mod town;
 mod train;
 
