@@ -205,20 +205,23 @@ fn bc_on_a_few_autopilot_episodes_drives_straight_and_one_turn() {
     );
 }
 
-/// KNOWN FAILING, ignored: within 24k env steps (and 40k, tried with init_log_std -1.0 and
-/// -1.6 through the CLI) the mean reward per step stays around -7..-9 on town1 straight
-/// routes instead of rising; the A2C defaults need tuning for this reward (see the report).
+/// A2C with the default hyperparameters (a 64-wide test net) learns to drive on town1
+/// straight routes within 40k env steps (about 5 s in the dev profile): the mean reward per
+/// step of the last quarter of the logged rows is far above that of the first quarter and
+/// above what any non-driving policy earns (the speed term is at most 30, a car that stands
+/// still or wobbles earns <= 0), and the last window of 20 episodes returns more than 2000.
+/// Measured on seeds 0-4 (32k steps): first quarter -2..+6, last quarter 15..21 per step;
+/// last-window returns 2.7k..5.0k against -2k..+1.5k for the first full window.
 #[test]
-#[ignore = "A2C does not yet improve within a CI-sized budget; needs tuning"]
 fn a2c_improves_the_return_on_straight_routes() {
     let _torch = lock();
     let dir = tempfile::tempdir().unwrap();
     let mut c = tiny(Algo::A2c);
     for s in [
         "a2c.num_envs=8",
-        "env_steps=24000",
-        "log.every_updates=50",
-        "log.checkpoint_every_updates=600",
+        "env_steps=40000",
+        "log.every_updates=25",
+        "log.checkpoint_every_updates=1000",
         "log.eval_episodes=0",
         "net.trunk.hidden=[64, 64]",
     ] {
@@ -226,19 +229,26 @@ fn a2c_improves_the_return_on_straight_routes() {
     }
     train(&c, None, dir.path(), TrainOptions::default()).unwrap();
     let text = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
-    let r: Vec<f64> = text
+    let rows: Vec<serde_json::Value> = text
         .lines()
-        .map(|l| {
-            let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            v["losses"]["reward_per_step"].as_f64().unwrap()
-        })
+        .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert!(r.len() >= 10, "{r:?}");
-    let first = (r[0] + r[1]) / 2.0;
-    let last = (r[r.len() - 1] + r[r.len() - 2]) / 2.0;
+    let r: Vec<f64> = rows
+        .iter()
+        .map(|v| v["losses"]["reward_per_step"].as_f64().unwrap())
+        .collect();
+    assert!(r.len() >= 20, "{r:?}");
+    let q = r.len() / 4;
+    let first = r[..q].iter().sum::<f64>() / q as f64;
+    let last = r[r.len() - q..].iter().sum::<f64>() / q as f64;
     assert!(
-        last > first + 2.0 && last > 1.5 * first,
-        "reward per step did not improve: {r:?}"
+        last > first + 7.0 && last > 12.0,
+        "reward per step did not improve (first quarter {first:.1}, last {last:.1}): {r:?}"
+    );
+    let final_return = rows.last().unwrap()["episode_return"].as_f64().unwrap();
+    assert!(
+        final_return > 2000.0,
+        "mean return of the last 20 episodes {final_return:.0}: {text}"
     );
 }
 

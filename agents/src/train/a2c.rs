@@ -4,8 +4,8 @@
 //!
 //! The loop, in order, for each update: act for `n_steps` in every env with one batched
 //! forward per step; compute n-step returns and advantages (truncated episodes bootstrap from
-//! `V` of their real final observation); evaluate the actions again in training mode (dropout,
-//! batch-norm batch statistics); minimise the A2C loss; clip the gradient norm; step. Every
+//! `V` of their real final observation); evaluate the actions again, with gradient, in the
+//! evaluation mode they were sampled in (see [`onpolicy_terms`]); minimise the A2C loss; clip the gradient norm; step. Every
 //! `log.checkpoint_every_updates` updates the segment ends: every env is reset with the next
 //! segment's seeds, the policy is evaluated, and a checkpoint is written.
 //!
@@ -50,7 +50,19 @@ pub(crate) fn interaction_updates(config: &TrainConfig) -> u64 {
     config.env_steps.div_ceil(per)
 }
 
-/// The on-policy A2C loss of a segment (eq. 4-5), from one training-mode forward pass.
+/// The on-policy A2C loss of a segment (eq. 4-5), from one forward pass in evaluation mode.
+///
+/// Evaluation mode (dropout off, batch norm on its running statistics) is the mode the
+/// actions were sampled in ([`Rollouts::collect`]), so `log pi(a|s)` is the log-probability
+/// under the policy that acted, as the policy gradient requires, and `V(s)` is the function
+/// that bootstrapped the returns. Training mode here was a bug: batch norm's statistics of
+/// the 40-row segment and a fresh dropout mask moved the mean by many action standard
+/// deviations, the `-A log pi` term then rewarded shrinking the log-std (it fell from -0.5 to
+/// -3.8, |policy loss| grew to 500 and the gradient norm to 700 within 200k steps) and the
+/// reward per step stayed at -5..-9 on town1 straight routes (64-wide test net, 8 envs, seed
+/// 0); with evaluation mode it rises from about -4 to about +20 within 30k steps. Batch norm
+/// was most of the damage (without it, training mode learns too; without dropout alone, it
+/// does not). Dropout and batch norm stay active in BC only.
 pub(crate) fn onpolicy_terms(
     net: &Net,
     seg: &Segment,
@@ -64,7 +76,7 @@ pub(crate) fn onpolicy_terms(
     let n = (seg.t * seg.b) as i64;
     let obs = Tensor::from_slice(&seg.obs).reshape([n, seg.dim as i64]);
     let actions = Tensor::from_slice(&seg.actions).reshape([n, 2]);
-    let e = net.net.evaluate_actions(&obs, &actions, true)?;
+    let e = net.net.evaluate_actions(&obs, &actions, false)?;
     let returns = Tensor::from_slice(&adv.returns);
     let advantages = Tensor::from_slice(&adv.advantages);
     Ok(a2c_loss(

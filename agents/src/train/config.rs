@@ -177,6 +177,12 @@ impl Default for BcConfig {
 }
 
 /// Learning from demonstrations (A2CfD and A2CfDoC).
+///
+/// The interaction phase with these defaults keeps the pre-trained behaviour (measured, dev
+/// build, 16 autopilot episodes of town1 straight + one-turn routes, 8000 pre-training
+/// updates, then 40k env steps on straight routes, 30 eval episodes of town1 seed 0):
+/// success straight 7/10 -> 10/10, one-turn 2/10 -> 1/10 (mean return -14.0k -> +11.9k,
+/// route completion 0.82 -> 0.76), navigation 0/10 -> 0/10. The defaults are left as they are.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FdConfig {
@@ -268,7 +274,12 @@ pub struct TrainConfig {
     /// The environment (its `town` is replaced by [`TrainConfig::town`]).
     pub env: EnvConfig,
     /// The network. Default: an MLP trunk of two 256-wide layers for the vector observation,
-    /// heads of 256, batch norm at the end of the trunk, dropout 0.1 (§5).
+    /// heads of 256, batch norm at the end of the trunk, dropout 0.1 (§5), and an initial
+    /// log-std of -1.0 (std 0.37) rather than the net's -0.5 (std 0.61): eq. 10 charges
+    /// 10·|steer| per step, about -4.8 per step under std 0.61 around a zero mean against
+    /// -2.9 under 0.37. Measured with A2C on town1 straight routes (64-wide test net, 8 envs,
+    /// 100k steps, seeds 0-2): mean reward per step over the first quarter 3.4 -> 10.9, over
+    /// the last quarter 19.9 -> 21.4, success of the last training episodes 0.18 -> 0.30.
     pub net: NetConfig,
     /// A2C interaction and optimisation.
     pub a2c: A2cConfig,
@@ -297,6 +308,7 @@ fn default_net() -> NetConfig {
         actor_hidden: vec![256],
         critic_hidden: vec![256],
         dropout: 0.1,
+        init_log_std: -1.0,
         ..NetConfig::default()
     }
 }

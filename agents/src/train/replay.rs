@@ -19,6 +19,11 @@
 //!   expert's. The margin alone would train only the discrete head and the trunk, never the
 //!   Gaussian actor that drives, so it comes on top of the NLL term rather than replacing it.
 //!
+//! Every forward pass is in evaluation mode (dropout off, batch norm on its running
+//! statistics), as acting is: the TD target and the value it regresses must be one function,
+//! and the policy gradient needs the acting policy's log-probability. The network's dropout
+//! and batch norm are thus active only in BC.
+//!
 //! New priorities `|y - V(s)|` are written after the optimiser step ([`Replay::commit_priorities`]).
 //! The priority exponent's `beta` anneals with the update count ([`crate::per::PerConfig::beta_at`]).
 
@@ -237,7 +242,12 @@ impl Replay {
             config.reward_scale,
             grid.as_ref(),
         )?;
-        let e = net.evaluate_actions(&b.obs, &b.actions, true)?;
+        // Evaluation mode, like the TD target's `V(s')` below and like acting: with batch norm
+        // in training mode `V(s)` used the mini-batch's statistics while `V(s')` used the
+        // running ones, so the TD target was a different function than the value it trained,
+        // and A2CfD pre-training on 16 autopilot episodes diverged (value loss 0.4 -> 26 after
+        // ~1.5k updates, 0/12 town1 eval successes after 3k) where it is stable without.
+        let e = net.evaluate_actions(&b.obs, &b.actions, false)?;
         let next_v: Vec<f32> = {
             let _g = tch::no_grad_guard();
             Vec::try_from(&net.value(&b.next_obs, false)?)?
