@@ -108,7 +108,11 @@ pub struct A2cConfig {
     pub num_envs: usize,
     /// Threads stepping the envs (0 = rayon's default). Default 0.
     pub env_threads: usize,
-    /// Steps per env per update (SB3 `n_steps`). Default 5.
+    /// Steps per env per update (SB3 `n_steps`). Default 5. Measured against 20 on town1
+    /// straight routes (64-wide test net, 8 envs, 200k steps, seeds 0-2): last-quarter reward
+    /// per step 21.6 vs 20.9, eval straight successes 3/30 vs 8/30 (per seed 0,3,0 vs 4,0,4),
+    /// no consistent difference, so SB3's value stays. Entropy 0.01, lr 3e-4 and 16 envs
+    /// (100k steps, seeds 0-1) were no better either.
     pub n_steps: usize,
     /// Discount. Default 0.99.
     pub gamma: f64,
