@@ -112,10 +112,21 @@ fn tiny(algo: Algo) -> TrainConfig {
 }
 
 fn weights(dir: &Path) -> BTreeMap<String, Tensor> {
-    Tensor::read_safetensors(dir.join("policy.safetensors"))
+    weights_file(&dir.join("policy.safetensors"))
+}
+
+fn weights_file(file: &Path) -> BTreeMap<String, Tensor> {
+    Tensor::read_safetensors(file)
         .unwrap()
         .into_iter()
         .collect()
+}
+
+fn same(wa: &BTreeMap<String, Tensor>, wb: &BTreeMap<String, Tensor>) -> bool {
+    wa.len() == wb.len()
+        && wa
+            .iter()
+            .all(|(k, t)| wb.get(k).is_some_and(|u| t.equal(u)))
 }
 
 fn assert_same_weights(a: &Path, b: &Path) {
@@ -124,6 +135,10 @@ fn assert_same_weights(a: &Path, b: &Path) {
     for (k, t) in &wa {
         assert!(t.equal(&wb[k]), "{k} differs between {a:?} and {b:?}");
     }
+}
+
+fn read(dir: &Path, file: &str) -> String {
+    std::fs::read_to_string(dir.join(file)).unwrap()
 }
 
 #[test]
@@ -246,7 +261,7 @@ fn a2c_improves_the_return_on_straight_routes() {
 fn training_is_deterministic_and_resume_equals_an_uninterrupted_run() {
     let _torch = lock();
     let data = demos(2, 300);
-    for algo in [Algo::A2c, Algo::A2cfd, Algo::Bc] {
+    for algo in [Algo::A2c, Algo::A2cfd, Algo::Bc, Algo::A2cfdoc] {
         let c = tiny(algo);
         let demos = algo.needs_demos().then_some(&data);
         let (a, b, r) = (
@@ -283,6 +298,10 @@ fn training_is_deterministic_and_resume_equals_an_uninterrupted_run() {
         assert!(resumed.finished);
         assert_eq!(resumed.updates, sa.updates, "{algo}");
         assert_same_weights(a.path(), r.path());
+        if algo == Algo::A2cfdoc {
+            assert_eq!(sa.trust_checks, resumed.trust_checks);
+            assert_eq!(read(a.path(), "checks.csv"), read(r.path(), "checks.csv"));
+        }
         // The metrics of the resumed run are those of the uninterrupted one (throughput aside).
         let strip = |p: &Path| -> Vec<String> {
             std::fs::read_to_string(p.join("metrics.csv"))
@@ -394,4 +413,211 @@ fn a_policy_refuses_a_mismatched_env() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("absent"), "{e}");
+}
+
+/// A2CfDoC with tau = 60 steps (3 updates of 4 envs x 5 steps): 6 checks in 400 steps, every
+/// one in checks.csv and the summary, both series in the metrics; stopped at an interaction
+/// checkpoint in the middle of a window (200 steps) and resumed, it equals the uninterrupted run.
+#[test]
+fn a2cfdoc_logs_every_check_and_resumes_mid_window() {
+    let _torch = lock();
+    let data = demos(2, 300);
+    let mut c = tiny(Algo::A2cfdoc);
+    c.set("doc.trust.window={ steps = 60 }").unwrap();
+    c.set("log.eval_episodes=0").unwrap();
+    let (a, r) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let sa = train(&c, Some(&data), a.path(), TrainOptions::default()).unwrap();
+    assert!(sa.finished);
+    let steps: Vec<u64> = sa.trust_checks.iter().map(|c| c.step).collect();
+    assert_eq!(steps, [60, 120, 180, 240, 300, 360]);
+    let csv = read(a.path(), "checks.csv");
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "step,r_explorer,r_expert,threshold,accepted");
+    assert_eq!(lines.len(), 7, "{csv}");
+    for (line, check) in lines[1..].iter().zip(&sa.trust_checks) {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f[0].parse::<u64>().unwrap(), check.step);
+        assert_eq!(f[1].parse::<f64>().unwrap(), check.r_explorer);
+        assert_eq!(f[2].parse::<f64>().unwrap(), check.r_expert);
+        assert_eq!(f[3].parse::<f64>().unwrap(), 300.0);
+        assert_eq!(f[4].parse::<bool>().unwrap(), check.accepted);
+        assert_eq!(
+            check.accepted,
+            (check.r_explorer - check.r_expert).abs() < 300.0,
+            "{line}"
+        );
+    }
+    let metrics = read(a.path(), "metrics.jsonl");
+    assert!(metrics.contains("\"series\":\"explorer\""), "{metrics}");
+    assert!(metrics.contains("\"series\":\"expert\""), "{metrics}");
+    // The final policy is the Expert.
+    assert!(same(
+        &weights(a.path()),
+        &weights_file(&a.path().join("checkpoint/expert.safetensors"))
+    ));
+    // Stopped after the first interaction segment (15 pre-training + 10 updates = 200 steps).
+    let stopped = train(
+        &c,
+        Some(&data),
+        r.path(),
+        TrainOptions {
+            stop_after_updates: Some(25),
+            ..TrainOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!((stopped.updates, stopped.env_steps), (25, 200));
+    assert_eq!(stopped.trust_checks.len(), 3);
+    let resumed = train(
+        &c,
+        Some(&data),
+        r.path(),
+        TrainOptions {
+            resume: true,
+            ..TrainOptions::default()
+        },
+    )
+    .unwrap();
+    assert_same_weights(a.path(), r.path());
+    assert_eq!(resumed.trust_checks, sa.trust_checks);
+    assert_eq!(read(r.path(), "checks.csv"), csv);
+    for f in ["net.safetensors", "expert.safetensors"] {
+        let p = |d: &Path| d.join("checkpoint").join(f);
+        assert!(
+            same(&weights_file(&p(a.path())), &weights_file(&p(r.path()))),
+            "{f}"
+        );
+    }
+}
+
+/// Forced decisions: a huge beta (with alpha scaled so the clip stays 1) accepts every check,
+/// so the Expert equals the trained Explorer bitwise after the last check (at the last step);
+/// a tiny two-sided beta rejects every check, so the Expert stays the pre-trained network,
+/// and with rollback the Explorer is reset to it too.
+#[test]
+fn a2cfdoc_forced_accept_and_reject() {
+    let _torch = lock();
+    let data = demos(2, 300);
+    let mut base = tiny(Algo::A2cfdoc);
+    for s in [
+        "fd.pretrain_updates=10",
+        "log.eval_episodes=0",
+        "doc.trust.window={ steps = 100 }",
+    ] {
+        base.set(s).unwrap();
+    }
+    // The pre-trained network: pre-training does not depend on the doc section.
+    let pre = tempfile::tempdir().unwrap();
+    let stopped = train(
+        &base,
+        Some(&data),
+        pre.path(),
+        TrainOptions {
+            stop_after_updates: Some(10),
+            ..TrainOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(!stopped.finished && stopped.env_steps == 0);
+    let pretrained = weights_file(&pre.path().join("checkpoint/net.safetensors"));
+    let run = |sets: &[&str]| {
+        let mut c = base.clone();
+        for s in sets {
+            c.set(s).unwrap();
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let summary = train(&c, Some(&data), dir.path(), TrainOptions::default()).unwrap();
+        assert_eq!(summary.trust_checks.len(), 4, "{sets:?}");
+        let explorer = weights_file(&dir.path().join("checkpoint/net.safetensors"));
+        let expert = weights_file(&dir.path().join("checkpoint/expert.safetensors"));
+        assert!(
+            same(&expert, &weights(dir.path())),
+            "the policy is the Expert"
+        );
+        (summary, explorer, expert)
+    };
+    let (s, explorer, expert) = run(&["doc.trust.beta=1e12", "doc.trust.alpha=1e12"]);
+    assert!(
+        s.trust_checks.iter().all(|c| c.accepted),
+        "{:?}",
+        s.trust_checks
+    );
+    assert!(same(&explorer, &expert), "accepted: Expert == Explorer");
+    assert!(!same(&expert, &pretrained), "the Explorer learned");
+
+    let (s, explorer, expert) = run(&["doc.trust.beta=1e-9"]);
+    assert!(
+        s.trust_checks.iter().all(|c| !c.accepted),
+        "{:?}",
+        s.trust_checks
+    );
+    assert!(
+        same(&expert, &pretrained),
+        "rejected: the Expert is the pre-trained network"
+    );
+    assert!(!same(&explorer, &pretrained), "the Explorer learned");
+
+    let (s, explorer, expert) = run(&["doc.trust.beta=1e-9", "doc.trust.rollback_on_reject=true"]);
+    assert!(s.trust_checks.iter().all(|c| !c.accepted));
+    assert!(same(&expert, &pretrained));
+    assert!(
+        same(&explorer, &pretrained),
+        "rolled back at the last check"
+    );
+}
+
+/// The periodic evaluations (here: at the end of pre-training and of the run) are shown to
+/// `TrainOptions::observer`, with labels made unique by the update count.
+#[test]
+fn periodic_evaluations_are_observed() {
+    use ocirl_agents::eval::{EpisodeObserver, EpisodeRow};
+    #[derive(Default)]
+    struct Seen {
+        labels: Vec<String>,
+        steps: usize,
+        ended: usize,
+    }
+    impl EpisodeObserver for Seen {
+        fn begin_episode(&mut self, label: &str, _env: &Env) {
+            self.labels.push(label.to_owned());
+        }
+        fn step(&mut self, _env: &Env, _a: &ocirl_sim::Action, _s: &ocirl_sim::Step) {
+            self.steps += 1;
+        }
+        fn end_episode(&mut self, _row: &EpisodeRow) {
+            self.ended += 1;
+        }
+    }
+    let _torch = lock();
+    let data = demos(2, 300);
+    let mut c = tiny(Algo::A2cfdoc);
+    c.set("env_steps=40").unwrap();
+    let mut seen = Seen::default();
+    let dir = tempfile::tempdir().unwrap();
+    let summary = train(
+        &c,
+        Some(&data),
+        dir.path(),
+        TrainOptions {
+            observer: Some(&mut seen),
+            ..TrainOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(summary.updates, 17);
+    assert_eq!(
+        seen.labels,
+        [
+            "u00000015_eval_0000_straight",
+            "u00000017_eval_0000_straight"
+        ]
+    );
+    assert_eq!(seen.ended, 2);
+    assert!(seen.steps > 0);
+    let rows = read(dir.path(), "metrics.jsonl");
+    assert_eq!(
+        rows.matches("\"eval_return\":").count() - rows.matches("\"eval_return\":null").count(),
+        2,
+        "{rows}"
+    );
 }

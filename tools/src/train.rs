@@ -6,14 +6,23 @@
 //! `--town`, then each `--set key=value` in order. With `--resume` and no `--config`, the
 //! run's own `config.toml` is the base, so `ocirl train --algo A --town T --out DIR --resume`
 //! continues a killed run.
+//!
+//! After training, `curve.png` in the run directory plots the training-episode return (mean
+//! over the logging window) against env steps from `metrics.jsonl`, one line per series
+//! (`policy`; A2CfDoC: `Expert` and `Explorer`), the periodic evaluations as a second kind of
+//! line, and a marker where pre-training ends (env step 0: pre-training takes no env steps).
+//! BC takes no env steps at all, so its curve is against gradient updates.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ocirl_agents::dataset::Dataset;
-use ocirl_agents::train::{Algo, TrainConfig, TrainOptions, TrainProgress, train};
+use ocirl_agents::train::metrics::MetricsRow;
+use ocirl_agents::train::{Algo, Phase, TrainConfig, TrainOptions, TrainProgress, train};
+
+use crate::plot::{LineChart, Marker, Series};
 
 use crate::eval::print_stdout;
 
@@ -116,6 +125,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let summary = train(&config, demos.as_ref(), &args.out, options);
     bar.finish_and_clear();
     let summary = summary.with_context(|| format!("training into {}", args.out.display()))?;
+    write_curve(&args.out, &config)?;
     let last = summary.curve.last();
     print_stdout(&format!(
         "trained {} on {}: {} updates, {} env steps in {:.1} s{} -> {}\n",
@@ -132,4 +142,152 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         )),
         summary.policy_path.display()
     ))
+}
+
+/// File name of the learning-curve chart in a run directory.
+pub const CURVE_FILE: &str = "curve.png";
+
+/// The metrics rows of a run directory (`metrics.jsonl`).
+pub fn read_rows(run: &Path) -> Result<Vec<MetricsRow>> {
+    let path = run.join("metrics.jsonl");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l)
+                .with_context(|| format!("{} line {}: not a metrics row", path.display(), i + 1))
+        })
+        .collect()
+}
+
+/// The legend name of a metrics series.
+fn series_name(series: &str) -> String {
+    match series {
+        "expert" => "Expert".into(),
+        "explorer" => "Explorer".into(),
+        other => other.into(),
+    }
+}
+
+/// The learning-curve chart of `rows` (see the module docs).
+pub fn curve_chart(rows: &[MetricsRow], config: &TrainConfig) -> LineChart {
+    let by_updates = config.algo == Algo::Bc;
+    let x = |r: &MetricsRow| {
+        if by_updates {
+            r.updates as f64
+        } else {
+            r.env_steps as f64
+        }
+    };
+    let mut chart = LineChart::new(
+        format!("{} on {} (seed {})", config.algo, config.town, config.seed),
+        if by_updates {
+            "gradient updates"
+        } else {
+            "env steps"
+        },
+        "episode return",
+    );
+    let mut names: Vec<&str> = Vec::new();
+    for r in rows {
+        if !names.contains(&r.series.as_str()) {
+            names.push(&r.series);
+        }
+    }
+    // The final policy first (A2CfDoC: the Expert), so it gets the first colour.
+    names.sort_by_key(|n| *n != "expert");
+    for name in &names {
+        let of = |r: &&MetricsRow| r.series == *name;
+        let train: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(of)
+            .filter_map(|r| Some((x(r), r.episode_return?)))
+            .collect();
+        let eval: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(of)
+            .filter_map(|r| Some((x(r), r.eval_return?)))
+            .collect();
+        let label = series_name(name);
+        // BC's rows carry its evaluation as the episode return; do not draw it twice.
+        let duplicate = by_updates && train == eval;
+        if !train.is_empty() && !duplicate {
+            chart
+                .series
+                .push(Series::new(format!("{label}: training episodes"), train));
+        }
+        if !eval.is_empty() {
+            chart
+                .series
+                .push(Series::new(format!("{label}: evaluation"), eval));
+        }
+    }
+    if let Some(end) = rows.iter().rfind(|r| r.phase == Phase::Pretrain) {
+        chart.markers.push(Marker {
+            x: x(end),
+            label: format!("pre-training ends ({} updates)", end.updates),
+        });
+    }
+    chart
+}
+
+/// Writes `run/curve.png` from the run's metrics.
+pub fn write_curve(run: &Path, config: &TrainConfig) -> Result<PathBuf> {
+    let rows = read_rows(run)?;
+    let path = run.join(CURVE_FILE);
+    curve_chart(&rows, config).save(&path)?;
+    Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(series: &str, phase: Phase, steps: u64, ret: Option<f64>) -> MetricsRow {
+        MetricsRow {
+            env_steps: steps,
+            updates: steps / 10,
+            phase,
+            series: series.into(),
+            episode_return: ret,
+            ..MetricsRow::default()
+        }
+    }
+
+    #[test]
+    fn a2cfdoc_curves_have_both_series_and_the_pretraining_marker() {
+        let mut rows = vec![
+            row("policy", Phase::Pretrain, 0, None),
+            row("explorer", Phase::Train, 100, Some(5.0)),
+            row("expert", Phase::Train, 100, Some(7.0)),
+            row("explorer", Phase::Train, 200, Some(6.0)),
+            row("expert", Phase::Train, 200, Some(8.0)),
+        ];
+        rows[0].eval_return = Some(3.0);
+        rows[4].eval_return = Some(9.0);
+        let chart = curve_chart(&rows, &TrainConfig::defaults(Algo::A2cfdoc));
+        let names: Vec<&str> = chart.series.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "Expert: training episodes",
+                "Expert: evaluation",
+                "policy: evaluation",
+                "Explorer: training episodes"
+            ]
+        );
+        assert_eq!(chart.series[0].points, [(100.0, 7.0), (200.0, 8.0)]);
+        assert_eq!(chart.markers.len(), 1);
+        assert_eq!(chart.markers[0].x, 0.0);
+        assert!(chart.markers[0].label.contains("pre-training"));
+        let png = chart.to_png().unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        // A2C: one series, no marker.
+        let rows = vec![row("policy", Phase::Train, 100, Some(1.0))];
+        let chart = curve_chart(&rows, &TrainConfig::defaults(Algo::A2c));
+        assert_eq!(chart.series.len(), 1);
+        assert!(chart.markers.is_empty());
+    }
 }

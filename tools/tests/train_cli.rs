@@ -1,5 +1,6 @@
-//! `ocirl train` for bc, a2c and a2cfd with tiny budgets: train, refuse to overwrite, resume,
-//! reject bad `--set` keys, and `ocirl eval --policy RUN_DIR`.
+//! `ocirl train` for bc, a2c, a2cfd and a2cfdoc with tiny budgets: train, refuse to overwrite, resume,
+//! reject bad `--set` keys, write curve.png (and checks.csv for a2cfdoc), and
+//! `ocirl eval --policy RUN_DIR`.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -59,13 +60,17 @@ fn each_algorithm_trains_resumes_and_is_evaluated() {
     let demos = tmp.path().join("demos");
     let d = demos.to_str().unwrap();
     ok(&["collect", "--town", "town1", "--episodes", "2", "-o", d]);
-    for algo in ["bc", "a2c", "a2cfd"] {
+    for algo in ["bc", "a2c", "a2cfd", "a2cfdoc"] {
         let run = tmp.path().join(algo);
         let r = run.to_str().unwrap();
         let mut args = vec![
             "train", "--algo", algo, "--town", "town1", "--demos", d, "--out", r,
         ];
         args.extend_from_slice(TINY);
+        if algo == "a2cfdoc" {
+            // 100 env steps of 2 envs x 5 steps: checks at 40 and 80.
+            args.extend_from_slice(&["--set", "doc.trust.window={ steps = 40 }"]);
+        }
         let stdout = ok(&args);
         assert!(stdout.contains(&format!("trained {algo}")), "{stdout}");
         for f in [
@@ -74,8 +79,17 @@ fn each_algorithm_trains_resumes_and_is_evaluated() {
             "metrics.csv",
             "policy.json",
             "policy.safetensors",
+            "curve.png",
         ] {
             assert!(Path::new(r).join(f).exists(), "{algo}: {f} missing");
+        }
+        let png = std::fs::read(run.join("curve.png")).unwrap();
+        assert_eq!(&png[..4], b"\x89PNG", "{algo}: curve.png is a PNG");
+        if algo == "a2cfdoc" {
+            let checks = std::fs::read_to_string(run.join("checks.csv")).unwrap();
+            assert_eq!(checks.lines().count(), 3, "{checks}");
+            let metrics = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
+            assert!(metrics.contains("\"series\":\"explorer\""), "{metrics}");
         }
         assert!(Path::new(r).join("checkpoint/state.json").exists());
         // The run is not overwritten without --resume; with it, it continues (here: finishes at once).

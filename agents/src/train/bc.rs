@@ -15,8 +15,8 @@ use tch::{Kind, Tensor};
 use crate::dataset::Dataset;
 use crate::nets::ActorCritic;
 use crate::train::common::{
-    Counters, Net, Rates, evaluate_net, finite, fresh_rng, load_net, log_row, restore, row,
-    save_net, state, write_policy,
+    Counters, Net, Rates, finite, fresh_rng, load_net, log_row, restore, row, save_net, state,
+    write_policy,
 };
 use crate::train::config::BcLoss;
 use crate::train::metrics::{EpisodeWindow, LossMeans};
@@ -172,7 +172,7 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
                 counters.segment += 1;
                 let every = config.log.eval_every_checkpoints;
                 if (u == bc.updates || (every > 0 && counters.segment.is_multiple_of(every)))
-                    && let Some((sr, ret)) = evaluate_net(config, &net.net, &spec)?
+                    && let Some((sr, ret)) = ctx.evaluate(&net.net, &spec, u)?
                 {
                     r.eval_success_rate = Some(sr);
                     r.eval_return = Some(ret);

@@ -9,7 +9,7 @@ use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
 use crate::dataset::EnvSpec;
-use crate::eval::{EvalConfig, evaluate};
+use crate::eval::{EpisodeObserver, EvalConfig, evaluate, evaluate_observed};
 use crate::nets::{ActorCritic, ObsShape, load_weights, save_weights};
 use crate::train::checkpoint::{RngState, STATE_FORMAT, State};
 use crate::train::metrics::{EpisodeWindow, MetricsRow};
@@ -53,10 +53,22 @@ pub(crate) fn fresh_rng(config: &TrainConfig) -> ChaCha8Rng {
 }
 
 /// Runs the periodic evaluation: `(success rate, mean return)`, or `None` when disabled.
+/// Unobserved; [`Context::evaluate`] shows the episodes to the run's observer.
 pub(crate) fn evaluate_net(
     config: &TrainConfig,
     net: &ActorCritic,
     spec: &EnvSpec,
+) -> Result<Option<(f64, f64)>, TrainError> {
+    evaluate_net_observed(config, net, spec, None, 0)
+}
+
+/// [`evaluate_net`] showing every episode to `observer`, labelled with the update count.
+pub(crate) fn evaluate_net_observed(
+    config: &TrainConfig,
+    net: &ActorCritic,
+    spec: &EnvSpec,
+    observer: Option<&mut dyn EpisodeObserver>,
+    updates: u64,
 ) -> Result<Option<(f64, f64)>, TrainError> {
     if config.log.eval_episodes == 0 {
         return Ok(None);
@@ -64,8 +76,36 @@ pub(crate) fn evaluate_net(
     let mut eval = EvalConfig::new(&config.town, config.log.eval_episodes, config.log.eval_seed);
     eval.env = config.env_config();
     let mut policy = BorrowedPolicy { net, spec };
-    let report = evaluate(&eval, &mut policy)?;
+    let report = match observer {
+        None => evaluate(&eval, &mut policy)?,
+        Some(inner) => {
+            let mut labelled = Labelled { inner, updates };
+            evaluate_observed(&eval, &mut policy, |_| {}, &mut labelled)?
+        }
+    };
     Ok(Some((report.success_rate, report.mean_reward)))
+}
+
+/// Prefixes episode labels with the update count: every periodic evaluation drives the same
+/// held-out episodes, whose own labels would repeat within a run.
+struct Labelled<'a> {
+    inner: &'a mut dyn EpisodeObserver,
+    updates: u64,
+}
+
+impl EpisodeObserver for Labelled<'_> {
+    fn begin_episode(&mut self, label: &str, env: &ocirl_sim::Env) {
+        self.inner
+            .begin_episode(&format!("u{:08}_{label}", self.updates), env);
+    }
+
+    fn step(&mut self, env: &ocirl_sim::Env, action: &ocirl_sim::Action, step: &ocirl_sim::Step) {
+        self.inner.step(env, action, step);
+    }
+
+    fn end_episode(&mut self, row: &crate::eval::EpisodeRow) {
+        self.inner.end_episode(row);
+    }
 }
 
 /// Fills a metrics row's episode columns from `window`.

@@ -32,6 +32,7 @@ use crate::losses::{A2cLossConfig, ImitationConfig};
 use crate::nets::{NetConfig, TrunkConfig};
 use crate::per::PerConfig;
 use crate::train::TrainError;
+use crate::trust::TrustConfig;
 
 /// The four learners of the paper.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
@@ -209,6 +210,39 @@ impl Default for FdConfig {
     }
 }
 
+/// A2CfDoC (Algorithm 1): the Expert's trust region and how the two agents act.
+///
+/// TOML section `[doc]`, the trust region under `[doc.trust]` ([`TrustConfig`]: `beta`
+/// (default 300, the paper's), `kind` (`"two_sided"`, the literal eq. 1, or `"one_sided"`),
+/// `window` (`{ steps = 10000 }`, the paper's tau, or `{ episodes = N }`), `scale`
+/// (`"absolute"` or `"fraction_of_expert"`), `rollback_on_reject` (default false) and `alpha`
+/// (eq. 2, default 30: the Explorer's gradients are value-clipped at `alpha / beta`)). With
+/// `--set`: `doc.trust.beta=100`, `doc.trust.window={ episodes = 5 }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DocConfig {
+    /// The Expert's trust region and the gradient clip `eps = alpha / beta`.
+    pub trust: TrustConfig,
+    /// The Expert samples its actions from its Gaussian policy (Algorithm 1, line 11: "Sample
+    /// action from the Expert critic Network's behavior policy"); false: it drives with the
+    /// mean action, as the final policy is evaluated. Default true (the literal reading).
+    pub expert_stochastic: bool,
+    /// Also store the Expert's transitions in the replay. Default false: Algorithm 1, line 14
+    /// stores the Explorer's `(s, a, r, s')` only; the Expert's are on-policy data of a network
+    /// that does not learn, and would double the rate at which self-generated data turns over.
+    pub store_expert_transitions: bool,
+}
+
+impl Default for DocConfig {
+    fn default() -> Self {
+        DocConfig {
+            trust: TrustConfig::default(),
+            expert_stochastic: true,
+            store_expert_transitions: false,
+        }
+    }
+}
+
 /// Logging, evaluation and checkpoints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -278,6 +312,9 @@ pub struct TrainConfig {
     pub fd: FdConfig,
     /// Prioritized replay (A2CfD, A2CfDoC). Default capacity 50,000 (§5.3).
     pub per: PerConfig,
+    /// A2CfDoC's Explorer/Expert pair and trust region. Default: tau = 10,000 steps,
+    /// beta = 300, two-sided, no rollback (the paper's, §6).
+    pub doc: DocConfig,
     /// Logging, evaluation and checkpoints.
     pub log: LogConfig,
 }
@@ -317,6 +354,7 @@ impl TrainConfig {
             bc: BcConfig::default(),
             fd: FdConfig::default(),
             per: PerConfig::default(),
+            doc: DocConfig::default(),
             log: LogConfig::default(),
         }
     }
@@ -476,6 +514,10 @@ impl TrainConfig {
         if matches!(self.algo, Algo::A2cfd | Algo::A2cfdoc) && self.per.capacity < 2 {
             return err("per.capacity", "must be at least 2");
         }
+        self.doc
+            .trust
+            .validate()
+            .map_err(|e| TrainError::Config(format!("doc.{e}")))?;
         self.env_config()
             .validate()
             .map_err(|e| TrainError::Config(format!("env: {e}")))?;
@@ -567,6 +609,25 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("a2c.gamma"), "{e}");
+    }
+
+    #[test]
+    fn doc_section_sets_and_validates() {
+        let mut c = TrainConfig::defaults(Algo::A2cfdoc);
+        assert_eq!(c.doc.trust.beta, 300.0);
+        assert_eq!(c.doc.trust.window, crate::trust::TrustWindow::Steps(10_000));
+        c.set("doc.trust.window={ episodes = 5 }").unwrap();
+        assert_eq!(c.doc.trust.window, crate::trust::TrustWindow::Episodes(5));
+        c.set("doc.trust.kind=one_sided").unwrap();
+        c.set("doc.trust.rollback_on_reject=true").unwrap();
+        c.set("doc.expert_stochastic=false").unwrap();
+        let back = TrainConfig::from_toml_str(&c.to_toml(), "x.toml").unwrap();
+        assert_eq!(back, c);
+        c.set("doc.trust.beta=-1").unwrap();
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("doc.trust.beta"), "{e}");
+        let e = c.clone().set("doc.trust.bta=1").unwrap_err().to_string();
+        assert!(e.contains("doc.trust.bta"), "{e}");
     }
 
     #[test]

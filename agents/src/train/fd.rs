@@ -17,8 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::dataset::{Dataset, EnvSpec};
 use crate::train::a2c::{Interaction, rmsprop};
 use crate::train::common::{
-    Counters, Net, Rates, evaluate_net, finite, fresh_rng, load_net, log_row, restore, row,
-    save_net, state,
+    Counters, Net, Rates, finite, fresh_rng, load_net, log_row, restore, row, save_net, state,
 };
 use crate::train::metrics::{EpisodeWindow, LossMeans};
 use crate::train::optim::Optimizer;
@@ -146,7 +145,7 @@ pub(crate) fn pretrain(
             rates.fill(p.counters, &mut r);
             if checkpoint
                 && u == k
-                && let Some((sr, ret)) = evaluate_net(config, &p.net.net, p.spec)?
+                && let Some((sr, ret)) = ctx.evaluate(&p.net.net, p.spec, u)?
             {
                 r.eval_success_rate = Some(sr);
                 r.eval_return = Some(ret);

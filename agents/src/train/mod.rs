@@ -38,7 +38,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-pub use config::{A2cConfig, Algo, BcConfig, BcLoss, FdConfig, LogConfig, TrainConfig};
+pub use config::{A2cConfig, Algo, BcConfig, BcLoss, DocConfig, FdConfig, LogConfig, TrainConfig};
 pub use policy::{NetPolicy, PolicyFile, env_spec, load_policy};
 
 use crate::dataset::{Dataset, DatasetError};
@@ -177,6 +177,10 @@ pub struct TrainOptions<'a> {
     /// Stop cleanly after the first checkpoint at or past this many updates, without writing
     /// the final policy (for time-sliced runs and the resume tests). `None`: run to the end.
     pub stop_after_updates: Option<u64>,
+    /// Shown every episode of the periodic evaluations (e.g. a Rerun recorder), labelled
+    /// `u00001234_eval_0000_straight` (the update count, then the evaluation episode's label)
+    /// so that labels stay unique within a run. Observing changes no result.
+    pub observer: Option<&'a mut dyn crate::eval::EpisodeObserver>,
 }
 
 /// One point of the learning curve.
@@ -255,6 +259,7 @@ pub fn train(
         run: &mut run,
         progress: options.progress,
         stop_after: options.stop_after_updates,
+        observer: options.observer,
     };
     let outcome = match config.algo {
         Algo::Bc => bc::run(&mut ctx, demos.expect("checked above"))?,
@@ -288,6 +293,7 @@ pub(crate) struct Context<'a, 'b> {
     pub run: &'a mut checkpoint::RunDir,
     pub progress: Option<&'b mut dyn FnMut(&TrainProgress)>,
     pub stop_after: Option<u64>,
+    pub observer: Option<&'b mut dyn crate::eval::EpisodeObserver>,
 }
 
 impl Context<'_, '_> {
@@ -296,6 +302,21 @@ impl Context<'_, '_> {
         if let Some(f) = self.progress.as_mut() {
             f(&p);
         }
+    }
+
+    /// The periodic evaluation of `net` at update `updates`, shown to the observer if any:
+    /// `(success rate, mean return)`, or `None` when disabled.
+    pub fn evaluate(
+        &mut self,
+        net: &crate::nets::ActorCritic,
+        spec: &crate::dataset::EnvSpec,
+        updates: u64,
+    ) -> Result<Option<(f64, f64)>, TrainError> {
+        let observer = self
+            .observer
+            .as_mut()
+            .map(|o| &mut **o as &mut dyn crate::eval::EpisodeObserver);
+        common::evaluate_net_observed(self.config, net, spec, observer, updates)
     }
 
     /// Whether to stop after a checkpoint at `updates`.

@@ -12,12 +12,12 @@
 
 use std::path::{Path, PathBuf};
 
-use ocirl_sim::{Action, Env, Obs, RewardKind};
+use ocirl_sim::{Action, Env, Obs};
 use serde::{Deserialize, Serialize};
 use tch::nn::VarStore;
 use tch::{Device, Tensor};
 
-use crate::dataset::{EnvSpec, ObsField, ObsLayout, RasterShape, RewardSpec};
+use crate::dataset::EnvSpec;
 use crate::eval::{Policy, PolicyError};
 use crate::nets::{ActorCritic, NetConfig, ObsShape, load_weights};
 use crate::train::{Algo, TrainError};
@@ -55,63 +55,9 @@ pub struct PolicyFile {
     pub env_steps: u64,
 }
 
-/// The reward's kind name and term names, as `ocirl collect` records them.
-fn reward_spec(kind: RewardKind, params: serde_json::Value) -> RewardSpec {
-    let (name, terms): (&str, &[&str]) = match kind {
-        RewardKind::Carla => (
-            "carla",
-            &[
-                "capped_speed",
-                "other_lane",
-                "off_road",
-                "collision",
-                "steer",
-            ],
-        ),
-        RewardKind::CarRacing => (
-            "car_racing",
-            &["heading_cos", "heading_sin", "lateral", "off_track"],
-        ),
-    };
-    RewardSpec {
-        kind: format!("{name} {params}"),
-        terms: terms.iter().map(|s| s.to_string()).collect(),
-    }
-}
-
-/// The [`EnvSpec`] of `env` (vehicle, observation layout, reward, raster), identical to the
-/// one `ocirl collect` writes into a dataset manifest.
-pub fn env_spec(env: &Env) -> EnvSpec {
-    let c = env.config();
-    let params = match c.reward.kind {
-        RewardKind::Carla => serde_json::to_value(c.reward.carla),
-        RewardKind::CarRacing => serde_json::to_value(c.reward.car_racing),
-    }
-    .unwrap_or(serde_json::Value::Null);
-    EnvSpec {
-        vehicle: c.vehicle.clone(),
-        obs_layout: ObsLayout {
-            version: ocirl_sim::OBS_LAYOUT_VERSION,
-            fields: env
-                .obs_layout()
-                .into_iter()
-                .map(|f| ObsField {
-                    name: f.name.to_owned(),
-                    offset: f.offset,
-                    len: f.len,
-                })
-                .collect(),
-        },
-        reward: reward_spec(c.reward.kind, params),
-        raster: env
-            .raster_shape()
-            .map(|[channels, height, width]| RasterShape {
-                channels,
-                height,
-                width,
-            }),
-    }
-}
+/// The [`EnvSpec`] of an env: one definition, shared with `ocirl collect`'s dataset manifests
+/// (so a policy's spec and a dataset's are the same by construction).
+pub use crate::collect::env_spec;
 
 /// The network input shape for `env`: the vector, or the raster plus the vector as extra.
 pub fn obs_shape(env: &Env) -> ObsShape {
