@@ -190,16 +190,26 @@ pub fn curve_chart(rows: &[MetricsRow], config: &TrainConfig) -> LineChart {
         },
         "episode return",
     );
-    let mut names: Vec<&str> = Vec::new();
+    // A2CfDoC's pre-training rows (series `policy`) are the Expert's start: one line.
+    let doc = rows.iter().any(|r| r.series == "expert");
+    let series_of = |r: &MetricsRow| -> String {
+        if doc && r.series == "policy" {
+            "expert".into()
+        } else {
+            r.series.clone()
+        }
+    };
+    let mut names: Vec<String> = Vec::new();
     for r in rows {
-        if !names.contains(&r.series.as_str()) {
-            names.push(&r.series);
+        let s = series_of(r);
+        if !names.contains(&s) {
+            names.push(s);
         }
     }
     // The final policy first (A2CfDoC: the Expert), so it gets the first colour.
-    names.sort_by_key(|n| *n != "expert");
+    names.sort_by_key(|n| n != "expert");
     for name in &names {
-        let of = |r: &&MetricsRow| r.series == *name;
+        let of = |r: &&MetricsRow| series_of(r) == *name;
         let train: Vec<(f64, f64)> = rows
             .iter()
             .filter(of)
@@ -274,11 +284,12 @@ mod tests {
             [
                 "Expert: training episodes",
                 "Expert: evaluation",
-                "policy: evaluation",
                 "Explorer: training episodes"
             ]
         );
         assert_eq!(chart.series[0].points, [(100.0, 7.0), (200.0, 8.0)]);
+        // The pre-trained network's evaluation starts the Expert's evaluation line.
+        assert_eq!(chart.series[1].points, [(0.0, 3.0), (200.0, 9.0)]);
         assert_eq!(chart.markers.len(), 1);
         assert_eq!(chart.markers[0].x, 0.0);
         assert!(chart.markers[0].label.contains("pre-training"));
