@@ -170,7 +170,10 @@ fn beta_overrides(kind: BetaKind, beta: f64) -> Vec<String> {
         BetaKind::Absolute => "absolute",
         BetaKind::Fraction => "fraction_of_expert",
     };
-    vec![format!("trust.beta={beta}"), format!("trust.scale={scale}")]
+    vec![
+        format!("doc.trust.beta={beta}"),
+        format!("doc.trust.scale={scale}"),
+    ]
 }
 
 /// The training job of `algo` with `seed` (the profile's overrides, common first).

@@ -161,7 +161,12 @@ impl Profile {
                     ),
                     (
                         "a2cfdoc".to_string(),
-                        vec!["fd.pretrain_updates=2000".to_string()],
+                        // 20k steps hold two of the paper's 10,000-step windows; 2,000-step
+                        // windows give Fig. 7 ten trust checks per run.
+                        vec![
+                            "fd.pretrain_updates=2000".to_string(),
+                            "doc.trust.window={ steps = 2000 }".to_string(),
+                        ],
                     ),
                 ]),
             },
