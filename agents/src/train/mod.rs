@@ -201,19 +201,29 @@ pub struct CurvePoint {
     pub success_rate: Option<f64>,
 }
 
-/// One trust-region check of A2CfDoC, as logged to `checks.csv`.
+/// One trust-region check of A2CfDoC, as logged to `checks.csv`. A non-finite value (a
+/// window with a non-finite reward, always rejected) is written to JSON as `null` and read
+/// back as NaN, so such a check never makes a checkpoint unreadable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrustCheckRow {
     /// Env step of the check.
     pub step: u64,
     /// Explorer's reward summed over the window.
+    #[serde(deserialize_with = "nan_if_null")]
     pub r_explorer: f64,
     /// Expert's reward summed over the window.
+    #[serde(deserialize_with = "nan_if_null")]
     pub r_expert: f64,
     /// The margin the difference was compared with.
+    #[serde(deserialize_with = "nan_if_null")]
     pub threshold: f64,
     /// Whether the Expert took the Explorer's weights.
     pub accepted: bool,
+}
+
+/// An `f64` that serde_json wrote as `null` (it writes non-finite numbers so) is NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// The result of [`train`].
@@ -342,4 +352,24 @@ pub(crate) fn derive_seed(seed: u64, purpose: u64, index: u64) -> u64 {
 /// Seeds libtorch's generator for the dropout masks of update `update` (see the module docs).
 pub(crate) fn seed_torch_for_update(seed: u64, update: u64) {
     tch::manual_seed((derive_seed(seed, 7, update) >> 1) as i64);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn check_rows_with_non_finite_values_round_trip() {
+        let row = TrustCheckRow {
+            step: 7,
+            r_explorer: f64::NAN,
+            r_expert: 1.25,
+            threshold: f64::INFINITY,
+            accepted: false,
+        };
+        let json = serde_json::to_string(&row).unwrap();
+        let back: TrustCheckRow = serde_json::from_str(&json).unwrap();
+        assert!(back.r_explorer.is_nan() && back.threshold.is_nan());
+        assert_eq!((back.step, back.r_expert, back.accepted), (7, 1.25, false));
+    }
 }
