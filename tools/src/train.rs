@@ -15,10 +15,12 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::rerun_log::RerunArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ocirl_agents::dataset::Dataset;
+use ocirl_agents::eval::EpisodeObserver;
 use ocirl_agents::train::metrics::MetricsRow;
 use ocirl_agents::train::{Algo, Phase, TrainConfig, TrainOptions, TrainProgress, train};
 
@@ -53,6 +55,9 @@ pub struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Records the periodic evaluation episodes (labelled by update count).
+    #[command(flatten)]
+    pub rerun: RerunArgs,
 }
 
 /// Builds the config from the flags.
@@ -117,14 +122,24 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             p.env_steps
         ));
     };
+    let mut recorder = args.rerun.recorder(&format!(
+        "ocirl train {} on {} -> {}",
+        config.algo,
+        config.town,
+        args.out.display()
+    ))?;
     let options = TrainOptions {
         resume: args.resume,
         progress: Some(&mut on_progress),
+        observer: recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver),
         ..TrainOptions::default()
     };
     let summary = train(&config, demos.as_ref(), &args.out, options);
     bar.finish_and_clear();
+    // Close the recording on every path, so a failed run leaves a complete file.
+    let closed = recorder.map(|r| r.finish()).transpose();
     let summary = summary.with_context(|| format!("training into {}", args.out.display()))?;
+    closed?;
     write_curve(&args.out, &config)?;
     let last = summary.curve.last();
     print_stdout(&format!(

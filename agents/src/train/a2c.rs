@@ -20,8 +20,8 @@ use crate::losses::{A2cTerms, a2c_loss};
 use crate::nets::ObsShape;
 use crate::returns::gae;
 use crate::train::common::{
-    Counters, Net, Rates, evaluate_net, finite, fresh_rng, load_net, log_row, restore, row,
-    save_net, state, write_policy,
+    Counters, Net, Rates, finite, fresh_rng, load_net, log_row, restore, row, save_net, state,
+    write_policy,
 };
 use crate::train::metrics::{EpisodeWindow, LossMeans};
 use crate::train::optim::{OptimKind, Optimizer};
@@ -201,7 +201,8 @@ impl Interaction<'_> {
             let every = config.log.eval_every_checkpoints;
             let done = self.counters.updates >= total;
             if (done || (every > 0 && self.counters.segment.is_multiple_of(every)))
-                && let Some((sr, ret)) = evaluate_net(config, &self.net.net, self.spec)?
+                && let Some((sr, ret)) =
+                    ctx.evaluate(&self.net.net, self.spec, self.counters.updates)?
             {
                 r.eval_success_rate = Some(sr);
                 r.eval_return = Some(ret);

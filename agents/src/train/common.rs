@@ -52,17 +52,8 @@ pub(crate) fn fresh_rng(config: &TrainConfig) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(derive_seed(config.seed, 1, 0))
 }
 
-/// Runs the periodic evaluation: `(success rate, mean return)`, or `None` when disabled.
-/// Unobserved; [`Context::evaluate`] shows the episodes to the run's observer.
-pub(crate) fn evaluate_net(
-    config: &TrainConfig,
-    net: &ActorCritic,
-    spec: &EnvSpec,
-) -> Result<Option<(f64, f64)>, TrainError> {
-    evaluate_net_observed(config, net, spec, None, 0)
-}
-
-/// [`evaluate_net`] showing every episode to `observer`, labelled with the update count.
+/// Runs the periodic evaluation: `(success rate, mean return)`, or `None` when disabled,
+/// showing every episode to `observer` (labelled with the update count) when there is one.
 pub(crate) fn evaluate_net_observed(
     config: &TrainConfig,
     net: &ActorCritic,
