@@ -245,9 +245,13 @@ pub struct TrainSummary {
     pub wall_s: f64,
 }
 
+/// Serialises [`train`] calls within a process (see there).
+static TORCH_GLOBALS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Trains `config` into the run directory `out` (see the [module documentation](self)).
 /// `demos` is required by BC, A2CfD and A2CfDoC and is checked against the env. Refuses an
-/// existing non-empty `out` unless `options.resume`.
+/// existing non-empty `out` unless `options.resume`. Calls within one process run one at a
+/// time (libtorch's generator is process-wide).
 pub fn train(
     config: &TrainConfig,
     demos: Option<&Dataset>,
@@ -261,6 +265,13 @@ pub fn train(
             config.algo
         )));
     }
+    // libtorch's generator (network initialisation, dropout masks) and its thread count are
+    // process-wide: two trainings interleaving their `manual_seed` calls would each lose
+    // their determinism. Runs in one process therefore train one at a time (evaluation
+    // uses no libtorch randomness and stays parallel).
+    let _torch = TORCH_GLOBALS
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
     tch::set_num_threads(config.torch_threads as i32);
     let mut run = checkpoint::RunDir::open(out, config, options.resume)?;
     let started = std::time::Instant::now();
