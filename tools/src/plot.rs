@@ -132,25 +132,14 @@ impl LineChart {
 
     /// Renders the chart to PNG bytes.
     pub fn to_png(&self) -> Result<Vec<u8>> {
-        let (w, h) = (self.width, self.height);
-        check_canvas(w, h)?;
-        let mut buf = vec![255u8; w as usize * h as usize * 3];
-        {
-            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-            self.draw(&root)
-                .map_err(|e| anyhow::anyhow!("drawing the line chart: {e}"))?;
-            root.present()
-                .map_err(|e| anyhow::anyhow!("drawing the line chart: {e}"))?;
-        }
-        encode_png(&buf, w, h)
+        render_png(self.width, self.height, "line chart", |root| {
+            self.draw(root)
+        })
     }
 
     /// Renders the chart and writes it to `path` atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let png = self
-            .to_png()
-            .with_context(|| format!("rendering {}", path.display()))?;
-        write_atomic(path, &png)
+        save_png(path, self.to_png())
     }
 
     fn draw(
@@ -408,25 +397,12 @@ impl BarChart {
 
     /// Renders the chart to PNG bytes.
     pub fn to_png(&self) -> Result<Vec<u8>> {
-        let (w, h) = (self.width, self.height);
-        check_canvas(w, h)?;
-        let mut buf = vec![255u8; w as usize * h as usize * 3];
-        {
-            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-            self.draw(&root)
-                .map_err(|e| anyhow::anyhow!("drawing the bar chart: {e}"))?;
-            root.present()
-                .map_err(|e| anyhow::anyhow!("drawing the bar chart: {e}"))?;
-        }
-        encode_png(&buf, w, h)
+        render_png(self.width, self.height, "bar chart", |root| self.draw(root))
     }
 
     /// Renders the chart and writes it to `path` atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let png = self
-            .to_png()
-            .with_context(|| format!("rendering {}", path.display()))?;
-        write_atomic(path, &png)
+        save_png(path, self.to_png())
     }
 
     fn draw(
@@ -682,6 +658,31 @@ fn register_font() -> Result<(), Box<dyn std::error::Error>> {
         return Err("the bundled font DejaVuSans.ttf could not be parsed".into());
     }
     Ok(())
+}
+
+/// Draws with `draw` on a white RGB canvas of `w` x `h` and encodes it as PNG; `what` names
+/// the chart in errors.
+fn render_png(
+    w: u32,
+    h: u32,
+    what: &str,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<Vec<u8>> {
+    check_canvas(w, h)?;
+    let mut buf = vec![255u8; w as usize * h as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        draw(&root).map_err(|e| anyhow::anyhow!("drawing the {what}: {e}"))?;
+        root.present()
+            .map_err(|e| anyhow::anyhow!("drawing the {what}: {e}"))?;
+    }
+    encode_png(&buf, w, h)
+}
+
+/// Writes a rendered chart to `path` atomically.
+fn save_png(path: &Path, png: Result<Vec<u8>>) -> Result<()> {
+    let png = png.with_context(|| format!("rendering {}", path.display()))?;
+    write_atomic(path, &png)
 }
 
 /// Encodes an RGB8 buffer as PNG.
