@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig, SteerNoise};
+use ocirl_agents::collect::reward_term_values;
 use ocirl_agents::dataset::{Dataset, Source, TransitionRef};
 use ocirl_agents::eval::{EvalConfig, evaluate};
 use ocirl_agents::per::{PerConfig, PrioritizedReplay};
@@ -12,7 +13,7 @@ use ocirl_agents::train::replay::{Transition, assemble};
 use ocirl_agents::train::{
     Algo, TrainConfig, TrainError, TrainOptions, env_spec, load_policy, train,
 };
-use ocirl_sim::{Env, EnvConfig, RewardTerms};
+use ocirl_sim::{Env, EnvConfig, RewardKind};
 use ocirl_towns::RouteKind;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -53,14 +54,7 @@ fn demos(episodes: u64, seed: u64) -> Dataset {
             loop {
                 let out = pilot.control(&env);
                 let step = env.step(out.applied).unwrap();
-                let t: &RewardTerms = &step.info.terms;
-                let terms = [
-                    t.capped_speed as f32,
-                    t.other_lane as f32,
-                    t.off_road as f32,
-                    t.collision as f32,
-                    t.steer as f32,
-                ];
+                let terms = reward_term_values(RewardKind::Carla, &step.info.terms);
                 data.push(TransitionRef {
                     obs: &obs.vector,
                     action: out.expert.to_array(),
