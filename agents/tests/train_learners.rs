@@ -625,3 +625,102 @@ fn periodic_evaluations_are_observed() {
         "{rows}"
     );
 }
+
+#[test]
+fn trainings_on_concurrent_threads_equal_sequential_ones() {
+    let _torch = lock();
+    let data = demos(2, 310);
+    // Two BC runs (dropout draws from libtorch's generator every update) beside runs that
+    // initialise their networks while the BC runs draw.
+    let algos = [Algo::Bc, Algo::Bc, Algo::A2c, Algo::A2cfdoc];
+    let config = |i: usize| {
+        let mut c = tiny(algos[i]);
+        c.set("bc.updates=300").unwrap();
+        c.seed = i as u64;
+        c
+    };
+    let run = |i: usize, dir: &Path| {
+        let demos = algos[i].needs_demos().then_some(&data);
+        train(&config(i), demos, dir, TrainOptions::default()).unwrap();
+    };
+    let sequential: Vec<_> = algos.iter().map(|_| tempfile::tempdir().unwrap()).collect();
+    for (i, dir) in sequential.iter().enumerate() {
+        run(i, dir.path());
+    }
+    let concurrent: Vec<_> = algos.iter().map(|_| tempfile::tempdir().unwrap()).collect();
+    std::thread::scope(|s| {
+        for (i, dir) in concurrent.iter().enumerate() {
+            s.spawn(move || run(i, dir.path()));
+        }
+    });
+    for ((algo, a), b) in algos.iter().zip(&sequential).zip(&concurrent) {
+        assert!(same(&weights(a.path()), &weights(b.path())), "{algo}");
+    }
+}
+
+#[test]
+fn a_shared_pretraining_equals_pretraining_inline() {
+    let _torch = lock();
+    let data = demos(2, 320);
+    let pre = tempfile::tempdir().unwrap();
+    let mut p = tiny(Algo::A2cfd);
+    p.set("env_steps=0").unwrap();
+    let s = train(&p, Some(&data), pre.path(), TrainOptions::default()).unwrap();
+    assert_eq!((s.updates, s.env_steps), (15, 0));
+    for algo in [Algo::A2cfd, Algo::A2cfdoc] {
+        let inline = tempfile::tempdir().unwrap();
+        let warm = tempfile::tempdir().unwrap();
+        let mut c = tiny(algo);
+        // Interaction-only keys may differ from the pre-training run's.
+        c.set("a2c.lr=1e-3").unwrap();
+        c.set("log.eval_episodes=0").unwrap();
+        let a = train(&c, Some(&data), inline.path(), TrainOptions::default()).unwrap();
+        c.fd.pretrained = Some(pre.path().to_path_buf());
+        let b = train(&c, Some(&data), warm.path(), TrainOptions::default()).unwrap();
+        assert_same_weights(inline.path(), warm.path());
+        assert_eq!((a.updates, a.env_steps), (b.updates, b.env_steps), "{algo}");
+        assert_eq!(a.trust_checks, b.trust_checks, "{algo}");
+        // The pre-training rows are taken over: same number of metrics rows.
+        let lines = |d: &Path| read(d, "metrics.csv").lines().count();
+        assert_eq!(lines(inline.path()), lines(warm.path()), "{algo}");
+        // A killed warm-started run resumes from its own checkpoint.
+        let r = tempfile::tempdir().unwrap();
+        let opts = |resume, stop| TrainOptions {
+            resume,
+            stop_after_updates: stop,
+            ..TrainOptions::default()
+        };
+        train(&c, Some(&data), r.path(), opts(false, Some(20))).unwrap();
+        train(&c, Some(&data), r.path(), opts(true, None)).unwrap();
+        assert_same_weights(inline.path(), r.path());
+    }
+    // What cannot be started from: other pre-training settings, other demonstrations, a run
+    // that is not a pre-training, a folder that is not a run.
+    let err = |c: &TrainConfig, demos: &Dataset| {
+        let out = tempfile::tempdir().unwrap();
+        let e = train(c, Some(demos), out.path(), TrainOptions::default()).unwrap_err();
+        assert!(matches!(e, TrainError::Pretrained { .. }), "{e}");
+        e.to_string()
+    };
+    let mut c = tiny(Algo::A2cfdoc);
+    c.fd.pretrained = Some(pre.path().to_path_buf());
+    let mut other = c.clone();
+    other.set("fd.pretrain_lr=1e-4").unwrap();
+    assert!(err(&other, &data).contains("pretrain_lr"));
+    let mut other = c.clone();
+    other.set("seed=3").unwrap();
+    assert!(err(&other, &data).contains("seed"));
+    assert!(err(&c, &demos(4, 330)).contains("demonstration transitions"));
+    let full = tempfile::tempdir().unwrap();
+    train(
+        &tiny(Algo::A2cfd),
+        Some(&data),
+        full.path(),
+        TrainOptions::default(),
+    )
+    .unwrap();
+    c.fd.pretrained = Some(full.path().to_path_buf());
+    assert!(err(&c, &data).contains("not a pre-training"));
+    c.fd.pretrained = Some(full.path().join("nothing"));
+    assert!(err(&c, &data).contains("config.toml"));
+}

@@ -28,9 +28,7 @@ use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::{env_spec, obs_shape};
 use crate::train::replay::Replay;
 use crate::train::rollout::{Rollouts, Segment};
-use crate::train::{
-    Context, Outcome, Phase, TrainConfig, TrainError, derive_seed, seed_torch_for_update,
-};
+use crate::train::{Context, Outcome, Phase, TrainConfig, TrainError, derive_seed};
 
 /// The RMSprop of A2C.
 pub(crate) fn rmsprop(net: &Net, config: &TrainConfig) -> Optimizer {
@@ -93,7 +91,6 @@ pub(crate) fn onpolicy_terms(
 /// Runs A2C.
 pub(crate) fn run(ctx: &mut Context<'_, '_>) -> Result<Outcome, TrainError> {
     let config = ctx.config;
-    tch::manual_seed(config.seed as i64);
     let mut rollouts = Rollouts::new(
         config.env_config(),
         config.a2c.num_envs,
@@ -101,7 +98,7 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>) -> Result<Outcome, TrainError> {
     )?;
     let spec = env_spec(rollouts.env());
     let shape = obs_shape(rollouts.env());
-    let mut net = Net::new(shape, config)?;
+    let [mut net] = Net::seeded(shape, config)?;
     let mut opt = rmsprop(&net, config);
     let mut rng = fresh_rng(config);
     let mut counters = Counters::default();
@@ -169,7 +166,6 @@ impl Interaction<'_> {
                     config.reward_scale,
                     self.window,
                 )?;
-                seed_torch_for_update(config.seed, self.counters.updates);
                 let mut terms = self.update(config, &seg)?;
                 let mean_reward = seg.raw_rewards.iter().map(|&r| f64::from(r)).sum::<f64>()
                     / seg.raw_rewards.len() as f64;

@@ -22,7 +22,9 @@ use crate::train::config::BcLoss;
 use crate::train::metrics::{EpisodeWindow, LossMeans};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::{env_spec, obs_shape};
-use crate::train::{Context, Outcome, Phase, TrainError, derive_seed, seed_torch_for_update};
+use crate::train::{
+    Context, Outcome, Phase, TrainError, derive_seed, seed_torch_for_update, torch_generator,
+};
 
 /// Network input rows and expert actions of a dataset.
 struct Rows {
@@ -113,7 +115,6 @@ fn validation_loss(
 pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome, TrainError> {
     let config = ctx.config;
     let bc = &config.bc;
-    tch::manual_seed(config.seed as i64);
     let env = ocirl_sim::Env::new(config.env_config())?;
     let spec = env_spec(&env);
     demos.check_compatible(&spec)?;
@@ -129,7 +130,7 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
     }
     let train_rows = Rows::of(&train_set, dim)?;
     let val_rows = Rows::of(&val_set, dim)?;
-    let mut net = Net::new(shape, config)?;
+    let [mut net] = Net::seeded(shape, config)?;
     let mut opt = Optimizer::new(&net.vs, OptimKind::Adam, bc.lr);
     let mut rng = fresh_rng(config);
     let mut counters = Counters::default();
@@ -150,8 +151,11 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
         let u = counters.updates;
         let idx: Vec<usize> = (0..batch).map(|_| rng.random_range(0..n)).collect();
         let (o, a) = train_rows.batch(&idx);
-        seed_torch_for_update(config.seed, u);
-        let loss = bc_loss(&net.net, &o, &a, bc.loss, true)?;
+        let loss = {
+            let _generator = torch_generator();
+            seed_torch_for_update(config.seed, u);
+            bc_loss(&net.net, &o, &a, bc.loss, true)?
+        };
         let l = finite(u, "the BC loss", &loss)?;
         opt.zero_grad();
         loss.backward();

@@ -14,7 +14,9 @@ use crate::nets::{ActorCritic, ObsShape, load_weights, save_weights};
 use crate::train::checkpoint::{RngState, STATE_FORMAT, State};
 use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::policy::{BorrowedPolicy, POLICY_FORMAT, PolicyFile, save_policy};
-use crate::train::{Context, Phase, TrainConfig, TrainError, TrainProgress, derive_seed};
+use crate::train::{
+    Context, Phase, TrainConfig, TrainError, TrainProgress, derive_seed, torch_generator,
+};
 
 /// A network with its variable store.
 pub(crate) struct Net {
@@ -23,11 +25,29 @@ pub(crate) struct Net {
 }
 
 impl Net {
-    /// Builds the network of `config` for `shape` (weights from libtorch's generator).
-    pub fn new(shape: ObsShape, config: &TrainConfig) -> Result<Self, TrainError> {
+    /// Builds the network of `config` for `shape` (weights from libtorch's generator in
+    /// whatever state it is: see [`Net::seeded`]).
+    fn new(shape: ObsShape, config: &TrainConfig) -> Result<Self, TrainError> {
         let vs = VarStore::new(Device::Cpu);
         let net = ActorCritic::new(&vs.root(), shape, &config.net)?;
         Ok(Net { vs, net })
+    }
+
+    /// Builds `N` networks, the first from libtorch's generator seeded with the run seed and
+    /// each next one from where the previous left it, while holding the generator
+    /// ([`torch_generator`]), so that concurrent trainings initialise deterministically.
+    pub fn seeded<const N: usize>(
+        shape: ObsShape,
+        config: &TrainConfig,
+    ) -> Result<[Self; N], TrainError> {
+        let _generator = torch_generator();
+        tch::manual_seed(config.seed as i64);
+        let nets = (0..N)
+            .map(|_| Net::new(shape, config))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(nets
+            .try_into()
+            .unwrap_or_else(|_| unreachable!("N networks were built")))
     }
 
     /// The mean of the state-independent log-std (logged).

@@ -23,6 +23,7 @@
 //! range within [-3, 3] and clipped (`ocirl_sim::obs`), so no running normalisation is applied.
 
 use std::fmt;
+use std::path::PathBuf;
 use std::str::FromStr;
 
 use ocirl_sim::EnvConfig;
@@ -206,6 +207,15 @@ pub struct FdConfig {
     /// a replayed transition's policy gradient has no importance correction, so adding the
     /// on-policy term keeps the actor's gradient unbiased. Default 1.0.
     pub onpolicy_coef: f64,
+    /// Start from a finished pre-training instead of pre-training: the run directory of an
+    /// A2CfD run with `env_steps = 0` (`ocirl train --algo a2cfd --set env_steps=0`) whose
+    /// pre-training settings ([`TrainConfig::pretraining_view`]) and demonstrations equal
+    /// this run's. The run continues from that run's final checkpoint (network, optimiser,
+    /// replay, generator and pre-training metrics), which is bit-identical to pre-training
+    /// inline, so one pre-training can serve A2CfD, A2CfDoC and a whole beta sweep of a seed.
+    /// Default none (pre-train in this run).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pretrained: Option<PathBuf>,
 }
 
 impl Default for FdConfig {
@@ -216,6 +226,7 @@ impl Default for FdConfig {
             pretrain_lr: 7e-4,
             imitation: ImitationConfig::default(),
             onpolicy_coef: 1.0,
+            pretrained: None,
         }
     }
 }
@@ -439,6 +450,35 @@ impl TrainConfig {
         })?;
         *self = next;
         Ok(())
+    }
+
+    /// What pre-training depends on: this config with every key that only the interaction
+    /// phase, BC or logging reads set to its default (and `algo` = A2CfD, `env_steps` = 0).
+    /// Two runs with equal views pre-train to bit-identical networks from equal
+    /// demonstrations, which is what [`FdConfig::pretrained`] checks.
+    pub fn pretraining_view(&self) -> TrainConfig {
+        let d = TrainConfig::defaults(Algo::A2cfd);
+        TrainConfig {
+            algo: Algo::A2cfd,
+            env_steps: 0,
+            a2c: A2cConfig {
+                gamma: self.a2c.gamma,
+                rms_alpha: self.a2c.rms_alpha,
+                rms_eps: self.a2c.rms_eps,
+                max_grad_norm: self.a2c.max_grad_norm,
+                loss: self.a2c.loss.clone(),
+                ..d.a2c
+            },
+            bc: d.bc,
+            fd: FdConfig {
+                onpolicy_coef: d.fd.onpolicy_coef,
+                pretrained: None,
+                ..self.fd.clone()
+            },
+            doc: d.doc,
+            log: d.log,
+            ..self.clone()
+        }
     }
 
     /// The env config actually trained on: [`TrainConfig::env`] with [`TrainConfig::town`].

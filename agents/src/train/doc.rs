@@ -48,16 +48,13 @@ use crate::train::common::{
     Counters, Net, Rates, finite, fresh_rng, load_net, log_row, restore, row, save_net, state,
     write_policy,
 };
-use crate::train::fd::{Pretrain, pretrain};
+use crate::train::fd::{Pretrain, pretrain, start_pretrained};
 use crate::train::metrics::{EpisodeWindow, LossMeans, write_atomic};
 use crate::train::optim::Optimizer;
 use crate::train::policy::{env_spec, obs_shape};
 use crate::train::replay::Replay;
 use crate::train::rollout::{Rollouts, Segment};
-use crate::train::{
-    Context, Outcome, Phase, TrainConfig, TrainError, TrustCheckRow, derive_seed,
-    seed_torch_for_update,
-};
+use crate::train::{Context, Outcome, Phase, TrainConfig, TrainError, TrustCheckRow, derive_seed};
 use crate::trust::{TrustCheck, TrustDecision, TrustRegion, clip_grad_value};
 
 /// File name of the trust-region checks in a run directory.
@@ -96,7 +93,6 @@ fn check_row(c: &TrustCheck) -> TrustCheckRow {
 /// Runs A2CfDoC.
 pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome, TrainError> {
     let config = ctx.config;
-    tch::manual_seed(config.seed as i64);
     let (n, threads) = (config.a2c.num_envs, config.a2c.env_threads);
     let mut explorer_envs = Rollouts::new(config.env_config(), n, threads)?;
     let mut expert_envs = Rollouts::new(config.env_config(), n, threads)?;
@@ -104,8 +100,7 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
     demos.check_compatible(&spec)?;
     let shape = obs_shape(explorer_envs.env());
     // The Explorer is built first, from the same generator state as A2CfD's network.
-    let mut explorer = Net::new(shape, config)?;
-    let mut expert = Net::new(shape, config)?;
+    let [mut explorer, mut expert] = Net::seeded(shape, config)?;
     copy_weights(&mut expert.vs, &explorer.vs)?;
     let mut opt = rmsprop(&explorer, config);
     let mut rng = fresh_rng(config);
@@ -149,9 +144,18 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
             Replay::load(&dir.join("per.safetensors"), config, explorer_envs.dim())?
         }
         None => {
-            let mut r = Replay::new(config, explorer_envs.dim())?;
-            r.push_demos(demos, config.a2c.gamma)?;
-            r
+            let dim = explorer_envs.dim();
+            match start_pretrained(ctx, demos, &mut explorer, &mut opt, dim)? {
+                Some(started) => {
+                    (counters, rng) = (started.counters, started.rng);
+                    started.replay
+                }
+                None => {
+                    let mut r = Replay::new(config, dim)?;
+                    r.push_demos(demos, config.a2c.gamma)?;
+                    r
+                }
+            }
         }
     };
     write_checks(&ctx.run.path, &checks)?;
@@ -256,7 +260,6 @@ impl Doc<'_> {
                     scale,
                     self.expert_window,
                 )?;
-                seed_torch_for_update(config.seed, self.counters.updates);
                 let mut terms = self.update(config, &seg, &expert_seg)?;
                 let mean = |s: &Segment| {
                     s.raw_rewards.iter().map(|&r| f64::from(r)).sum::<f64>()

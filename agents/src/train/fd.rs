@@ -16,20 +16,20 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::dataset::{Dataset, EnvSpec};
 use crate::train::a2c::{Interaction, rmsprop};
+use crate::train::checkpoint::read_state;
 use crate::train::common::{
     Counters, Net, Rates, finite, fresh_rng, load_net, log_row, restore, row, save_net, state,
 };
-use crate::train::metrics::{EpisodeWindow, LossMeans};
+use crate::train::metrics::{EpisodeWindow, LossMeans, MetricsFiles};
 use crate::train::optim::Optimizer;
 use crate::train::policy::{env_spec, obs_shape};
 use crate::train::replay::Replay;
 use crate::train::rollout::Rollouts;
-use crate::train::{Context, Outcome, Phase, TrainError, seed_torch_for_update};
+use crate::train::{Algo, Context, Outcome, Phase, TrainConfig, TrainError};
 
 /// Runs A2CfD.
 pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome, TrainError> {
     let config = ctx.config;
-    tch::manual_seed(config.seed as i64);
     let mut rollouts = Rollouts::new(
         config.env_config(),
         config.a2c.num_envs,
@@ -38,7 +38,7 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
     let spec = env_spec(rollouts.env());
     demos.check_compatible(&spec)?;
     let shape = obs_shape(rollouts.env());
-    let mut net = Net::new(shape, config)?;
+    let [mut net] = Net::seeded(shape, config)?;
     let mut opt = rmsprop(&net, config);
     let mut rng = fresh_rng(config);
     let mut counters = Counters {
@@ -54,11 +54,17 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
             window = st.windows.get("policy").cloned().unwrap_or(window);
             Replay::load(&dir.join("per.safetensors"), config, rollouts.dim())?
         }
-        None => {
-            let mut r = Replay::new(config, rollouts.dim())?;
-            r.push_demos(demos, config.a2c.gamma)?;
-            r
-        }
+        None => match start_pretrained(ctx, demos, &mut net, &mut opt, rollouts.dim())? {
+            Some(started) => {
+                (counters, rng) = (started.counters, started.rng);
+                started.replay
+            }
+            None => {
+                let mut r = Replay::new(config, rollouts.dim())?;
+                r.push_demos(demos, config.a2c.gamma)?;
+                r
+            }
+        },
     };
     if let Some(stopped) = pretrain(
         ctx,
@@ -86,6 +92,98 @@ pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome,
         update_offset: config.fd.pretrain_updates,
     };
     run.interact(ctx, &mut rollouts)
+}
+
+/// Where a finished pre-training left a run ([`start_pretrained`]).
+pub(crate) struct Pretrained {
+    pub counters: Counters,
+    pub rng: ChaCha8Rng,
+    pub replay: Replay,
+}
+
+/// With `fd.pretrained`, starts this run where that run's pre-training ended: checks that it
+/// is a finished pre-training (an A2CfD run with `env_steps = 0`, its checkpoint at update
+/// `fd.pretrain_updates`) with this run's pre-training settings and as many demonstration
+/// transitions, loads its network into `net` and its optimiser into `opt`, takes over its
+/// pre-training metrics rows, and returns its counters, generator and replay. `None` without
+/// `fd.pretrained`.
+pub(crate) fn start_pretrained(
+    ctx: &mut Context<'_, '_>,
+    demos: &Dataset,
+    net: &mut Net,
+    opt: &mut Optimizer,
+    dim: usize,
+) -> Result<Option<Pretrained>, TrainError> {
+    let config = ctx.config;
+    let Some(src) = &config.fd.pretrained else {
+        return Ok(None);
+    };
+    let bad = |message: String| TrainError::Pretrained {
+        path: src.clone(),
+        message,
+    };
+    let cfg_path = src.join("config.toml");
+    let text = std::fs::read_to_string(&cfg_path).map_err(|e| {
+        bad(format!(
+            "cannot read {} ({e}); expected the run directory of a pre-training \
+             (`ocirl train --algo a2cfd --set env_steps=0`)",
+            cfg_path.display()
+        ))
+    })?;
+    let theirs = TrainConfig::from_toml_str(&text, &cfg_path.display().to_string())?;
+    if theirs.algo != Algo::A2cfd || theirs.env_steps != 0 {
+        return Err(bad(format!(
+            "is a {} run with env_steps = {}, not a pre-training (a2cfd with env_steps = 0)",
+            theirs.algo, theirs.env_steps
+        )));
+    }
+    let (a, b) = (
+        theirs.pretraining_view().to_toml(),
+        config.pretraining_view().to_toml(),
+    );
+    if a != b {
+        let diff: Vec<String> = a
+            .lines()
+            .zip(b.lines())
+            .filter(|(x, y)| x != y)
+            .map(|(x, y)| format!("it has `{x}`, this run `{y}`"))
+            .take(5)
+            .collect();
+        return Err(bad(format!(
+            "its pre-training settings differ from this run's: {}",
+            if diff.is_empty() {
+                "sections differ".to_string()
+            } else {
+                diff.join("; ")
+            }
+        )));
+    }
+    let dir = src.join("checkpoint");
+    let st = read_state(&dir, Algo::A2cfd)?;
+    let k = config.fd.pretrain_updates;
+    if st.phase != Phase::Pretrain || st.updates != k {
+        return Err(bad(format!(
+            "its pre-training has not finished: the checkpoint is at update {} of {k}",
+            st.updates
+        )));
+    }
+    let (counters, rng) = restore(&st, &dir)?;
+    load_net(net, &dir.join("net.safetensors"))?;
+    opt.load(&dir.join("optim.safetensors"))?;
+    let replay = Replay::load(&dir.join("per.safetensors"), config, dim)?;
+    let n_demo = replay.per().n_demo();
+    if n_demo != demos.len() {
+        return Err(bad(format!(
+            "it pre-trained on {n_demo} demonstration transitions, this run has {}",
+            demos.len()
+        )));
+    }
+    ctx.run.metrics = MetricsFiles::create(&ctx.run.path, st.rows.clone())?;
+    Ok(Some(Pretrained {
+        counters,
+        rng,
+        replay,
+    }))
 }
 
 /// What pre-training works on.
@@ -122,7 +220,6 @@ pub(crate) fn pretrain(
     let empty = EpisodeWindow::new(1);
     while p.counters.updates < k {
         let u = p.counters.updates;
-        seed_torch_for_update(config.seed, u);
         let loss = p.replay.step_loss(&p.net.net, config, p.rng, u)?;
         let t = finite(u, "the pre-training loss", &loss.total)?;
         p.opt.zero_grad();

@@ -14,9 +14,11 @@
 //!
 //! # Determinism and resume
 //!
-//! With `torch_threads = 1` (default) a run is a function of its config on CPU: network
-//! initialisation follows `tch::manual_seed(seed)`, dropout masks `tch::manual_seed` of a value
-//! derived from the seed and the update number (so no libtorch generator state needs saving),
+//! With `torch_threads = 1` (default) a run is a function of its config on CPU, also when other
+//! runs train on other threads of the process: network initialisation follows
+//! `tch::manual_seed(seed)`, BC's dropout masks `tch::manual_seed` of a value derived from the
+//! seed and the update number (so no libtorch generator state needs saving; both hold the
+//! process-wide generator while they draw, [`torch_generator`]),
 //! action noise and replay sampling one `ChaCha8Rng`, and env seeds the seed and the segment
 //! number. Checkpoints are taken at segment ends, where every episode ends
 //! ([`LogConfig::checkpoint_every_updates`]), so `--resume` continues bit-identically.
@@ -88,6 +90,14 @@ pub enum TrainError {
         /// The file.
         path: PathBuf,
         /// What went wrong.
+        message: String,
+    },
+    /// `fd.pretrained` names no finished pre-training this run can start from.
+    #[error("fd.pretrained {path}: {message}")]
+    Pretrained {
+        /// The pre-training run directory.
+        path: PathBuf,
+        /// What is wrong.
         message: String,
     },
     /// Demonstrations missing, unusable or incompatible.
@@ -245,13 +255,11 @@ pub struct TrainSummary {
     pub wall_s: f64,
 }
 
-/// Serialises [`train`] calls within a process (see there).
-static TORCH_GLOBALS: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 /// Trains `config` into the run directory `out` (see the [module documentation](self)).
 /// `demos` is required by BC, A2CfD and A2CfDoC and is checked against the env. Refuses an
-/// existing non-empty `out` unless `options.resume`. Calls within one process run one at a
-/// time (libtorch's generator is process-wide).
+/// existing non-empty `out` unless `options.resume`. Several calls may run at once on
+/// different threads (each stays deterministic: [`torch_generator`]); libtorch's thread count
+/// is process-wide, so give concurrent runs the same `torch_threads`.
 pub fn train(
     config: &TrainConfig,
     demos: Option<&Dataset>,
@@ -265,13 +273,6 @@ pub fn train(
             config.algo
         )));
     }
-    // libtorch's generator (network initialisation, dropout masks) and its thread count are
-    // process-wide: two trainings interleaving their `manual_seed` calls would each lose
-    // their determinism. Runs in one process therefore train one at a time (evaluation
-    // uses no libtorch randomness and stays parallel).
-    let _torch = TORCH_GLOBALS
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner());
     tch::set_num_threads(config.torch_threads as i32);
     let mut run = checkpoint::RunDir::open(out, config, options.resume)?;
     let started = std::time::Instant::now();
@@ -360,7 +361,23 @@ pub(crate) fn derive_seed(seed: u64, purpose: u64, index: u64) -> u64 {
     z >> 2
 }
 
-/// Seeds libtorch's generator for the dropout masks of update `update` (see the module docs).
+/// libtorch's generator is process-wide. What draws from it in training (network
+/// initialisation, [`common::Net::seeded`], and BC's dropout masks, [`seed_torch_for_update`])
+/// holds this lock from its `manual_seed` to its last draw, so trainings on several threads of
+/// one process stay deterministic. Nothing else does: action noise and replay sampling use the
+/// run's `ChaCha8Rng`, and A2C, A2CfD and A2CfDoC evaluate their losses in acting mode
+/// (no dropout).
+static TORCH_GENERATOR: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Holds libtorch's generator (see [`TORCH_GENERATOR`]).
+pub(crate) fn torch_generator() -> std::sync::MutexGuard<'static, ()> {
+    TORCH_GENERATOR
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// Seeds libtorch's generator for the dropout masks of update `update` (see the module docs);
+/// the caller holds [`torch_generator`] until the update's forward pass is done.
 pub(crate) fn seed_torch_for_update(seed: u64, update: u64) {
     tch::manual_seed((derive_seed(seed, 7, update) >> 1) as i64);
 }

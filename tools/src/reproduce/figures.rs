@@ -173,7 +173,8 @@ pub fn fig7(dir: &Path, profile: &Profile) -> Result<[LineChart; 2]> {
         for beta in betas {
             let mut runs = Vec::new();
             for &s in &profile.sweep.seeds {
-                if let Some(r) = read_run(dir, &super::plan::sweep_id(kind, beta, s))? {
+                if let Some(r) = read_run(dir, &super::plan::sweep_run_id(profile, kind, beta, s))?
+                {
                     runs.push(r);
                 }
             }

@@ -193,11 +193,14 @@ pub fn estimated_cost(job: &TrainJob) -> f64 {
     let Ok(c) = train_config(job) else {
         return 60.0;
     };
+    let pretraining = match c.fd.pretrained {
+        Some(_) => 0.0,
+        None => c.fd.pretrain_updates as f64 / 400.0,
+    };
     match c.algo {
         Algo::Bc => c.bc.updates as f64 / 400.0,
         Algo::A2c => c.env_steps as f64 / 1500.0,
-        Algo::A2cfd | Algo::A2cfdoc => {
-            c.env_steps as f64 / 1000.0 + c.fd.pretrain_updates as f64 / 400.0
-        }
+        Algo::A2cfd => c.env_steps as f64 / 1500.0 + pretraining,
+        Algo::A2cfdoc => c.env_steps as f64 / 700.0 + pretraining,
     }
 }

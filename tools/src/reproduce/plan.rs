@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig};
 use ocirl_agents::eval::{EvalConfig, EvalReport, Policy, evaluate_with};
+use ocirl_agents::train::{Algo, TrainConfig};
 use ocirl_sim::EpisodeKind;
 use ocirl_towns::RouteKind;
 
@@ -164,16 +165,21 @@ pub fn beta_label(kind: BetaKind, beta: f64) -> String {
     }
 }
 
-/// The learners' overrides that set a trust margin.
-fn beta_overrides(kind: BetaKind, beta: f64) -> Vec<String> {
-    let scale = match kind {
-        BetaKind::Absolute => "absolute",
-        BetaKind::Fraction => "fraction_of_expert",
-    };
-    vec![
-        format!("doc.trust.beta={beta}"),
-        format!("doc.trust.scale={scale}"),
-    ]
+/// The learners' overrides that set a trust margin (and, for a fraction, the profile's
+/// `sweep.fraction_alpha`, so that the gradient clip `alpha / beta` stays on the absolute
+/// sweep's scale).
+fn beta_overrides(profile: &Profile, kind: BetaKind, beta: f64) -> Vec<String> {
+    match kind {
+        BetaKind::Absolute => vec![
+            format!("doc.trust.beta={beta}"),
+            "doc.trust.scale=absolute".to_string(),
+        ],
+        BetaKind::Fraction => vec![
+            format!("doc.trust.beta={beta}"),
+            "doc.trust.scale=fraction_of_expert".to_string(),
+            format!("doc.trust.alpha={}", profile.sweep.fraction_alpha),
+        ],
+    }
 }
 
 /// The training job of `algo` with `seed` (the profile's overrides, common first).
@@ -190,6 +196,127 @@ pub fn train_job(dir: &Path, profile: &Profile, algo: &str, seed: u64, id: &str)
         run_dir: dir.join("runs").join(id),
         demos_dir: dir.join("demos"),
     }
+}
+
+/// One training stage: its run id (the folder under `runs/`), job, and the training stages it
+/// waits for.
+pub struct TrainingRun {
+    /// "a2c-s0", "sweep-frac0.03-s0", "pretrain-s0".
+    pub id: String,
+    /// What to train.
+    pub job: TrainJob,
+    /// Training stages (`train/ID`) that must finish first.
+    pub after: Vec<String>,
+}
+
+/// Every training run of the study, in stage order: each algorithm per seed, then Fig. 7's
+/// sweep runs (one whose config is a main run's is left out: it *is* that run,
+/// [`sweep_run_id`]), then the shared pre-trainings ([`share_pretraining`]).
+pub fn training_runs(dir: &Path, profile: &Profile) -> Vec<TrainingRun> {
+    let mut runs = Vec::new();
+    for a in &profile.algos {
+        for &s in &profile.seeds {
+            let id = run_id(a, s);
+            let job = train_job(dir, profile, a, s, &id);
+            runs.push(TrainingRun {
+                id,
+                job,
+                after: vec![],
+            });
+        }
+    }
+    // Fig. 7's sweep trains A2CfDoC: only when the study trains it at all.
+    if profile.algos.iter().any(|a| a == "a2cfdoc") {
+        for (kind, betas) in sweep_kinds(profile) {
+            for beta in betas {
+                for &s in &profile.sweep.seeds {
+                    let id = sweep_id(kind, beta, s);
+                    if sweep_run_id(profile, kind, beta, s) != id {
+                        continue;
+                    }
+                    let mut job = train_job(dir, profile, "a2cfdoc", s, &id);
+                    job.overrides.extend(beta_overrides(profile, kind, beta));
+                    runs.push(TrainingRun {
+                        id,
+                        job,
+                        after: vec![],
+                    });
+                }
+            }
+        }
+    }
+    let pretrainings = share_pretraining(dir, &mut runs);
+    runs.extend(pretrainings);
+    runs
+}
+
+/// The run whose curve is Fig. 7's `(kind, beta)` line for `seed`: the sweep run, or the main
+/// A2CfDoC run of that seed when the sweep run would train exactly its config (the paper's
+/// beta = 300 is the default).
+pub fn sweep_run_id(profile: &Profile, kind: BetaKind, beta: f64, seed: u64) -> String {
+    let main_trained =
+        profile.algos.iter().any(|a| a == "a2cfdoc") && profile.seeds.contains(&seed);
+    if main_trained {
+        let main = train_job(Path::new(""), profile, "a2cfdoc", seed, "");
+        let mut sweep = main.clone();
+        sweep.overrides.extend(beta_overrides(profile, kind, beta));
+        if let (Ok(a), Ok(b)) = (learn::train_config(&main), learn::train_config(&sweep))
+            && a == b
+        {
+            return run_id("a2cfdoc", seed);
+        }
+    }
+    sweep_id(kind, beta, seed)
+}
+
+/// Gives the A2CfD and A2CfDoC runs of `runs` one pre-training per seed and pre-training
+/// settings (`TrainConfig::pretraining_view`): a run `pretrain-sSEED` (A2CfD with 0 env
+/// steps; `pretrain-sSEED-2`, ... for further settings of the same seed) that the others start
+/// from (`fd.pretrained`), which the learners make bit-identical to pre-training in each run.
+/// Returns the pre-training runs. Runs that set `fd.pretrained` themselves are left alone.
+fn share_pretraining(dir: &Path, runs: &mut [TrainingRun]) -> Vec<TrainingRun> {
+    let mut shared: Vec<(TrainingRun, TrainConfig)> = Vec::new();
+    for run in runs.iter_mut() {
+        let Ok(config) = learn::train_config(&run.job) else {
+            continue; // the stage reports the error when it runs
+        };
+        let pretrains = matches!(config.algo, Algo::A2cfd | Algo::A2cfdoc)
+            && config.fd.pretrain_updates > 0
+            && config.fd.pretrained.is_none();
+        if !pretrains {
+            continue;
+        }
+        let view = config.pretraining_view();
+        let seed = run.job.seed;
+        let i = match shared.iter().position(|(_, v)| *v == view) {
+            Some(i) => i,
+            None => {
+                let n = shared.iter().filter(|(p, _)| p.job.seed == seed).count();
+                let id = match n {
+                    0 => format!("pretrain-s{seed}"),
+                    n => format!("pretrain-s{seed}-{}", n + 1),
+                };
+                let mut job = run.job.clone();
+                job.algo = "a2cfd".into();
+                job.overrides.push("env_steps=0".into());
+                job.run_dir = dir.join("runs").join(&id);
+                shared.push((
+                    TrainingRun {
+                        id,
+                        job,
+                        after: vec![],
+                    },
+                    view,
+                ));
+                shared.len() - 1
+            }
+        };
+        let pre = &shared[i].0;
+        let path = toml::Value::String(pre.job.run_dir.display().to_string());
+        run.job.overrides.push(format!("fd.pretrained={path}"));
+        run.after.push(format!("train/{}", pre.id));
+    }
+    shared.into_iter().map(|(run, _)| run).collect()
 }
 
 /// Estimated seconds of one evaluation (release build, one core): the sim with the autopilot
@@ -222,56 +349,25 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Vec<Stage<'s>> {
                 }),
             });
         }
-        for a in &profile.algos {
-            for &s in &profile.seeds {
-                let id = run_id(a, s);
-                let job = train_job(dir, profile, a, s, &id);
-                let after = if a == "a2c" || !needs_demos {
-                    vec![]
-                } else {
-                    vec!["collect".to_string()]
-                };
-                out.push(Stage {
-                    id: format!("train/{id}"),
-                    after,
-                    cost: learn::estimated_cost(&job),
-                    work: Box::new(move |ctx: &StageCtx<'_>| {
-                        let run = learn::train(&job, &|f| ctx.set_fraction(f))?;
-                        let json = serde_json::to_string_pretty(&run)?;
-                        write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
-                        Ok(format!(
-                            "{} env steps, {} updates in {:.0} s",
-                            run.env_steps, run.updates, run.wall_s
-                        ))
-                    }),
-                });
+        for run in training_runs(dir, profile) {
+            let TrainingRun { id, job, mut after } = run;
+            if job.algo != "a2c" && needs_demos {
+                after.insert(0, "collect".to_string());
             }
-        }
-    }
-    // Fig. 7's sweep trains A2CfDoC: only when the study trains it at all.
-    if learn::AVAILABLE && profile.algos.iter().any(|a| a == "a2cfdoc") {
-        for (kind, betas) in sweep_kinds(profile) {
-            for beta in betas {
-                for &s in &profile.sweep.seeds {
-                    let id = sweep_id(kind, beta, s);
-                    let mut job = train_job(dir, profile, "a2cfdoc", s, &id);
-                    job.overrides.extend(beta_overrides(kind, beta));
-                    out.push(Stage {
-                        id: format!("train/{id}"),
-                        after: vec!["collect".to_string()],
-                        cost: learn::estimated_cost(&job),
-                        work: Box::new(move |ctx: &StageCtx<'_>| {
-                            let run = learn::train(&job, &|f| ctx.set_fraction(f))?;
-                            let json = serde_json::to_string_pretty(&run)?;
-                            write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
-                            Ok(format!(
-                                "{} env steps in {:.0} s",
-                                run.env_steps, run.wall_s
-                            ))
-                        }),
-                    });
-                }
-            }
+            out.push(Stage {
+                id: format!("train/{id}"),
+                after,
+                cost: learn::estimated_cost(&job),
+                work: Box::new(move |ctx: &StageCtx<'_>| {
+                    let run = learn::train(&job, &|f| ctx.set_fraction(f))?;
+                    let json = serde_json::to_string_pretty(&run)?;
+                    write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
+                    Ok(format!(
+                        "{} env steps, {} updates in {:.0} s",
+                        run.env_steps, run.updates, run.wall_s
+                    ))
+                }),
+            });
         }
     }
     for policy in policies(profile) {
@@ -365,4 +461,66 @@ pub fn read_eval(dir: &Path, policy: &str, town: &str, mode: Mode) -> Result<Opt
     let report: EvalReport =
         serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
     Ok(Some(report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn runs(profile: &Profile) -> Vec<TrainingRun> {
+        training_runs(Path::new("out"), profile)
+    }
+
+    #[test]
+    fn runs_share_one_pretraining_per_seed_and_the_sweep_reuses_the_main_run() {
+        let p = Profile::quick();
+        let runs = runs(&p);
+        let ids: Vec<&str> = runs.iter().map(|r| r.id.as_str()).collect();
+        // 4 algorithms x 2 seeds, the sweep's 6 margins on seed 0 less beta = 300 (the main
+        // run's default), 2 pre-trainings.
+        assert_eq!(ids.len(), 8 + 5 + 2, "{ids:?}");
+        assert!(!ids.contains(&"sweep-abs300-s0"), "{ids:?}");
+        assert_eq!(
+            sweep_run_id(&p, BetaKind::Absolute, 300.0, 0),
+            "a2cfdoc-s0".to_string()
+        );
+        assert_eq!(
+            sweep_run_id(&p, BetaKind::Absolute, 100.0, 0),
+            "sweep-abs100-s0".to_string()
+        );
+        for r in &runs {
+            let c = learn::train_config(&r.job).unwrap();
+            let warm = c.fd.pretrained.as_ref().map(|d| d.display().to_string());
+            match r.id.as_str() {
+                "bc-s0" | "bc-s1" | "a2c-s0" | "a2c-s1" => {
+                    assert!(warm.is_none() && r.after.is_empty(), "{}", r.id)
+                }
+                "pretrain-s0" | "pretrain-s1" => {
+                    assert_eq!((c.algo, c.env_steps), (Algo::A2cfd, 0));
+                    assert!(warm.is_none() && r.after.is_empty());
+                }
+                id => {
+                    let seed = r.job.seed;
+                    assert_eq!(r.after, vec![format!("train/pretrain-s{seed}")], "{id}");
+                    assert_eq!(warm, Some(format!("out/runs/pretrain-s{seed}")), "{id}");
+                    // The pre-training run has the same pre-training settings.
+                    let pre = runs.iter().find(|q| q.id == format!("pretrain-s{seed}"));
+                    let pre = learn::train_config(&pre.unwrap().job).unwrap();
+                    assert_eq!(pre.pretraining_view(), c.pretraining_view(), "{id}");
+                }
+            }
+            if r.id.starts_with("sweep-frac") {
+                assert_eq!(c.doc.trust.alpha, p.sweep.fraction_alpha, "{}", r.id);
+            }
+        }
+        // Other pre-training settings for one algorithm: a pre-training of its own.
+        let mut q = p.clone();
+        q.train
+            .per_algo
+            .get_mut("a2cfd")
+            .unwrap()
+            .push("fd.pretrain_lr=1e-4".into());
+        let ids: Vec<String> = super::tests::runs(&q).into_iter().map(|r| r.id).collect();
+        assert!(ids.contains(&"pretrain-s0-2".to_string()), "{ids:?}");
+    }
 }

@@ -120,6 +120,11 @@ pub struct SweepProfile {
     pub fraction: Vec<f64>,
     /// Training seeds of the sweep runs.
     pub seeds: Vec<u64>,
+    /// `doc.trust.alpha` of the fraction runs. The Explorer's gradients are value-clipped at
+    /// `alpha / beta`; the default 0.003 gives the fractions 0.01, 0.03, 0.1 the clips 0.3,
+    /// 0.1, 0.03 that alpha = 30 gives the absolute 100, 300, 1000 (with alpha 30 a fraction
+    /// would clip at 300-3000, that is not at all).
+    pub fraction_alpha: f64,
 }
 
 /// The percentile bootstrap behind every 95% interval (see `stats`).
@@ -186,6 +191,7 @@ impl Profile {
                 absolute: vec![100.0, 300.0, 1000.0],
                 fraction: vec![0.01, 0.03, 0.1],
                 seeds: vec![0],
+                fraction_alpha: 0.003,
             },
             bootstrap: BootstrapProfile {
                 resamples: 2000,
@@ -194,8 +200,12 @@ impl Profile {
         }
     }
 
-    /// The `full` profile: 5 training seeds, larger budgets, 100 episodes per named town and
-    /// 20 per generated town.
+    /// The `full` profile: 5 training seeds, 200 demonstrations, the paper's 450k env steps,
+    /// 100 episodes per named town and 10 per generated town, and an evaluation seed (11) that
+    /// no development run looked at (the quick profile's 7 was used while building this).
+    /// Pre-training is 20k updates (the paper: 150k): measured enough for the pre-trained
+    /// network to drive the training town's evaluation episodes, and what lets five seeds and
+    /// Fig. 7's sweep fit about an hour on two cores; the sweep runs one seed.
     pub fn full() -> Self {
         let mut p = Self::quick();
         p.name = "full".into();
@@ -206,20 +216,22 @@ impl Profile {
             "a2c.env_threads=1".into(),
             "log.eval_episodes=6".into(),
         ];
+        // 200 demonstrations are ~190k transitions: the replay keeps them all and as many
+        // self-generated ones beside.
+        let from_demos = |k: u64| {
+            vec![
+                format!("fd.pretrain_updates={k}"),
+                "per.capacity=400000".to_string(),
+            ]
+        };
         p.train.per_algo = BTreeMap::from([
             ("bc".to_string(), vec!["bc.updates=20000".to_string()]),
-            (
-                "a2cfd".to_string(),
-                vec!["fd.pretrain_updates=50000".to_string()],
-            ),
-            (
-                "a2cfdoc".to_string(),
-                vec!["fd.pretrain_updates=50000".to_string()],
-            ),
+            ("a2cfd".to_string(), from_demos(20_000)),
+            ("a2cfdoc".to_string(), from_demos(20_000)),
         ]);
-        p.eval.generated_episodes = 20;
+        p.eval.seed = 11;
+        p.eval.generated_episodes = 10;
         p.eval.navigation_episodes = 100;
-        p.sweep.seeds = vec![0, 1];
         p
     }
 
@@ -355,6 +367,10 @@ impl Profile {
                 .chain(&self.sweep.fraction)
                 .all(|b| b.is_finite() && *b > 0.0),
             "`sweep` margins must be finite and > 0"
+        );
+        ensure!(
+            self.sweep.fraction_alpha.is_finite() && self.sweep.fraction_alpha > 0.0,
+            "`sweep.fraction_alpha` must be finite and > 0"
         );
         ensure!(
             self.bootstrap.resamples >= 100,
