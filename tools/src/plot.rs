@@ -223,6 +223,7 @@ impl LineChart {
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
             }
         }
+        let corner = self.emptiest_corner((x0, x1), (y0, y1));
         let marker_style = ShapeStyle::from(RGBColor(60, 60, 60)).stroke_width(2);
         for m in self.markers.iter().filter(|m| m.x.is_finite()) {
             chart.draw_series(DashedLineSeries::new(
@@ -231,7 +232,21 @@ impl LineChart {
                 6,
                 marker_style,
             ))?;
-            let (px, py) = chart.backend_coord(&(m.x, y1));
+            // The label goes at the line's top, or at its bottom where the legend sits in the
+            // upper corner on the line's side.
+            let left_half = (m.x - x0) / (x1 - x0) < 0.5;
+            let under_legend = match corner {
+                SeriesLabelPosition::UpperLeft => left_half,
+                SeriesLabelPosition::UpperRight => !left_half,
+                _ => false,
+            } && !self.series.is_empty();
+            let (px, py) = if under_legend {
+                let (px, py) = chart.backend_coord(&(m.x, y0));
+                (px, py - 26)
+            } else {
+                let (px, py) = chart.backend_coord(&(m.x, y1));
+                (px, py + 6)
+            };
             // Near the right edge the label goes to the left of its line.
             let text_w = estimate_text_width(&m.label, 16);
             let tx = if px + 6 + text_w > self.width as i32 - 16 {
@@ -241,7 +256,7 @@ impl LineChart {
             };
             root.draw(&Text::new(
                 m.label.clone(),
-                (tx, py + 6),
+                (tx, py),
                 (FAMILY, 16).into_font().color(&RGBColor(60, 60, 60)),
             ))?;
         }
@@ -254,7 +269,6 @@ impl LineChart {
             ))?;
         }
         if !self.series.is_empty() {
-            let corner = self.emptiest_corner((x0, x1), (y0, y1));
             chart
                 .configure_series_labels()
                 .position(corner)

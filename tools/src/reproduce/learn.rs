@@ -179,6 +179,53 @@ pub fn train(job: &TrainJob, progress: &dyn Fn(f64)) -> Result<TrainedRun> {
     })
 }
 
+/// What an A2CfDoC run's trust region decided (`runs/ID/checks.csv`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrustSummary {
+    /// The run id.
+    pub run: String,
+    /// Checks made.
+    pub checks: usize,
+    /// Checks accepted (the Expert took the Explorer's weights).
+    pub accepted: usize,
+    /// Env steps (interaction phase) of the first accepted check.
+    pub first_accepted: Option<u64>,
+}
+
+/// Reads `checks.csv` of the run `id` in `runs_dir`; `None` when the run has none yet.
+pub fn trust_summary(runs_dir: &Path, id: &str) -> Result<Option<TrustSummary>> {
+    let path = runs_dir
+        .join(id)
+        .join(ocirl_agents::train::doc::CHECKS_FILE);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut s = TrustSummary {
+        run: id.to_owned(),
+        checks: 0,
+        accepted: 0,
+        first_accepted: None,
+    };
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (Some(step), Some(accepted)) = (f.first(), f.get(4)) else {
+            anyhow::bail!("{} line {}: expected 5 fields", path.display(), i + 1);
+        };
+        s.checks += 1;
+        if *accepted == "true" {
+            s.accepted += 1;
+            if s.first_accepted.is_none() {
+                s.first_accepted = Some(step.parse().with_context(|| {
+                    format!("{} line {}: step `{step}`", path.display(), i + 1)
+                })?);
+            }
+        }
+    }
+    Ok(Some(s))
+}
+
 /// The final policy of a run, for evaluation.
 pub fn load_policy(run_dir: &Path) -> Result<Box<dyn Policy>> {
     let p = ocirl_agents::train::load_policy(run_dir)
@@ -186,21 +233,50 @@ pub fn load_policy(run_dir: &Path) -> Result<Box<dyn Policy>> {
     Ok(Box::new(p))
 }
 
-/// The estimated cost of a run, s (for the progress bar): env steps at ~1500/s (A2C with
-/// updates, one core) plus gradient updates at ~400/s (batch 64-256, one core); BC has no env
-/// steps. Rough: the bar's remaining time is re-measured as stages finish.
+/// The estimated cost of a run, s (for the progress bar), at the rates measured with the dev
+/// build on one core of a 2-core machine while a second stage runs beside it (`ocirl
+/// reproduce --profile full`'s stage times): BC ~115 updates/s, pre-training ~150 updates/s,
+/// A2C ~5500 env steps/s, A2CfD's interaction ~3500 and A2CfDoC's ~1300 (its Expert plays as
+/// many steps again). Rough: the bar's remaining time is re-measured as stages finish.
 pub fn estimated_cost(job: &TrainJob) -> f64 {
     let Ok(c) = train_config(job) else {
         return 60.0;
     };
     let pretraining = match c.fd.pretrained {
         Some(_) => 0.0,
-        None => c.fd.pretrain_updates as f64 / 400.0,
+        None => c.fd.pretrain_updates as f64 / 150.0,
     };
     match c.algo {
-        Algo::Bc => c.bc.updates as f64 / 400.0,
-        Algo::A2c => c.env_steps as f64 / 1500.0,
-        Algo::A2cfd => c.env_steps as f64 / 1500.0 + pretraining,
-        Algo::A2cfdoc => c.env_steps as f64 / 700.0 + pretraining,
+        Algo::Bc => c.bc.updates as f64 / 115.0,
+        Algo::A2c => c.env_steps as f64 / 5500.0,
+        Algo::A2cfd => c.env_steps as f64 / 3500.0 + pretraining,
+        Algo::A2cfdoc => c.env_steps as f64 / 1300.0 + pretraining,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trust_summary_counts_accepted_checks() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join("a2cfdoc-s0");
+        std::fs::create_dir_all(&run).unwrap();
+        assert_eq!(trust_summary(dir.path(), "a2cfdoc-s0").unwrap(), None);
+        std::fs::write(
+            run.join("checks.csv"),
+            "step,r_explorer,r_expert,threshold,accepted\n\
+             10000,1,2,300,false\n20000,5,5,300,true\n30000,5,5,300,true\n",
+        )
+        .unwrap();
+        let s = trust_summary(dir.path(), "a2cfdoc-s0").unwrap().unwrap();
+        assert_eq!(
+            (s.checks, s.accepted, s.first_accepted),
+            (3, 2, Some(20000))
+        );
+        std::fs::write(run.join("checks.csv"), "step,...\n10000,1\n").unwrap();
+        let e = trust_summary(dir.path(), "a2cfdoc-s0").unwrap_err();
+        assert!(format!("{e:#}").contains("line 2"), "{e:#}");
     }
 }

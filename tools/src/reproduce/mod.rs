@@ -119,11 +119,17 @@ fn write_results(runner: &Runner, profile: &Profile, command: &[String]) -> Resu
     write_atomic(&dir.join("table1.json"), json.as_bytes())?;
     let figures = figures::write_all(dir, profile, &rows)?;
     let state = runner.state();
+    let mut trust = Vec::new();
+    for id in plan::a2cfdoc_runs(profile) {
+        trust.extend(learn::trust_summary(&dir.join("runs"), &id)?);
+    }
     let text = report::render(&report::ReportInput {
         command,
         profile,
         state: &state,
         table_md: &md,
+        rows: &rows,
+        trust: &trust,
         figures: &figures,
         libtorch: libtorch_version(),
     });

@@ -269,6 +269,16 @@ pub fn sweep_run_id(profile: &Profile, kind: BetaKind, beta: f64, seed: u64) -> 
     sweep_id(kind, beta, seed)
 }
 
+/// Every A2CfDoC run id (the main runs per seed, then Fig. 7's sweep runs that are not main
+/// runs), for the report's trust-region section.
+pub fn a2cfdoc_runs(profile: &Profile) -> Vec<String> {
+    training_runs(Path::new(""), profile)
+        .into_iter()
+        .filter(|r| r.job.algo == "a2cfdoc")
+        .map(|r| r.id)
+        .collect()
+}
+
 /// Gives the A2CfD and A2CfDoC runs of `runs` one pre-training per seed and pre-training
 /// settings (`TrainConfig::pretraining_view`): a run `pretrain-sSEED` (A2CfD with 0 env
 /// steps; `pretrain-sSEED-2`, ... for further settings of the same seed) that the others start
@@ -319,8 +329,9 @@ fn share_pretraining(dir: &Path, runs: &mut [TrainingRun]) -> Vec<TrainingRun> {
     shared.into_iter().map(|(run, _)| run).collect()
 }
 
-/// Estimated seconds of one evaluation (release build, one core): the sim with the autopilot
-/// or a small network runs at roughly 10k steps/s, 20 steps per simulated second.
+/// Estimated seconds of one evaluation (dev build, one core): the sim with a trained policy
+/// runs at roughly 10k steps/s (measured 9.4k: 50 drives of 60 s in 6.4 s), 20 steps per
+/// simulated second.
 fn eval_cost(profile: &Profile, mode: Mode, episodes: usize) -> f64 {
     let sim_s = match mode {
         Mode::Duration => profile.eval.duration_s,

@@ -3,9 +3,10 @@
 
 use std::fmt::Write as _;
 
-use super::learn;
+use super::learn::{self, TrustSummary};
 use super::profile::Profile;
 use super::stages::{State, format_secs};
+use super::table1::Row;
 
 /// What the report is built from.
 pub struct ReportInput<'a> {
@@ -17,6 +18,10 @@ pub struct ReportInput<'a> {
     pub state: &'a State,
     /// Table 1 as markdown.
     pub table_md: &'a str,
+    /// Table 1's rows (for the per-seed table).
+    pub rows: &'a [Row],
+    /// What each A2CfDoC run's trust region decided.
+    pub trust: &'a [TrustSummary],
     /// The figure files written, relative to the folder.
     pub figures: &'a [String],
     /// The libtorch version, if it could be read.
@@ -33,6 +38,54 @@ fn quote(a: &str) -> String {
     } else {
         format!("'{}'", a.replace('\'', r"'\''"))
     }
+}
+
+/// Each seed's paper-style success, per algorithm and town: how far apart the seeds are.
+fn per_seed(s: &mut String, rows: &[Row]) {
+    let rows: Vec<&Row> = rows.iter().filter(|r| r.per_seed.len() > 1).collect();
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "**Per training seed** (paper-style success of each seed's policy, seeds in order)\n"
+    );
+    let _ = writeln!(s, "| algorithm | town | per seed |\n|---|---|---|");
+    for r in rows {
+        let v: Vec<String> = r
+            .per_seed
+            .iter()
+            .map(|x| format!("{:.0}%", 100.0 * x))
+            .collect();
+        let _ = writeln!(s, "| {} | {} | {} |", r.algo, r.town, v.join(", "));
+    }
+    let _ = writeln!(s);
+}
+
+/// Each A2CfDoC run's trust-region checks: whether the final Expert is still the
+/// pre-trained network (no check accepted) or which Explorer it took.
+fn trust_region(s: &mut String, trust: &[TrustSummary]) {
+    if trust.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "## A2CfDoC's trust region\n\nEvery check compares the Explorer's and the Expert's \
+         return over the window (`runs/ID/checks.csv`); on accept the Expert takes the \
+         Explorer's weights. A run that accepted none ends with its pre-trained network as the \
+         Expert, which is then what Table 1 evaluates.\n"
+    );
+    let _ = writeln!(
+        s,
+        "| run | checks | accepted | first accepted at (env steps) |\n|---|---|---|---|"
+    );
+    for t in trust {
+        let first = t
+            .first_accepted
+            .map_or_else(|| "—".to_string(), |x| x.to_string());
+        let _ = writeln!(s, "| {} | {} | {} | {first} |", t.run, t.checks, t.accepted);
+    }
+    let _ = writeln!(s);
 }
 
 /// The report's markdown.
@@ -89,6 +142,8 @@ pub fn render(input: &ReportInput<'_>) -> String {
     let _ = writeln!(s);
     // Results.
     let _ = writeln!(s, "## Table 1\n\n{}", input.table_md);
+    per_seed(&mut s, input.rows);
+    trust_region(&mut s, input.trust);
     let _ = writeln!(s, "## Figures\n");
     for f in input.figures {
         let _ = writeln!(s, "![{f}]({f})\n");
@@ -164,7 +219,8 @@ pub fn render(input: &ReportInput<'_>) -> String {
         s,
         "- build: {}",
         if cfg!(debug_assertions) {
-            "debug (timings are not representative)"
+            "dev profile (`tools/run.sh`'s: sim, towns and vehicles at opt-level 3, \
+             dependencies at 3, the rest at 1)"
         } else {
             "release"
         }
