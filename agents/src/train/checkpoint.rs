@@ -154,21 +154,9 @@ impl RunDir {
         })?;
         let saved = TrainConfig::from_toml_str(&text, &cfg_path.display().to_string())?;
         if &saved != config {
-            let (a, b) = (saved.to_toml(), config.to_toml());
-            let diff: Vec<String> = a
-                .lines()
-                .zip(b.lines())
-                .filter(|(x, y)| x != y)
-                .map(|(x, y)| format!("run has `{x}`, given `{y}`"))
-                .take(5)
-                .collect();
             return Err(err(format!(
                 "cannot resume with a different config: {}",
-                if diff.is_empty() {
-                    "sections differ".to_string()
-                } else {
-                    diff.join("; ")
-                }
+                saved.differences(config, "run has", "given")
             )));
         }
         let ckpt = [out.join("checkpoint"), out.join("checkpoint.old")]

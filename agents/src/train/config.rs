@@ -481,6 +481,25 @@ impl TrainConfig {
         }
     }
 
+    /// Where `self` and `other` differ, for an error message: up to five TOML lines as
+    /// "`{mine}` `a = 1`, `{theirs}` `a = 2`", or "sections differ" when the texts do not
+    /// line up.
+    pub fn differences(&self, other: &TrainConfig, mine: &str, theirs: &str) -> String {
+        let (a, b) = (self.to_toml(), other.to_toml());
+        let diff: Vec<String> = a
+            .lines()
+            .zip(b.lines())
+            .filter(|(x, y)| x != y)
+            .map(|(x, y)| format!("{mine} `{x}`, {theirs} `{y}`"))
+            .take(5)
+            .collect();
+        if diff.is_empty() {
+            "sections differ".to_string()
+        } else {
+            diff.join("; ")
+        }
+    }
+
     /// The env config actually trained on: [`TrainConfig::env`] with [`TrainConfig::town`].
     pub fn env_config(&self) -> EnvConfig {
         let mut env = self.env.clone();

@@ -137,25 +137,11 @@ pub(crate) fn start_pretrained(
             theirs.algo, theirs.env_steps
         )));
     }
-    let (a, b) = (
-        theirs.pretraining_view().to_toml(),
-        config.pretraining_view().to_toml(),
-    );
+    let (a, b) = (theirs.pretraining_view(), config.pretraining_view());
     if a != b {
-        let diff: Vec<String> = a
-            .lines()
-            .zip(b.lines())
-            .filter(|(x, y)| x != y)
-            .map(|(x, y)| format!("it has `{x}`, this run `{y}`"))
-            .take(5)
-            .collect();
         return Err(bad(format!(
             "its pre-training settings differ from this run's: {}",
-            if diff.is_empty() {
-                "sections differ".to_string()
-            } else {
-                diff.join("; ")
-            }
+            a.differences(&b, "it has", "this run")
         )));
     }
     let dir = src.join("checkpoint");
