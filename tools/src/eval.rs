@@ -125,6 +125,9 @@ pub fn load_policy_arg(spec: &str) -> Result<Box<dyn Policy>> {
     }
     let policy = ocirl_agents::train::load_policy(p)
         .with_context(|| format!("loading the policy {spec}"))?;
+    // The network acts on one observation per step: libtorch's intra-op threads (one per core
+    // by default) only add synchronisation, and on busy cores they wait for each other.
+    tch::set_num_threads(1);
     Ok(Box::new(policy))
 }
 
