@@ -91,11 +91,7 @@ pub(crate) fn onpolicy_terms(
 /// Runs A2C.
 pub(crate) fn run(ctx: &mut Context<'_, '_>) -> Result<Outcome, TrainError> {
     let config = ctx.config;
-    let mut rollouts = Rollouts::new(
-        config.env_config(),
-        config.a2c.num_envs,
-        config.a2c.env_threads,
-    )?;
+    let mut rollouts = Rollouts::of(config)?;
     let spec = env_spec(rollouts.env());
     let shape = obs_shape(rollouts.env());
     let [mut net] = Net::seeded(shape, config)?;

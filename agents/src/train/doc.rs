@@ -93,9 +93,8 @@ fn check_row(c: &TrustCheck) -> TrustCheckRow {
 /// Runs A2CfDoC.
 pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome, TrainError> {
     let config = ctx.config;
-    let (n, threads) = (config.a2c.num_envs, config.a2c.env_threads);
-    let mut explorer_envs = Rollouts::new(config.env_config(), n, threads)?;
-    let mut expert_envs = Rollouts::new(config.env_config(), n, threads)?;
+    let mut explorer_envs = Rollouts::of(config)?;
+    let mut expert_envs = Rollouts::of(config)?;
     let spec = env_spec(explorer_envs.env());
     demos.check_compatible(&spec)?;
     let shape = obs_shape(explorer_envs.env());

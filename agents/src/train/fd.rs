@@ -30,11 +30,7 @@ use crate::train::{Algo, Context, Outcome, Phase, TrainConfig, TrainError};
 /// Runs A2CfD.
 pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome, TrainError> {
     let config = ctx.config;
-    let mut rollouts = Rollouts::new(
-        config.env_config(),
-        config.a2c.num_envs,
-        config.a2c.env_threads,
-    )?;
+    let mut rollouts = Rollouts::of(config)?;
     let spec = env_spec(rollouts.env());
     demos.check_compatible(&spec)?;
     let shape = obs_shape(rollouts.env());

@@ -11,8 +11,8 @@ use tch::Tensor;
 
 use crate::nets::ActorCritic;
 use crate::returns::Rollout;
-use crate::train::TrainError;
 use crate::train::metrics::EpisodeWindow;
+use crate::train::{TrainConfig, TrainError};
 
 /// One n-step segment of `t` steps from `b` envs, time-major (`[T, B]` at `t * B + b`).
 #[derive(Debug, Clone, Default)]
@@ -80,6 +80,16 @@ pub struct Rollouts {
 }
 
 impl Rollouts {
+    /// The training envs of `config`: `a2c.num_envs` envs of its env config on
+    /// `a2c.env_threads` threads.
+    pub fn of(config: &TrainConfig) -> Result<Self, TrainError> {
+        Rollouts::new(
+            config.env_config(),
+            config.a2c.num_envs,
+            config.a2c.env_threads,
+        )
+    }
+
     /// `n` envs of `config` on `threads` threads (0 = rayon's default).
     pub fn new(config: EnvConfig, n: usize, threads: usize) -> Result<Self, TrainError> {
         let venv = VecEnv::new(config, n, threads)?;
