@@ -116,113 +116,198 @@ fn diags_err(d: Vec<Diagnostic>) -> Result<(), LayoutError> {
     }
 }
 
-/// Builds and validates a town.
+/// Builds and validates a town, phase by phase: the plan (shape points, road ends at each
+/// junction), the junction radii, the road reference lines, the roads (lanes, lines, curbs,
+/// sidewalks, area cells), the junctions (outlines, curb and sidewalk corners), the lane
+/// connections, the network checks, the spatial indexes and the props. A phase that finds
+/// problems reports all of them and the build stops there.
 pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
     layout.check()?;
-    let jidx: HashMap<&str, usize> = layout
-        .junctions
-        .iter()
-        .enumerate()
-        .map(|(i, j)| (j.id.as_str(), i))
-        .collect();
-    let nj = layout.junctions.len();
-    let nr = layout.roads.len();
-    let mut diags = Vec::new();
-
-    // Shape points of each road, junction centre to junction centre.
-    let chains: Vec<Vec<Vec2>> = layout
-        .roads
-        .iter()
-        .map(|r| {
-            let mut c = vec![layout.junctions[jidx[r.from.as_str()]].pos];
-            c.extend(r.via.iter().copied());
-            c.push(layout.junctions[jidx[r.to.as_str()]].pos);
-            c
-        })
-        .collect();
-    let half: Vec<f64> = (0..nr)
-        .map(|i| layout.road_lanes(i) as f64 * layout.road_lane_width(i))
-        .collect();
-
-    // Arms of each junction, counter-clockwise.
-    let mut arms: Vec<Vec<Arm>> = vec![Vec::new(); nj];
-    for (i, r) in layout.roads.iter().enumerate() {
-        let c = &chains[i];
-        let n = c.len();
-        let sw = layout.road_sidewalk_width(i);
-        arms[jidx[r.from.as_str()]].push(Arm {
-            road: i,
-            at_start: true,
-            u: normalize(sub(c[1], c[0])),
-            half: half[i],
-            sidewalk: sw,
-        });
-        arms[jidx[r.to.as_str()]].push(Arm {
-            road: i,
-            at_start: false,
-            u: normalize(sub(c[n - 2], c[n - 1])),
-            half: half[i],
-            sidewalk: sw,
-        });
+    let plan = Plan::new(layout);
+    let trim = plan.junction_radii()?;
+    let lines = plan.reference_lines(&trim)?;
+    let mut net = Network::default();
+    for (i, line) in lines.iter().enumerate() {
+        net.add_road(&plan, i, line);
     }
-    for a in arms.iter_mut() {
-        a.sort_by(|x, y| heading_of(x.u).total_cmp(&heading_of(y.u)));
+    for (j, &radius) in trim.iter().enumerate() {
+        net.add_junction(&plan, j, radius);
+    }
+    for j in 0..layout.junctions.len() {
+        net.connect_lanes(&plan, j);
+    }
+    net.validate(&plan, &trim)?;
+    let drivable_length: f64 = lines.iter().map(|l| l.full_length).sum();
+    let town = net.into_town(layout, drivable_length);
+    place_props(layout, town)
+}
+
+/// What a layout says before any geometry: each road's shape points and half width, and the
+/// road ends at each junction.
+struct Plan<'a> {
+    layout: &'a Layout,
+    /// Junction index by id.
+    jidx: HashMap<&'a str, usize>,
+    /// Shape points of each road, junction centre to junction centre.
+    chains: Vec<Vec<Vec2>>,
+    /// Half the carriageway width of each road, metres.
+    half: Vec<f64>,
+    /// Arms of each junction, counter-clockwise.
+    arms: Vec<Vec<Arm>>,
+}
+
+/// One road's reference line and the length of the road from junction centre to junction
+/// centre (its part of the town's drivable length).
+struct ReferenceLine {
+    geom: RoadGeom,
+    full_length: f64,
+}
+
+impl<'a> Plan<'a> {
+    fn new(layout: &'a Layout) -> Self {
+        let jidx: HashMap<&str, usize> = layout
+            .junctions
+            .iter()
+            .enumerate()
+            .map(|(i, j)| (j.id.as_str(), i))
+            .collect();
+        let nj = layout.junctions.len();
+        let nr = layout.roads.len();
+
+        // Shape points of each road, junction centre to junction centre.
+        let chains: Vec<Vec<Vec2>> = layout
+            .roads
+            .iter()
+            .map(|r| {
+                let mut c = vec![layout.junctions[jidx[r.from.as_str()]].pos];
+                c.extend(r.via.iter().copied());
+                c.push(layout.junctions[jidx[r.to.as_str()]].pos);
+                c
+            })
+            .collect();
+        let half: Vec<f64> = (0..nr)
+            .map(|i| layout.road_lanes(i) as f64 * layout.road_lane_width(i))
+            .collect();
+
+        // Arms of each junction, counter-clockwise.
+        let mut arms: Vec<Vec<Arm>> = vec![Vec::new(); nj];
+        for (i, r) in layout.roads.iter().enumerate() {
+            let c = &chains[i];
+            let n = c.len();
+            let sw = layout.road_sidewalk_width(i);
+            arms[jidx[r.from.as_str()]].push(Arm {
+                road: i,
+                at_start: true,
+                u: normalize(sub(c[1], c[0])),
+                half: half[i],
+                sidewalk: sw,
+            });
+            arms[jidx[r.to.as_str()]].push(Arm {
+                road: i,
+                at_start: false,
+                u: normalize(sub(c[n - 2], c[n - 1])),
+                half: half[i],
+                sidewalk: sw,
+            });
+        }
+        for a in arms.iter_mut() {
+            a.sort_by(|x, y| heading_of(x.u).total_cmp(&heading_of(y.u)));
+        }
+        Plan {
+            layout,
+            jidx,
+            chains,
+            half,
+            arms,
+        }
     }
 
-    // Junction radius (trim distance): edges of neighbouring arms must not meet before the
-    // mouths, plus the junction's curb corner radius.
-    let mut trim = vec![0.0; nj];
-    for (j, ja) in arms.iter().enumerate() {
-        let m = ja.len();
-        let mut need: f64 = ja.iter().map(|a| a.half).fold(0.0, f64::max) * 0.5;
-        for k in 0..m {
-            let a = ja[k];
-            let b = ja[(k + 1) % m];
-            let mut theta = heading_of(b.u) - heading_of(a.u);
-            if theta <= 0.0 {
-                theta += TAU;
-            }
-            let theta_min = theta.min(TAU - theta);
-            if m >= 2 && theta_min < MIN_ARM_ANGLE_DEG.to_radians() {
-                diags.push(layout.diag(
-                    layout.junction_loc(j),
-                    ErrorKind::SharpAngle {
-                        junction: layout.junctions[j].id.clone(),
-                        a: layout.roads[a.road].id.clone(),
-                        b: layout.roads[b.road].id.clone(),
-                        angle_deg: theta_min.to_degrees(),
-                        min_deg: MIN_ARM_ANGLE_DEG,
-                    },
-                ));
-                continue;
-            }
-            if theta < PI - 1e-9 {
-                // Left edge of a: a.u s + n_a h_a ; right edge of b: b.u t - n_b h_b.
-                let na = left(a.u);
-                let nb = left(b.u);
-                let rhs = sub(scale(nb, -b.half), scale(na, a.half));
-                // a.u s - b.u t = rhs
-                let det = geom::cross(a.u, scale(b.u, -1.0));
-                if det.abs() > 1e-12 {
-                    let s = geom::cross(rhs, scale(b.u, -1.0)) / det;
-                    let t = geom::cross(a.u, rhs) / det;
-                    need = need.max(s).max(t);
+    /// Junction radius (trim distance) of each junction: edges of neighbouring arms must not
+    /// meet before the mouths, plus the junction's curb corner radius. Arms closer than
+    /// [`MIN_ARM_ANGLE_DEG`] are errors.
+    fn junction_radii(&self) -> Result<Vec<f64>, LayoutError> {
+        let layout = self.layout;
+        let mut diags = Vec::new();
+        let mut trim = vec![0.0; layout.junctions.len()];
+        for (j, ja) in self.arms.iter().enumerate() {
+            let m = ja.len();
+            let mut need: f64 = ja.iter().map(|a| a.half).fold(0.0, f64::max) * 0.5;
+            for k in 0..m {
+                let a = ja[k];
+                let b = ja[(k + 1) % m];
+                let mut theta = heading_of(b.u) - heading_of(a.u);
+                if theta <= 0.0 {
+                    theta += TAU;
+                }
+                let theta_min = theta.min(TAU - theta);
+                if m >= 2 && theta_min < MIN_ARM_ANGLE_DEG.to_radians() {
+                    diags.push(layout.diag(
+                        layout.junction_loc(j),
+                        ErrorKind::SharpAngle {
+                            junction: layout.junctions[j].id.clone(),
+                            a: layout.roads[a.road].id.clone(),
+                            b: layout.roads[b.road].id.clone(),
+                            angle_deg: theta_min.to_degrees(),
+                            min_deg: MIN_ARM_ANGLE_DEG,
+                        },
+                    ));
+                    continue;
+                }
+                if theta < PI - 1e-9 {
+                    // Left edge of a: a.u s + n_a h_a ; right edge of b: b.u t - n_b h_b.
+                    let na = left(a.u);
+                    let nb = left(b.u);
+                    let rhs = sub(scale(nb, -b.half), scale(na, a.half));
+                    // a.u s - b.u t = rhs
+                    let det = geom::cross(a.u, scale(b.u, -1.0));
+                    if det.abs() > 1e-12 {
+                        let s = geom::cross(rhs, scale(b.u, -1.0)) / det;
+                        let t = geom::cross(a.u, rhs) / det;
+                        need = need.max(s).max(t);
+                    }
                 }
             }
+            trim[j] = need + layout.junction_corner_radius(j);
         }
-        trim[j] = need + layout.junction_corner_radius(j);
+        diags_err(diags)?;
+        Ok(trim)
     }
-    diags_err(std::mem::take(&mut diags))?;
 
-    // Road reference lines.
-    let mut geoms: Vec<RoadGeom> = Vec::with_capacity(nr);
-    let mut full_len = vec![0.0; nr];
-    for (i, r) in layout.roads.iter().enumerate() {
-        let c = &chains[i];
+    /// Every road's reference line, trimmed at the junction mouths; bends that are too sharp
+    /// or too tight and straights too short for what is cut from them are errors.
+    fn reference_lines(&self, trim: &[f64]) -> Result<Vec<ReferenceLine>, LayoutError> {
+        let mut diags = Vec::new();
+        let lines = (0..self.layout.roads.len())
+            .map(|i| {
+                self.reference_line(i, trim, &mut diags)
+                    .unwrap_or(ReferenceLine {
+                        geom: RoadGeom {
+                            pieces: Vec::new(),
+                            samples: Vec::new(),
+                        },
+                        full_length: 0.0,
+                    })
+            })
+            .collect();
+        diags_err(diags)?;
+        Ok(lines)
+    }
+
+    /// Road `i`'s reference line, or `None` (with the problems in `diags`) when it does not
+    /// fit.
+    fn reference_line(
+        &self,
+        i: usize,
+        trim: &[f64],
+        diags: &mut Vec<Diagnostic>,
+    ) -> Option<ReferenceLine> {
+        let layout = self.layout;
+        let r = &layout.roads[i];
+        let c = &self.chains[i];
         let n = c.len();
         let radius = layout.road_curve_radius(i);
         let loc = layout.road_loc(i);
-        let outer = half[i] + layout.road_sidewalk_width(i);
+        let outer = self.half[i] + layout.road_sidewalk_width(i);
         let legs: Vec<(Vec2, f64)> = c
             .windows(2)
             .map(|w| (normalize(sub(w[1], w[0])), dist(w[0], w[1])))
@@ -262,8 +347,8 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
             }
             bend[k] = (phi, radius * (phi.abs() / 2.0).tan());
         }
-        let ja = jidx[r.from.as_str()];
-        let jb = jidx[r.to.as_str()];
+        let ja = self.jidx[r.from.as_str()];
+        let jb = self.jidx[r.to.as_str()];
         for k in 0..n - 1 {
             let mut used = bend[k].1 + bend[k + 1].1;
             let mut what = Vec::new();
@@ -296,11 +381,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
             }
         }
         if !ok {
-            geoms.push(RoadGeom {
-                pieces: Vec::new(),
-                samples: Vec::new(),
-            });
-            continue;
+            return None;
         }
         // Pieces: lines between tangent points, arcs at the bends.
         let mut pieces = Vec::new();
@@ -334,7 +415,6 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
         for p in &pieces {
             total += p.length();
         }
-        full_len[i] = total;
         let mut samples = Vec::new();
         for (k, p) in pieces.iter().enumerate() {
             let m = p.samples();
@@ -343,33 +423,49 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                 samples.push((k, s as f64 / m as f64));
             }
         }
-        geoms.push(RoadGeom { pieces, samples });
+        Some(ReferenceLine {
+            geom: RoadGeom { pieces, samples },
+            full_length: total,
+        })
     }
-    diags_err(std::mem::take(&mut diags))?;
+}
 
-    // Roads, their lanes, lines, curbs, sidewalks and area cells.
-    let mut lanes: Vec<Lane> = Vec::new();
-    let mut roads: Vec<Road> = Vec::with_capacity(nr);
-    let mut road_edges = Vec::new();
-    let mut lane_boundaries = Vec::new();
-    let mut sidewalk_edges = Vec::new();
-    let mut cells = Vec::new();
-    let push_line = |v: &mut Vec<Segment>, pts: &[Vec2]| {
-        for w in pts.windows(2) {
-            v.push(Segment { a: w[0], b: w[1] });
-        }
-    };
-    let quads =
-        |cells: &mut Vec<Cell>, inner: &[Vec2], outer: &[Vec2], tag: &dyn Fn(usize) -> CellTag| {
-            for k in 0..inner.len().saturating_sub(1) {
-                cells.push(Cell::new(
-                    tag(k),
-                    vec![inner[k], inner[k + 1], outer[k + 1], outer[k]],
-                ));
-            }
-        };
-    for (i, r) in layout.roads.iter().enumerate() {
-        let g = &geoms[i];
+/// What the geometry phases build, in the order the town stores it.
+#[derive(Default)]
+struct Network {
+    lanes: Vec<Lane>,
+    roads: Vec<Road>,
+    junctions: Vec<Junction>,
+    road_edges: Vec<Segment>,
+    lane_boundaries: Vec<Segment>,
+    sidewalk_edges: Vec<Segment>,
+    cells: Vec<Cell>,
+}
+
+/// Appends the segments of the polyline `pts` to `v`.
+fn push_line(v: &mut Vec<Segment>, pts: &[Vec2]) {
+    for w in pts.windows(2) {
+        v.push(Segment { a: w[0], b: w[1] });
+    }
+}
+
+/// Appends the quads between two polylines sampled alike, quad `k` tagged `tag(k)`.
+fn quads(cells: &mut Vec<Cell>, inner: &[Vec2], outer: &[Vec2], tag: &dyn Fn(usize) -> CellTag) {
+    for k in 0..inner.len().saturating_sub(1) {
+        cells.push(Cell::new(
+            tag(k),
+            vec![inner[k], inner[k + 1], outer[k + 1], outer[k]],
+        ));
+    }
+}
+
+impl Network {
+    /// Road `i` on its reference line: its lanes, lane boundaries, curbs, sidewalks and area
+    /// cells.
+    fn add_road(&mut self, plan: &Plan<'_>, i: usize, line: &ReferenceLine) {
+        let layout = plan.layout;
+        let r = &layout.roads[i];
+        let g = &line.geom;
         let nl = layout.road_lanes(i);
         let w = layout.road_lane_width(i);
         let sw = layout.road_sidewalk_width(i);
@@ -389,7 +485,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
         let bidx = |k: i32| (k + nl as i32) as usize;
         for forward in [true, false] {
             for idx in 0..nl {
-                let id = lanes.len() as u32;
+                let id = self.lanes.len() as u32;
                 let off = if forward {
                     -(idx as f64 + 0.5) * w
                 } else {
@@ -410,7 +506,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                 };
                 let nseg = inner.len() - 1;
                 let cl = &centerline;
-                quads(&mut cells, inner, outer, &|k| {
+                quads(&mut self.cells, inner, outer, &|k| {
                     let seg = if forward { k } else { nseg - 1 - k };
                     let seg = seg.min(cl.points().len().saturating_sub(2));
                     let pts = cl.points();
@@ -421,7 +517,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                     };
                     CellTag::Lane { lane: id, heading }
                 });
-                lanes.push(Lane {
+                self.lanes.push(Lane {
                     id: LaneId(id),
                     kind: LaneKind::Road {
                         road: RoadId(i as u32),
@@ -441,42 +537,48 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
             }
         }
         for k in -(nl as i32 - 1)..=(nl as i32 - 1) {
-            push_line(&mut lane_boundaries, &bounds[bidx(k)]);
+            push_line(&mut self.lane_boundaries, &bounds[bidx(k)]);
         }
         let right_edge = &bounds[bidx(-(nl as i32))];
         let left_edge = &bounds[bidx(nl as i32)];
-        push_line(&mut road_edges, right_edge);
-        push_line(&mut road_edges, left_edge);
+        push_line(&mut self.road_edges, right_edge);
+        push_line(&mut self.road_edges, left_edge);
         if sw > 0.0 {
-            let right_out = g.offset(-(half[i] + sw));
-            let left_out = g.offset(half[i] + sw);
-            push_line(&mut sidewalk_edges, &right_out);
-            push_line(&mut sidewalk_edges, &left_out);
-            quads(&mut cells, right_edge, &right_out, &|_| CellTag::Sidewalk);
-            quads(&mut cells, left_edge, &left_out, &|_| CellTag::Sidewalk);
+            let half = plan.half[i];
+            let right_out = g.offset(-(half + sw));
+            let left_out = g.offset(half + sw);
+            push_line(&mut self.sidewalk_edges, &right_out);
+            push_line(&mut self.sidewalk_edges, &left_out);
+            quads(&mut self.cells, right_edge, &right_out, &|_| {
+                CellTag::Sidewalk
+            });
+            quads(&mut self.cells, left_edge, &left_out, &|_| {
+                CellTag::Sidewalk
+            });
         }
-        roads.push(Road {
+        self.roads.push(Road {
             id: RoadId(i as u32),
             name: r.id.clone(),
-            from: JunctionId(jidx[r.from.as_str()] as u32),
-            to: JunctionId(jidx[r.to.as_str()] as u32),
+            from: JunctionId(plan.jidx[r.from.as_str()] as u32),
+            to: JunctionId(plan.jidx[r.to.as_str()] as u32),
             lanes_per_direction: nl,
             lane_width: w,
             sidewalk_width: sw,
             centerline: Polyline::new(center),
-            length: full_len[i],
+            length: line.full_length,
             forward_lanes,
             backward_lanes,
         });
     }
 
-    // Junctions: outline, curb corners, sidewalk corners, lane connections.
-    let mut junctions = Vec::with_capacity(nj);
-    for (j, ja) in arms.iter().enumerate() {
-        let jd = &layout.junctions[j];
+    /// Junction `j` of radius `trim`: its outline, curb corners and sidewalk corners (its
+    /// lane connections come from [`Network::connect_lanes`]).
+    fn add_junction(&mut self, plan: &Plan<'_>, j: usize, trim: f64) {
+        let ja = &plan.arms[j];
+        let jd = &plan.layout.junctions[j];
         let m = ja.len();
         let c = jd.pos;
-        let mouth = |a: &Arm| add(c, scale(a.u, trim[j]));
+        let mouth = |a: &Arm| add(c, scale(a.u, trim));
         let mut boundary = Vec::new();
         for k in 0..m {
             let a = ja[k];
@@ -495,7 +597,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                 heading_of(b.u),
                 CURVE_STEP,
             );
-            push_line(&mut road_edges, &curve);
+            push_line(&mut self.road_edges, &curve);
             // Sidewalk outside the corner: offset to the right of the curve's direction.
             let n = curve.len();
             let outer: Vec<Vec2> = (0..n)
@@ -506,25 +608,30 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                 })
                 .collect();
             if a.sidewalk > 0.0 || b.sidewalk > 0.0 {
-                push_line(&mut sidewalk_edges, &outer);
-                quads(&mut cells, &curve, &outer, &|_| CellTag::Sidewalk);
+                push_line(&mut self.sidewalk_edges, &outer);
+                quads(&mut self.cells, &curve, &outer, &|_| CellTag::Sidewalk);
             }
             boundary.extend_from_slice(&curve[1..n - 1]);
         }
-        cells.push(Cell::new(CellTag::Junction(j as u32), boundary.clone()));
-        junctions.push(Junction {
+        self.cells
+            .push(Cell::new(CellTag::Junction(j as u32), boundary.clone()));
+        self.junctions.push(Junction {
             id: JunctionId(j as u32),
             name: jd.id.clone(),
             center: c,
             roads: ja.iter().map(|a| RoadId(a.road as u32)).collect(),
             boundary,
             connections: Vec::new(),
-            radius: trim[j],
+            radius: trim,
         });
     }
-    for (j, ja) in arms.iter().enumerate() {
+
+    /// The connection lanes of junction `j`: from every lane arriving at an arm to the lanes
+    /// leaving by every other arm (no U-turns).
+    fn connect_lanes(&mut self, plan: &Plan<'_>, j: usize) {
+        let ja = &plan.arms[j];
         for a in ja {
-            let rin = &roads[a.road];
+            let rin = &self.roads[a.road];
             // Lanes arriving at this arm: forward lanes end at `to`, backward ones at `from`.
             let incoming = if a.at_start {
                 &rin.backward_lanes
@@ -535,7 +642,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                 if a.road == b.road && a.at_start == b.at_start {
                     continue; // no U-turns
                 }
-                let rout = &roads[b.road];
+                let rout = &self.roads[b.road];
                 let outgoing = if b.at_start {
                     &rout.forward_lanes
                 } else {
@@ -576,14 +683,14 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                     }
                 }
                 for (lin, lout) in pairs {
-                    let cin = &lanes[lin.0 as usize].centerline;
-                    let cout = &lanes[lout.0 as usize].centerline;
+                    let cin = &self.lanes[lin.0 as usize].centerline;
+                    let cout = &self.lanes[lout.0 as usize].centerline;
                     let p0 = *cin.points().last().unwrap_or(&[0.0, 0.0]);
                     let p3 = cout.points()[0];
                     let pts = geom::smooth_transition(p0, h_in, p3, h_out, CURVE_STEP);
-                    let id = LaneId(lanes.len() as u32);
-                    let width = lanes[lin.0 as usize].width;
-                    lanes.push(Lane {
+                    let id = LaneId(self.lanes.len() as u32);
+                    let width = self.lanes[lin.0 as usize].width;
+                    self.lanes.push(Lane {
                         id,
                         kind: LaneKind::Connection {
                             junction: JunctionId(j as u32),
@@ -594,97 +701,109 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
                         successors: vec![lout],
                         predecessors: vec![lin],
                     });
-                    lanes[lin.0 as usize].successors.push(id);
-                    lanes[lout.0 as usize].predecessors.push(id);
-                    junctions[j].connections.push(id);
+                    self.lanes[lin.0 as usize].successors.push(id);
+                    self.lanes[lout.0 as usize].predecessors.push(id);
+                    self.junctions[j].connections.push(id);
                 }
             }
         }
     }
 
-    // Validation: roads crossing or overlapping outside junctions, roads through junctions.
-    check_crossings(layout, &roads, &half, &mut diags);
-    for (j, jn) in junctions.iter().enumerate() {
-        for (i, r) in roads.iter().enumerate() {
-            if r.from.0 as usize == j || r.to.0 as usize == j {
-                continue;
-            }
-            let (_, _, _, d) = r.centerline.project(jn.center);
-            if d < trim[j] + half[i] - 0.5 {
-                diags.push(layout.diag(
-                    layout.road_loc(i),
-                    ErrorKind::RoadThroughJunction {
-                        road: r.name.clone(),
-                        junction: jn.name.clone(),
-                    },
-                ));
+    /// The network checks: roads crossing or overlapping outside junctions, roads through
+    /// junctions, and strong connectivity of the lane graph.
+    fn validate(&self, plan: &Plan<'_>, trim: &[f64]) -> Result<(), LayoutError> {
+        let layout = plan.layout;
+        let (lanes, roads, junctions) = (&self.lanes, &self.roads, &self.junctions);
+        let mut diags = Vec::new();
+        // Roads crossing or overlapping outside junctions, roads through junctions.
+        check_crossings(layout, roads, &plan.half, &mut diags);
+        for (j, jn) in junctions.iter().enumerate() {
+            for (i, r) in roads.iter().enumerate() {
+                if r.from.0 as usize == j || r.to.0 as usize == j {
+                    continue;
+                }
+                let (_, _, _, d) = r.centerline.project(jn.center);
+                if d < trim[j] + plan.half[i] - 0.5 {
+                    diags.push(layout.diag(
+                        layout.road_loc(i),
+                        ErrorKind::RoadThroughJunction {
+                            road: r.name.clone(),
+                            junction: jn.name.clone(),
+                        },
+                    ));
+                }
             }
         }
+        // Strong connectivity.
+        let outside = largest_scc_outside(lanes);
+        if !outside.is_empty() {
+            let ex = &lanes[outside[0]];
+            let road = match ex.kind {
+                LaneKind::Road { road, .. } => roads[road.0 as usize].name.clone(),
+                LaneKind::Connection { junction, .. } => {
+                    format!("(junction {})", junctions[junction.0 as usize].name)
+                }
+            };
+            let loc = match ex.kind {
+                LaneKind::Road { road, .. } => layout.road_loc(road.0 as usize),
+                LaneKind::Connection { junction, .. } => layout.junction_loc(junction.0 as usize),
+            };
+            diags.push(layout.diag(
+                loc,
+                ErrorKind::Disconnected {
+                    unreachable: outside.len(),
+                    lanes: lanes.len(),
+                    example: ex.id.0,
+                    road,
+                },
+            ));
+        }
+        diags_err(diags)
     }
-    // Strong connectivity.
-    let outside = largest_scc_outside(&lanes);
-    if !outside.is_empty() {
-        let ex = &lanes[outside[0]];
-        let road = match ex.kind {
-            LaneKind::Road { road, .. } => roads[road.0 as usize].name.clone(),
-            LaneKind::Connection { junction, .. } => {
-                format!("(junction {})", junctions[junction.0 as usize].name)
-            }
-        };
-        let loc = match ex.kind {
-            LaneKind::Road { road, .. } => layout.road_loc(road.0 as usize),
-            LaneKind::Connection { junction, .. } => layout.junction_loc(junction.0 as usize),
-        };
-        diags.push(layout.diag(
-            loc,
-            ErrorKind::Disconnected {
-                unreachable: outside.len(),
-                lanes: lanes.len(),
-                example: ex.id.0,
-                road,
-            },
-        ));
-    }
-    diags_err(std::mem::take(&mut diags))?;
 
-    // Spatial indexes.
-    let mut segs = Vec::new();
-    for l in &lanes {
-        let pts = l.centerline.points();
-        for (k, w) in pts.windows(2).enumerate() {
-            segs.push(LaneSeg {
-                idx: segs.len() as u32,
-                lane: l.id.0,
-                seg: k as u32,
-                heading: heading_of(sub(w[1], w[0])),
-                a: w[0],
-                b: w[1],
-            });
+    /// The town, with its spatial indexes (lane segments, area cells) and no props yet.
+    fn into_town(self, layout: &Layout, drivable_length: f64) -> Town {
+        let mut segs = Vec::new();
+        for l in &self.lanes {
+            let pts = l.centerline.points();
+            for (k, w) in pts.windows(2).enumerate() {
+                segs.push(LaneSeg {
+                    idx: segs.len() as u32,
+                    lane: l.id.0,
+                    seg: k as u32,
+                    heading: heading_of(sub(w[1], w[0])),
+                    a: w[0],
+                    b: w[1],
+                });
+            }
+        }
+        let lane_index = RTree::bulk_load(segs.clone());
+        let area_index = RTree::bulk_load(self.cells);
+        Town {
+            name: layout.name.clone(),
+            layout: layout.clone(),
+            junctions: self.junctions,
+            roads: self.roads,
+            lanes: self.lanes,
+            road_edges: self.road_edges,
+            lane_boundaries: self.lane_boundaries,
+            sidewalk_edges: self.sidewalk_edges,
+            props: Vec::new(),
+            bounds: ([0.0, 0.0], [0.0, 0.0]),
+            drivable_length,
+            fingerprint: String::new(),
+            lane_segs: segs,
+            lane_index,
+            lane_grid: std::sync::OnceLock::new(),
+            area_index,
         }
     }
-    let lane_index = RTree::bulk_load(segs.clone());
-    let area_index = RTree::bulk_load(cells);
+}
 
-    let mut town = Town {
-        name: layout.name.clone(),
-        layout: layout.clone(),
-        junctions,
-        roads,
-        lanes,
-        road_edges,
-        lane_boundaries,
-        sidewalk_edges,
-        props: Vec::new(),
-        bounds: ([0.0, 0.0], [0.0, 0.0]),
-        drivable_length: full_len.iter().sum(),
-        fingerprint: String::new(),
-        lane_segs: segs,
-        lane_index,
-        lane_grid: std::sync::OnceLock::new(),
-        area_index,
-    };
-
-    // Props: the automatic scenery, then the hand-placed ones (checked).
+/// Props: the automatic scenery, then the hand-placed ones (checked: none on the road); then
+/// the town's bounds and fingerprint.
+fn place_props(layout: &Layout, mut town: Town) -> Result<Town, LayoutError> {
+    let mut diags = Vec::new();
     let mut props = Vec::new();
     if let Some(sc) = &layout.scenery {
         props.extend(crate::scenery::place(&town, sc));
