@@ -40,6 +40,7 @@
 //! Deterministic: the action depends only on the config, the env's state and, with noise, the
 //! noise seed and the episode's seed.
 
+use ocirl_sim::seed::keyed;
 use ocirl_sim::{Action, Env, Obs};
 use ocirl_towns::geom::{dir, wrap_angle};
 use ocirl_towns::{Polyline, Route};
@@ -295,7 +296,8 @@ impl Autopilot {
         let line = driving_line(&route, &curvature, env, &self.config);
         let s_rear = line.project(rear_axle(env)).0;
         let rng = self.config.noise.as_ref().map(|n| {
-            ChaCha8Rng::seed_from_u64(n.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ env.info().seed)
+            // One stream per noise seed, one seed per episode.
+            ChaCha8Rng::seed_from_u64(keyed(n.seed, env.info().seed))
         });
         self.plan = Some(Plan {
             route,

@@ -192,44 +192,26 @@ pub fn parse_tasks(list: &str) -> Result<Vec<RouteKind>, CollectError> {
     Ok(tasks)
 }
 
-/// The reward's kind (with its parameters) and the names of its terms, in the order
-/// [`reward_term_values`] gives them.
+/// The reward's kind (with its parameters) and the names of its terms
+/// ([`RewardTerms::term_names`]), in the order [`reward_term_values`] gives them.
 pub fn reward_spec(kind: RewardKind, params: serde_json::Value) -> RewardSpec {
-    let (name, terms): (&str, &[&str]) = match kind {
-        RewardKind::Carla => (
-            "carla",
-            &[
-                "capped_speed",
-                "other_lane",
-                "off_road",
-                "collision",
-                "steer",
-            ],
-        ),
-        RewardKind::CarRacing => (
-            "car_racing",
-            &["heading_cos", "heading_sin", "lateral", "off_track"],
-        ),
+    let name = match kind {
+        RewardKind::Carla => "carla",
+        RewardKind::CarRacing => "car_racing",
     };
     RewardSpec {
         kind: format!("{name} {params}"),
-        terms: terms.iter().map(|s| s.to_string()).collect(),
+        terms: RewardTerms::term_names(kind)
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
     }
 }
 
-/// The values of the reward terms of `kind`, in [`reward_spec`]'s order.
+/// The values of the reward terms of `kind`, in [`reward_spec`]'s order
+/// ([`RewardTerms::term_values`]).
 pub fn reward_term_values(kind: RewardKind, t: &RewardTerms) -> Vec<f32> {
-    let v: Vec<f64> = match kind {
-        RewardKind::Carla => vec![
-            t.capped_speed,
-            t.other_lane,
-            t.off_road,
-            t.collision,
-            t.steer,
-        ],
-        RewardKind::CarRacing => vec![t.heading_cos, t.heading_sin, t.lateral, t.off_track],
-    };
-    v.into_iter().map(|x| x as f32).collect()
+    t.term_values(kind).into_iter().map(|x| x as f32).collect()
 }
 
 /// The raster as bytes: `round(255 · v)` of each value.
@@ -301,7 +283,7 @@ pub fn collect_demos(
     for (episode, &seed) in seeds.iter().enumerate() {
         let kind = config.tasks[episode % config.tasks.len()];
         let env = envs.get(kind);
-        let mut obs = env.reset(seed);
+        let mut obs = env.try_reset(seed)?;
         pilot.reset(env);
         if let Some(o) = observer.as_deref_mut() {
             o.begin_episode(&collect_episode_label(episode, kind), env);

@@ -51,8 +51,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::nets::NetError;
 
-/// Bit 63: set in every evaluation seed, never in a training or collection seed.
-pub const EVAL_SEED_BIT: u64 = 1 << 63;
+/// Bit 63: set in every evaluation seed, never in a training or collection seed (defined
+/// with the other seed constants in [`ocirl_sim::seed`]).
+pub const EVAL_SEED_BIT: u64 = ocirl_sim::seed::EVAL_SEED_BIT;
 
 /// The largest evaluation seed `S` ([`eval_episode_seed`]): `2^31 - 1`.
 pub const MAX_EVAL_SEED: u64 = (1 << 31) - 1;
@@ -523,7 +524,7 @@ fn run_episode(
     kind: RouteKind,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeRow, EvalError> {
-    let mut obs = env.reset(seed);
+    let mut obs = env.try_reset(seed)?;
     policy.reset(env)?;
     observer.begin_episode(&eval_episode_label(episode, kind), env);
     let mut tracker = EpisodeTracker::new(env, episode, seed, kind);

@@ -122,20 +122,20 @@ pub fn bench_driver(env: &Env) -> Action {
 }
 
 fn run_env(env: &mut Env, steps: u64, seed: &mut u64) -> Result<f64, SimError> {
-    env.reset_in_place(*seed);
+    env.try_reset_in_place(*seed)?;
     let t0 = Instant::now();
     for _ in 0..steps {
         let out = env.step_in_place(bench_driver(env))?;
         if out.terminated || out.truncated {
             *seed += 1;
-            env.reset_in_place(*seed);
+            env.try_reset_in_place(*seed)?;
         }
     }
     Ok(steps as f64 / t0.elapsed().as_secs_f64())
 }
 
 fn run_vec(v: &mut VecEnv, vec_steps: u64, actions: &mut [f32]) -> Result<f64, SimError> {
-    v.reset(0);
+    v.try_reset(0)?;
     let t0 = Instant::now();
     for _ in 0..vec_steps {
         for (a, env) in actions.chunks_exact_mut(2).zip(v.envs()) {

@@ -6,7 +6,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::{Action, EndReason, Env, EnvConfig, Obs, SimError};
+use crate::seed::GOLDEN_GAMMA;
+use crate::{Action, EndReason, Env, EnvConfig, Obs, RewardKind, SimError};
 
 /// What [`check_env`] ran.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -91,9 +92,9 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
     let mut fresh = Env::new(config.clone())?;
 
     // check_reset_seed_determinism.
-    let oa = a.reset(seed);
-    let ob = b.reset(seed);
-    let of = fresh.reset(seed);
+    let oa = a.try_reset(seed)?;
+    let ob = b.try_reset(seed)?;
+    let of = fresh.try_reset(seed)?;
     if !same_obs(&oa, &ob) || !same_obs(&oa, &of) {
         return fail(format!(
             "reset({seed}) gives different observations in two envs"
@@ -105,13 +106,13 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
     if a.step(Action::default()).is_err() {
         return fail("step after reset failed".into());
     }
-    let again = a.reset(seed);
+    let again = a.try_reset(seed)?;
     if !same_obs(&oa, &again) {
         return fail(format!(
             "reset({seed}) after a step differs from the first reset({seed})"
         ));
     }
-    b.reset(seed);
+    b.try_reset(seed)?;
 
     // Stepping before reset is an error.
     let mut unreset = Env::with_assets(a.assets().clone())?;
@@ -157,10 +158,13 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
             ));
         }
         let t = &sa.info.terms;
-        let carla = t.capped_speed + t.other_lane + t.off_road + t.collision + t.steer;
-        let racing = t.heading_cos + t.heading_sin + t.lateral + t.off_track;
-        if (carla - t.carla).abs() > 1e-9 || (racing - t.car_racing).abs() > 1e-9 {
-            return fail(format!("{at}: reward terms do not sum to their totals"));
+        for kind in [RewardKind::Carla, RewardKind::CarRacing] {
+            let sum: f64 = t.term_values(kind).iter().sum();
+            if (sum - t.total_of(kind)).abs() > 1e-9 {
+                return fail(format!(
+                    "{at}: the {kind:?} reward terms do not sum to their total"
+                ));
+            }
         }
         if sa.terminated && sa.truncated {
             return fail(format!("{at}: both terminated and truncated"));
@@ -187,8 +191,8 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
             episodes += 1;
             ends.push(sa.info.end.expect("flagged"));
             episode_seed = seed.wrapping_add(episodes as u64);
-            let ra = a.reset(episode_seed);
-            let rb = b.reset(episode_seed);
+            let ra = a.try_reset(episode_seed)?;
+            let rb = b.try_reset(episode_seed)?;
             if !same_obs(&ra, &rb) {
                 return fail(format!("{at}: resets with the same seed differ"));
             }
@@ -196,9 +200,10 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
     }
 
     // Another seed gives another trajectory.
-    let other = seed.wrapping_add(0x9E37_79B9);
+    // The top half of the golden gamma (0x9E37_79B9): far from `seed` and its resets.
+    let other = seed.wrapping_add(GOLDEN_GAMMA >> 32);
     let mut c = Env::with_assets(a.assets().clone())?;
-    let oc = c.reset(other);
+    let oc = c.try_reset(other)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut steer, mut throttle) = (0.0f32, 0.5f32);
     let mut differs = !same_obs(&oc, &oa);

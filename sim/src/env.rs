@@ -1084,7 +1084,7 @@ fn start_pose(town: &Town, route: &Route, e: &EpisodeConfig, seed: u64) -> Pose2
     let lane = town.lane(route.start.lane);
     let p = lane.centerline.point_at(route.start.s);
     let heading = lane.centerline.heading_at(route.start.s);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x005E_ED0F_57A2);
+    let mut rng = ChaCha8Rng::seed_from_u64(crate::seed::start_noise(seed));
     let lateral = if e.start_lateral_noise > 0.0 {
         rng.random_range(-e.start_lateral_noise..=e.start_lateral_noise)
     } else {

@@ -20,6 +20,7 @@ mod measure;
 mod obs;
 pub mod raster;
 pub mod reward;
+pub mod seed;
 pub mod sensors;
 mod vec_env;
 pub mod world;

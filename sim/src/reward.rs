@@ -144,6 +144,80 @@ pub struct RewardTerms {
     pub off_track: f64,
 }
 
+impl RewardTerms {
+    /// The name of every field, in declaration order (the order of [`RewardTerms::values`]).
+    /// These names are part of the file formats: datasets list the terms of their reward by
+    /// them, recordings log `reward/NAME`.
+    pub const NAMES: [&'static str; 12] = [
+        "total",
+        "carla",
+        "capped_speed",
+        "other_lane",
+        "off_road",
+        "collision",
+        "steer",
+        "car_racing",
+        "heading_cos",
+        "heading_sin",
+        "lateral",
+        "off_track",
+    ];
+
+    /// Every field's value, in [`RewardTerms::NAMES`] order.
+    pub fn values(&self) -> [f64; 12] {
+        [
+            self.total,
+            self.carla,
+            self.capped_speed,
+            self.other_lane,
+            self.off_road,
+            self.collision,
+            self.steer,
+            self.car_racing,
+            self.heading_cos,
+            self.heading_sin,
+            self.lateral,
+            self.off_track,
+        ]
+    }
+
+    /// Every field with its name, in declaration order.
+    pub fn named(&self) -> [(&'static str, f64); 12] {
+        let v = self.values();
+        std::array::from_fn(|i| (Self::NAMES[i], v[i]))
+    }
+
+    /// Where the terms that sum to `kind`'s total lie in [`RewardTerms::NAMES`]: eq. (10)'s
+    /// five after `carla`, eq. (9)'s four after `car_racing`.
+    fn term_range(kind: RewardKind) -> std::ops::Range<usize> {
+        match kind {
+            RewardKind::Carla => 2..7,
+            RewardKind::CarRacing => 8..12,
+        }
+    }
+
+    /// The names of the terms that sum to `kind`'s total, in order (eq. 10: `capped_speed`,
+    /// `other_lane`, `off_road`, `collision`, `steer`; eq. 9: `heading_cos`, `heading_sin`,
+    /// `lateral`, `off_track`).
+    pub fn term_names(kind: RewardKind) -> &'static [&'static str] {
+        &Self::NAMES[Self::term_range(kind)]
+    }
+
+    /// The values of the terms that sum to `kind`'s total, in [`RewardTerms::term_names`]
+    /// order.
+    pub fn term_values(&self, kind: RewardKind) -> Vec<f64> {
+        self.values()[Self::term_range(kind)].to_vec()
+    }
+
+    /// The total of `kind`'s reward: `carla` or `car_racing`.
+    pub fn total_of(&self, kind: RewardKind) -> f64 {
+        match kind {
+            RewardKind::Carla => self.carla,
+            RewardKind::CarRacing => self.car_racing,
+        }
+    }
+}
+
 /// Both rewards and all their terms for one step's measurements.
 pub fn reward(m: &Measurements, config: &RewardConfig) -> RewardTerms {
     let c = &config.carla;
@@ -284,11 +358,49 @@ mod tests {
     }
 
     #[test]
+    fn names_are_the_serde_field_names_in_order() {
+        let t = reward(&inputs(), &RewardConfig::default());
+        let json = serde_json::to_value(t).unwrap();
+        let object = json.as_object().unwrap();
+        assert_eq!(object.len(), RewardTerms::NAMES.len());
+        for (name, v) in t.named() {
+            assert_eq!(object[name].as_f64(), Some(v), "{name}");
+        }
+        let carla = RewardTerms::term_names(RewardKind::Carla);
+        let racing = RewardTerms::term_names(RewardKind::CarRacing);
+        assert_eq!(
+            carla,
+            [
+                "capped_speed",
+                "other_lane",
+                "off_road",
+                "collision",
+                "steer"
+            ]
+        );
+        assert_eq!(
+            racing,
+            ["heading_cos", "heading_sin", "lateral", "off_track"]
+        );
+        let v = t.term_values(RewardKind::Carla);
+        assert_eq!(
+            v,
+            [
+                t.capped_speed,
+                t.other_lane,
+                t.off_road,
+                t.collision,
+                t.steer
+            ]
+        );
+    }
+
+    #[test]
     fn terms_sum_to_totals() {
         let t = reward(&inputs(), &RewardConfig::default());
-        let carla = t.capped_speed + t.other_lane + t.off_road + t.collision + t.steer;
-        let racing = t.heading_cos + t.heading_sin + t.lateral + t.off_track;
-        assert!((carla - t.carla).abs() < 1e-12);
-        assert!((racing - t.car_racing).abs() < 1e-12);
+        for kind in [RewardKind::Carla, RewardKind::CarRacing] {
+            let sum: f64 = t.term_values(kind).iter().sum();
+            assert!((sum - t.total_of(kind)).abs() < 1e-12, "{kind:?}");
+        }
     }
 }

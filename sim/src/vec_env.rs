@@ -1,10 +1,11 @@
 //! [`VecEnv`]: N environments stepped together (in parallel with rayon), with auto-reset,
-//! filling contiguous `f32` buffers a learner can hand to a tensor library without per-env
-//! copies.
+//! filling contiguous buffers a learner can hand to a tensor library without per-env copies
+//! (`f32` observations and rewards; the episode ends as `bool`s, which a learner turns into
+//! whatever masks it needs).
 //!
 //! **Seeds.** Episode `k` of env `i` (k = 0 at [`VecEnv::reset`], then 1, 2, ... at each
 //! automatic reset) is reset with [`episode_seed`]`(seed, i, k)`, a splitmix64 hash of the
-//! three with bit 63 cleared. So every episode of every env has its own seed, the whole run
+//! three with bit 63 cleared ([`crate::seed`]). So every episode of every env has its own seed, the whole run
 //! is a function of `seed`, runs with different seeds share no episodes (with `seed + i +
 //! k * N`, seed 0's env `i + 1` replayed seed 1's env `i`), and no episode seed lies in the
 //! evaluation half of the seed space (`ocirl_agents::eval` sets bit 63 for evaluation seeds).
@@ -13,36 +14,29 @@
 //! ends on a step, it is reset at once within that step: row `i` of [`VecEnv::obs`] (and
 //! [`VecEnv::raster`]) holds the first observation of the next episode, and the final
 //! observation of the episode that ended is in row `i` of [`VecEnv::final_obs`] (and
-//! [`VecEnv::final_raster`]), with [`VecEnv::terminated`] or [`VecEnv::truncated`] set
-//! to 1 and [`VecEnv::infos`]`[i]` the info of that last step. Rows of envs that did not end
+//! [`VecEnv::final_raster`]), with [`VecEnv::terminated`] or [`VecEnv::truncated`] true
+//! and [`VecEnv::infos`]`[i]` the info of that last step. Rows of envs that did not end
 //! hold stale data in the `final_*` buffers.
 
 use std::sync::Arc;
 
 use rayon::prelude::*;
 
+use crate::seed::{EVAL_SEED_BIT, splitmix64};
 use crate::{Action, Env, EnvAssets, EnvConfig, Info, SimError};
-
-/// splitmix64's output function (Steele, Lea & Flood 2014; the seeding generator of
-/// xoshiro): a bijection of `u64` that mixes every input bit into every output bit.
-fn splitmix64(x: u64) -> u64 {
-    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
 
 /// The reset seed of episode `episode` (0 = the one started by [`VecEnv::reset`]) of env
 /// `env` in a [`VecEnv`] reset with `seed`:
-/// `splitmix64(splitmix64(splitmix64(seed) ^ env) ^ episode)` with bit 63 cleared.
+/// `splitmix64(splitmix64(splitmix64(seed) ^ env) ^ episode)` ([`crate::seed::splitmix64`])
+/// with bit 63 cleared.
 ///
 /// Each stage is a bijection, so for one `(seed, env)` the episodes' 64-bit hashes are all
 /// distinct, and different `(seed, env, episode)` collide only by chance (about
 /// `n^2 / 2^64` for `n` episodes). Bit 63 is cleared so that an episode seed is never an
-/// evaluation seed (`ocirl_agents::eval::EVAL_SEED_BIT`).
+/// evaluation seed ([`EVAL_SEED_BIT`]).
 pub fn episode_seed(seed: u64, env: usize, episode: u64) -> u64 {
     let h = splitmix64(splitmix64(splitmix64(seed) ^ env as u64) ^ episode);
-    h & !(1 << 63)
+    h & !EVAL_SEED_BIT
 }
 
 /// N environments with auto-reset and contiguous buffers (see the module docs).
@@ -59,8 +53,8 @@ pub struct VecEnv {
     final_obs: Vec<f32>,
     final_raster: Vec<f32>,
     rewards: Vec<f32>,
-    terminated: Vec<f32>,
-    truncated: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
     infos: Vec<Info>,
 }
 
@@ -111,8 +105,8 @@ impl VecEnv {
             final_obs: vec![0.0; n * obs_dim],
             final_raster: vec![0.0; n * raster_len.max(1)],
             rewards: vec![0.0; n],
-            terminated: vec![0.0; n],
-            truncated: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
             infos: vec![Info::default(); n],
         })
     }
@@ -156,8 +150,8 @@ impl VecEnv {
                 })
         })?;
         self.rewards.fill(0.0);
-        self.terminated.fill(0.0);
-        self.truncated.fill(0.0);
+        self.terminated.fill(false);
+        self.truncated.fill(false);
         Ok(&self.obs)
     }
 
@@ -204,8 +198,8 @@ impl VecEnv {
                     |(i, ((((((((((env, a), o), r), fo), fr), rew), term), trunc), info), ep))| {
                         let out = env.step_in_place(*a)?;
                         *rew = out.reward as f32;
-                        *term = f32::from(u8::from(out.terminated));
-                        *trunc = f32::from(u8::from(out.truncated));
+                        *term = out.terminated;
+                        *trunc = out.truncated;
                         *info = *env.info();
                         if out.terminated || out.truncated {
                             fo.copy_from_slice(env.obs_vector());
@@ -270,13 +264,14 @@ impl VecEnv {
         &self.rewards
     }
 
-    /// 1 where the episode terminated on the last step, else 0.
-    pub fn terminated(&self) -> &[f32] {
+    /// Where the episode terminated on the last step (the MDP ended), N.
+    pub fn terminated(&self) -> &[bool] {
         &self.terminated
     }
 
-    /// 1 where the episode was truncated (time limit) on the last step, else 0.
-    pub fn truncated(&self) -> &[f32] {
+    /// Where the episode was truncated (stopped from outside the MDP: the time limit) on the
+    /// last step, N.
+    pub fn truncated(&self) -> &[bool] {
         &self.truncated
     }
 
@@ -329,13 +324,5 @@ mod tests {
         let other = format!("reset with seed {}", episode_seed(5, 1, 1));
         let text = err.to_string();
         assert!(text.contains(&expected) || text.contains(&other), "{text}");
-    }
-
-    #[test]
-    fn splitmix64_matches_the_reference_sequence() {
-        // The reference generator (state += golden; output = mix(state)) seeded with 0:
-        // its first outputs are mix(golden), mix(2 golden).
-        assert_eq!(splitmix64(0), 0xE220_A839_7B1D_CDAF);
-        assert_eq!(splitmix64(0x9E37_79B9_7F4A_7C15), 0x6E78_9E6A_A1B9_65F4);
     }
 }

@@ -43,8 +43,8 @@ fn env_i_is_seeded_by_episode_seed_and_auto_resets_with_its_final_obs_kept() {
         for (k, t) in twins.iter_mut().enumerate() {
             let s = t.step(Action::new(acts[2 * k], acts[2 * k + 1])).unwrap();
             assert_eq!(v.rewards()[k], s.reward as f32);
-            assert_eq!(v.truncated()[k], f32::from(u8::from(s.truncated)));
-            assert_eq!(v.terminated()[k], 0.0);
+            assert_eq!(v.truncated()[k], s.truncated);
+            assert!(!v.terminated()[k]);
             if s.truncated {
                 assert_eq!(i, 19);
                 // The final obs is kept; obs holds the next episode's first (episode 1).
@@ -142,7 +142,7 @@ fn vec_envs_with_seeds_0_and_1_play_different_episodes() {
         for i in 0..20 {
             v.step(&actions(3, i)).unwrap();
             for (j, t) in v.truncated().iter().enumerate() {
-                if *t == 1.0 {
+                if *t {
                     seen.push(v.envs()[j].info().seed);
                 }
             }

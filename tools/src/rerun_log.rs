@@ -538,25 +538,22 @@ impl EpisodeObserver for RerunRecorder {
         self.set_time(info.time);
         self.log_pose(env);
         let m = &info.measurements;
-        let t = &info.terms;
-        let scalars: [(&str, f64); 16] = [
-            ("action/steer", f64::from(action.steer)),
-            ("action/throttle_brake", f64::from(action.throttle_brake)),
-            ("reward/total", step.reward),
-            ("reward/carla", t.carla),
-            ("reward/capped_speed", t.capped_speed),
-            ("reward/other_lane", t.other_lane),
-            ("reward/off_road", t.off_road),
-            ("reward/collision", t.collision),
-            ("reward/steer", t.steer),
-            ("reward/car_racing", t.car_racing),
-            ("reward/heading_cos", t.heading_cos),
-            ("reward/heading_sin", t.heading_sin),
-            ("reward/lateral", t.lateral),
-            ("reward/off_track", t.off_track),
-            ("speed_kmh", m.speed * 3.6),
-            ("route_progress", m.route_progress),
+        // The actions, every reward term as `reward/NAME` (`reward/total` is the step's
+        // reward), the speed and the route progress.
+        let mut scalars: Vec<(String, f64)> = vec![
+            ("action/steer".into(), f64::from(action.steer)),
+            (
+                "action/throttle_brake".into(),
+                f64::from(action.throttle_brake),
+            ),
         ];
+        scalars.extend(
+            info.terms
+                .named()
+                .map(|(name, v)| (format!("reward/{name}"), v)),
+        );
+        scalars.push(("speed_kmh".into(), m.speed * 3.6));
+        scalars.push(("route_progress".into(), m.route_progress));
         // Events: the step each condition starts on, and the end.
         let mut events: Vec<(String, &str)> = Vec::new();
         let ep = self.episode.as_mut().expect("checked above");

@@ -179,7 +179,7 @@ impl Rollouts {
             let finals = self.rows(true);
             let next = self.rows(false);
             let mut fin_vals = vec![0.0f32; b];
-            let truncated_any = self.venv.truncated().iter().any(|&x| x > 0.5);
+            let truncated_any = self.venv.truncated().iter().any(|&x| x);
             if truncated_any {
                 let _g = tch::no_grad_guard();
                 let v = net.value(&self.tensor(&finals), false)?;
@@ -187,8 +187,8 @@ impl Rollouts {
             }
             for i in 0..b {
                 let raw = self.venv.rewards()[i];
-                let term = self.venv.terminated()[i] > 0.5;
-                let trunc = self.venv.truncated()[i] > 0.5;
+                let term = self.venv.terminated()[i];
+                let trunc = self.venv.truncated()[i];
                 s.raw_rewards.push(raw);
                 s.rewards.push((f64::from(raw) * reward_scale) as f32);
                 s.terminated.push(term);
