@@ -13,11 +13,10 @@
 //!   and why the episode ended — never agent inputs.
 
 use std::collections::VecDeque;
-use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use ocirl_towns::{Area, Route, RouteKind, Town, Vec2};
+use ocirl_towns::{Route, Town, Vec2};
 use ocirl_vehicles::{Vehicle, VehicleSpec};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -25,269 +24,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::obs::{SCALARS, write_scalars};
 use crate::raster::{RasterConfig, RasterRenderer, TownRaster};
-use crate::sensors::{RayFan, RayScene, RaySensor};
-use crate::world::{ContactReport, Pose2, PropBox, StaticScene, StaticWorld, World, WorldConfig};
+use crate::sensors::{RayScene, RaySensor};
+use crate::world::{ContactReport, Pose2, PropBox, StaticScene, StaticWorld, World};
 use crate::{
-    Action, Measurements, ObsField, RewardConfig, RewardTerms, SimError, obs_dim, obs_layout,
-    reward,
+    Action, EnvConfig, EpisodeConfig, EpisodeKind, Measurements, ObsField, RewardConfig,
+    RewardTerms, SimError, obs_dim, obs_layout, reward,
 };
 
-/// Yaw added to every start pose, rad: exactly axis-aligned poses make parry's ray casts
-/// 15-20 times slower (STACK-NOTES), and grid towns start many routes axis-aligned.
+/// Yaw added to every start pose, rad: exactly axis-aligned poses make ray casts much slower
+/// (measured in `sim/README.md`, "Episodes"), and grid towns start many routes axis-aligned.
 pub const START_YAW_TILT: f64 = 1.3e-3;
-
-/// Sensor settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SensorConfig {
-    /// Lane sensor: rays against lane boundaries and road edges (default 16 rays over 180°,
-    /// 20 m).
-    pub lane: RayFan,
-    /// Obstacle sensor: rays against curbs and props (default 16 rays around the car, 40 m).
-    pub obstacle: RayFan,
-    /// The bird's-eye raster; absent (default) = off. `[sensors.raster]` in TOML enables it.
-    pub raster: Option<RasterConfig>,
-    /// Footprint sample grid for the opposite-lane and off-road fractions: points along and
-    /// across the chassis box (default [5, 3]).
-    pub footprint_samples: [usize; 2],
-}
-
-impl Default for SensorConfig {
-    fn default() -> Self {
-        Self {
-            lane: RayFan {
-                count: 16,
-                fov_deg: 180.0,
-                range: 20.0,
-            },
-            obstacle: RayFan {
-                count: 16,
-                fov_deg: 360.0,
-                range: 40.0,
-            },
-            raster: None,
-            footprint_samples: [5, 3],
-        }
-    }
-}
-
-/// How an episode is specified.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EpisodeKind {
-    /// Drive a sampled route to its goal (CoRL2017-like); success = goal reached.
-    #[default]
-    Route,
-    /// Drive for a fixed duration along a long sampled route (as in the paper); success = the
-    /// duration elapsed (truncated) without a blocking collision or other failure.
-    Duration,
-}
-
-/// Episode settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct EpisodeConfig {
-    /// Route or fixed duration (default route).
-    pub kind: EpisodeKind,
-    /// The route task (default `Navigation`: at least two turns).
-    pub route_kind: RouteKind,
-    /// Shortest route, m (default 200). In duration mode the route is at least long enough
-    /// to drive `duration_s` at the reward's speed cap.
-    pub min_route_length: f64,
-    /// Duration of a duration-mode episode, s (default 60).
-    pub duration_s: f64,
-    /// Time limit, s; absent (default): route length at `time_limit_speed_kmh` plus 10 s in
-    /// route mode (CARLA's CoRL2017 rule), `duration_s` in duration mode.
-    pub time_limit_s: Option<f64>,
-    /// Speed the default route time limit allows, km/h (default 10).
-    pub time_limit_speed_kmh: f64,
-    /// Footprint fraction off the drivable area that counts as "off the drivable area"
-    /// (default 0.5).
-    pub off_road_threshold: f64,
-    /// Time off the drivable area after which the episode ends, s (default 1).
-    pub off_road_grace_s: f64,
-    /// Chassis contact impulse within `blocking_window_s` that makes a collision blocking,
-    /// N·s (default 3000: about a 7 km/h speed change of the 1500 kg sedan, e.g. hitting a
-    /// curb at 30° at 18 km/h; scraping along a curb stays below it).
-    pub blocking_impulse: f64,
-    /// A collision is also blocking when the car stays in contact (curb or prop) below
-    /// 0.5 m/s for this long, s (default 1: stuck against a wall).
-    pub stuck_time_s: f64,
-    /// Window over which contact impulses are summed, s (default 0.25; rapier's impulse can
-    /// read 0 on the first contact step).
-    pub blocking_window_s: f64,
-    /// Distance from the route's path beyond which the car has left the route, m (default 10).
-    pub max_route_deviation: f64,
-    /// The goal is reached within this distance of the route's end, m (default 2).
-    pub goal_tolerance: f64,
-    /// Start pose noise: uniform lateral offset up to ± this, m (default 0).
-    pub start_lateral_noise: f64,
-    /// Start pose noise: uniform yaw offset up to ± this, rad (default 0).
-    pub start_yaw_noise: f64,
-}
-
-impl Default for EpisodeConfig {
-    fn default() -> Self {
-        Self {
-            kind: EpisodeKind::Route,
-            route_kind: RouteKind::Navigation,
-            min_route_length: 200.0,
-            duration_s: 60.0,
-            time_limit_s: None,
-            time_limit_speed_kmh: 10.0,
-            off_road_threshold: 0.5,
-            off_road_grace_s: 1.0,
-            blocking_impulse: 3000.0,
-            stuck_time_s: 1.0,
-            blocking_window_s: 0.25,
-            max_route_deviation: 10.0,
-            goal_tolerance: 2.0,
-            start_lateral_noise: 0.0,
-            start_yaw_noise: 0.0,
-        }
-    }
-}
-
-/// Everything an env is built from. Serde (TOML): every field has a default, unknown keys
-/// are errors.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct EnvConfig {
-    /// The town: "town1" | "town2" | "seed:N" | a layout file path (`Town::from_spec`;
-    /// default "town1").
-    pub town: String,
-    /// The vehicle: "sedan" | "van" | a `.urdf` path (default "sedan").
-    pub vehicle: String,
-    /// Physics.
-    pub world: WorldConfig,
-    /// Sensors.
-    pub sensors: SensorConfig,
-    /// Reward.
-    pub reward: RewardConfig,
-    /// Episodes.
-    pub episode: EpisodeConfig,
-}
-
-impl Default for EnvConfig {
-    fn default() -> Self {
-        Self {
-            town: "town1".into(),
-            vehicle: "sedan".into(),
-            world: WorldConfig::default(),
-            sensors: SensorConfig::default(),
-            reward: RewardConfig::default(),
-            episode: EpisodeConfig::default(),
-        }
-    }
-}
-
-impl EnvConfig {
-    /// Parses a TOML text; `file` names it in errors.
-    pub fn from_toml_str(text: &str, file: &str) -> Result<Self, SimError> {
-        let c: Self = toml::from_str(text).map_err(|e| SimError::ConfigFile {
-            file: file.to_owned(),
-            message: e.to_string().trim_end().to_owned(),
-        })?;
-        c.validate()?;
-        Ok(c)
-    }
-
-    /// Reads a TOML file.
-    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, SimError> {
-        let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| SimError::ConfigFile {
-            file: path.display().to_string(),
-            message: format!("cannot read: {e}"),
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
-    }
-
-    /// The config as TOML.
-    pub fn to_toml(&self) -> String {
-        toml::to_string(self).expect("an EnvConfig serialises")
-    }
-
-    /// Checks ranges.
-    pub fn validate(&self) -> Result<(), SimError> {
-        self.world.validate()?;
-        self.sensors.lane.validate("lane")?;
-        self.sensors.obstacle.validate("obstacle")?;
-        if let Some(r) = &self.sensors.raster {
-            r.validate()?;
-        }
-        let [a, b] = self.sensors.footprint_samples;
-        if !(1..=32).contains(&a) || !(1..=32).contains(&b) {
-            return Err(SimError::Config(format!(
-                "sensors.footprint_samples: each between 1 and 32 (got {:?})",
-                self.sensors.footprint_samples
-            )));
-        }
-        let e = &self.episode;
-        let pos = |v: f64| v.is_finite() && v > 0.0;
-        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
-        let checks = [
-            ("episode.min_route_length", nonneg(e.min_route_length)),
-            ("episode.duration_s", pos(e.duration_s)),
-            ("episode.time_limit_s", e.time_limit_s.is_none_or(pos)),
-            ("episode.time_limit_speed_kmh", pos(e.time_limit_speed_kmh)),
-            (
-                "episode.off_road_threshold",
-                e.off_road_threshold > 0.0 && e.off_road_threshold <= 1.0,
-            ),
-            ("episode.off_road_grace_s", nonneg(e.off_road_grace_s)),
-            ("episode.blocking_impulse", pos(e.blocking_impulse)),
-            ("episode.blocking_window_s", pos(e.blocking_window_s)),
-            ("episode.stuck_time_s", pos(e.stuck_time_s)),
-            ("episode.max_route_deviation", pos(e.max_route_deviation)),
-            ("episode.goal_tolerance", nonneg(e.goal_tolerance)),
-            ("episode.start_lateral_noise", nonneg(e.start_lateral_noise)),
-            (
-                "episode.start_yaw_noise",
-                nonneg(e.start_yaw_noise) && e.start_yaw_noise < 1.0,
-            ),
-            (
-                "reward.carla.speed_cap_kmh",
-                pos(self.reward.carla.speed_cap_kmh),
-            ),
-            (
-                "reward.carla.intensity_scale",
-                pos(self.reward.carla.intensity_scale),
-            ),
-            // Weights may be any finite number (a user may flip a sign on purpose), never
-            // NaN or infinite, which would make every reward NaN without a word.
-            (
-                "reward.carla.alpha_other_lane",
-                self.reward.carla.alpha_other_lane.is_finite(),
-            ),
-            (
-                "reward.carla.alpha_off_road",
-                self.reward.carla.alpha_off_road.is_finite(),
-            ),
-            (
-                "reward.carla.alpha_collision",
-                self.reward.carla.alpha_collision.is_finite(),
-            ),
-            (
-                "reward.carla.alpha_steer",
-                self.reward.carla.alpha_steer.is_finite(),
-            ),
-            (
-                "reward.car_racing.lambda",
-                self.reward.car_racing.lambda.is_finite(),
-            ),
-            (
-                "reward.car_racing.off_track_reward",
-                self.reward.car_racing.off_track_reward.is_finite(),
-            ),
-        ];
-        for (key, ok) in checks {
-            if !ok {
-                return Err(SimError::Config(format!("`{key}` is out of range")));
-            }
-        }
-        Ok(())
-    }
-}
 
 /// Why an episode ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -486,26 +232,31 @@ pub struct CostProfile {
     pub reward: Duration,
 }
 
-/// One driving environment (see the module docs).
+/// One driving environment (see the module docs). The fields that `Env::measure`
+/// (`measure.rs`) reads and updates are `pub(crate)`.
 pub struct Env {
-    config: EnvConfig,
-    assets: Arc<EnvAssets>,
-    world: World,
+    pub(crate) config: EnvConfig,
+    pub(crate) assets: Arc<EnvAssets>,
+    pub(crate) world: World,
     renderer: Option<RasterRenderer>,
     lane_angles: Vec<f64>,
     obstacle_angles: Vec<f64>,
     /// Footprint sample points in the chassis frame.
-    footprint: Vec<Vec2>,
-    route: Route,
-    route_s: f64,
-    time_limit: f64,
+    pub(crate) footprint: Vec<Vec2>,
+    pub(crate) route: Route,
+    /// The car's distance along the route at the last measurement, m.
+    pub(crate) route_s: f64,
+    pub(crate) time_limit: f64,
     started: bool,
-    ended: Option<EndReason>,
-    off_road_time: f64,
-    stuck_time: f64,
-    impulses: VecDeque<f64>,
-    window_len: usize,
-    info: Info,
+    pub(crate) ended: Option<EndReason>,
+    /// Time spent off the drivable area so far, s.
+    pub(crate) off_road_time: f64,
+    /// Time spent in contact below 0.5 m/s so far, s.
+    pub(crate) stuck_time: f64,
+    /// The contact impulses of the last `window_len` steps (the blocking window).
+    pub(crate) impulses: VecDeque<f64>,
+    pub(crate) window_len: usize,
+    pub(crate) info: Info,
     obs: Vec<f32>,
     raster: Vec<f32>,
     profile: Option<CostProfile>,
@@ -520,16 +271,6 @@ impl std::fmt::Debug for Env {
             .field("ended", &self.ended)
             .finish_non_exhaustive()
     }
-}
-
-fn wrap(a: f64) -> f64 {
-    let mut a = a % std::f64::consts::TAU;
-    if a > std::f64::consts::PI {
-        a -= std::f64::consts::TAU;
-    } else if a <= -std::f64::consts::PI {
-        a += std::f64::consts::TAU;
-    }
-    a
 }
 
 impl Env {
@@ -738,120 +479,6 @@ impl Env {
         })
     }
 
-    /// Measurements, episode ends and success for the state after a step.
-    fn measure(&mut self, contact: ContactReport, a: Action, dt: f64) {
-        let town = &*self.assets.town;
-        let e = &self.config.episode;
-        let pose = self.world.pose();
-        let [v_fwd, v_left] = self.world.local_velocity();
-        let p = [pose.x, pose.y];
-        let rp = self.route.project(p, Some(self.route_s));
-        self.route_s = rp.s;
-        let heading_error = wrap(pose.yaw - rp.heading);
-        let half_lane_width = 0.5 * town.lane(rp.lane).width;
-
-        // Footprint fractions.
-        let (s, c) = pose.yaw.sin_cos();
-        let (mut other, mut off) = (0usize, 0usize);
-        for q in &self.footprint {
-            let w = [pose.x + c * q[0] - s * q[1], pose.y + s * q[0] + c * q[1]];
-            match town.area(w) {
-                Area::Lane { heading, .. } => {
-                    if (heading - rp.heading).cos() < 0.0 {
-                        other += 1;
-                    }
-                }
-                Area::Junction(_) => {}
-                Area::Sidewalk | Area::Offroad => off += 1,
-            }
-        }
-        let n = self.footprint.len() as f64;
-        let other_lane_fraction = other as f64 / n;
-        let off_road_fraction = off as f64 / n;
-
-        // Collisions over the window.
-        if self.impulses.len() == self.window_len {
-            self.impulses.pop_front();
-        }
-        self.impulses.push_back(contact.impulse);
-        let window_impulse: f64 = self.impulses.iter().sum();
-        if contact.any() && v_fwd.abs() < 0.5 {
-            self.stuck_time += dt;
-        } else {
-            self.stuck_time = 0.0;
-        }
-        let blocking = contact.any()
-            && (window_impulse >= e.blocking_impulse || self.stuck_time >= e.stuck_time_s - 1e-9);
-
-        if off_road_fraction >= e.off_road_threshold {
-            self.off_road_time += dt;
-        } else {
-            self.off_road_time = 0.0;
-        }
-        let backwards = heading_error.abs() > std::f64::consts::FRAC_PI_2;
-        let length = self.route.length();
-        let goal = rp.s >= length - e.goal_tolerance;
-        let started = dt > 0.0;
-        let end = if !started {
-            None
-        } else if blocking {
-            Some(EndReason::Collision)
-        } else if self.off_road_time > e.off_road_grace_s {
-            Some(EndReason::OffRoad)
-        } else if backwards {
-            Some(EndReason::Backwards)
-        } else if rp.distance > e.max_route_deviation {
-            Some(EndReason::LeftRoute)
-        } else if goal && e.kind == EpisodeKind::Route {
-            Some(EndReason::GoalReached)
-        } else if goal {
-            Some(EndReason::RouteExhausted)
-        } else if self.info.time >= self.time_limit - 1e-9 {
-            Some(EndReason::TimeLimit)
-        } else {
-            None
-        };
-        let off_track = matches!(
-            end,
-            Some(EndReason::OffRoad | EndReason::Backwards | EndReason::LeftRoute)
-        );
-        let (command, command_distance) = self.route.next_command(rp.s);
-        self.info.measurements = Measurements {
-            speed: v_fwd,
-            lateral_speed: v_left,
-            yaw_rate: self.world.yaw_rate(),
-            heading_error,
-            lateral_offset: rp.lateral,
-            half_lane_width,
-            other_lane_fraction,
-            off_road_fraction,
-            collision: contact.any(),
-            collision_impulse: contact.impulse,
-            steer: f64::from(a.steer),
-            throttle_brake: f64::from(a.throttle_brake),
-            off_track,
-            backwards,
-            route_s: rp.s,
-            route_progress: (rp.s / length).clamp(0.0, 1.0),
-            distance_to_goal: (length - rp.s).max(0.0),
-            command,
-            command_distance,
-        };
-        self.info.contact = contact;
-        self.info.window_impulse = window_impulse;
-        self.info.blocking_collision = blocking;
-        self.info.end = end;
-        self.info.success = matches!(
-            (end, e.kind),
-            (Some(EndReason::GoalReached), _)
-                | (
-                    Some(EndReason::TimeLimit | EndReason::RouteExhausted),
-                    EpisodeKind::Duration
-                )
-        );
-        self.ended = end;
-    }
-
     /// Fills the observation vector and raster; returns the time spent on rays and raster
     /// when profiling.
     fn write_obs(&mut self) -> (Duration, Duration) {
@@ -1053,7 +680,6 @@ impl Env {
     }
 }
 
-/// Samples the episode's route for `seed`.
 impl Env {
     /// Test access to the config, to make resets fail after construction.
     #[cfg(test)]
@@ -1062,6 +688,7 @@ impl Env {
     }
 }
 
+/// Samples the episode's route for `seed`.
 fn sample_route(
     town: &Town,
     e: &EpisodeConfig,

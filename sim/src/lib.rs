@@ -14,6 +14,7 @@
 mod action;
 pub mod bench;
 mod check;
+mod config;
 mod env;
 mod error;
 mod measure;
@@ -28,9 +29,10 @@ pub mod world;
 pub use action::Action;
 pub use check::{CheckReport, check_env};
 
+pub use config::{EnvConfig, EpisodeConfig, EpisodeKind, SensorConfig};
 pub use env::{
-    CostProfile, EndReason, Env, EnvAssets, EnvConfig, EpisodeConfig, EpisodeKind, Info, Obs,
-    START_YAW_TILT, SensorConfig, Step, StepOutcome, static_scene,
+    CostProfile, EndReason, Env, EnvAssets, Info, Obs, START_YAW_TILT, Step, StepOutcome,
+    static_scene,
 };
 pub use error::SimError;
 pub use measure::Measurements;

@@ -1,7 +1,11 @@
-//! [`Measurements`]: what the env measures about the car every step.
+//! [`Measurements`]: what the env measures about the car every step, and `Env::measure`,
+//! which takes them after each step (and at a reset) and decides whether the episode ended.
 
-use ocirl_towns::Command;
+use ocirl_towns::{Area, Command};
 use serde::{Deserialize, Serialize};
+
+use crate::world::ContactReport;
+use crate::{Action, EndReason, Env, EpisodeKind};
 
 /// One step's measurements. The reward ([`crate::reward()`]) reads a few of them; the
 /// observation vector holds normalised copies ([`crate::obs_layout`]); `info` carries them all.
@@ -74,4 +78,131 @@ impl Default for Measurements {
             command_distance: 0.0,
         }
     }
+}
+
+impl Env {
+    /// Measurements, episode ends and success for the state after a step.
+    pub(crate) fn measure(&mut self, contact: ContactReport, a: Action, dt: f64) {
+        let town = &**self.assets.town();
+        let e = &self.config.episode;
+        let pose = self.world.pose();
+        let [v_fwd, v_left] = self.world.local_velocity();
+        let p = [pose.x, pose.y];
+        let rp = self.route.project(p, Some(self.route_s));
+        self.route_s = rp.s;
+        let heading_error = wrap(pose.yaw - rp.heading);
+        let half_lane_width = 0.5 * town.lane(rp.lane).width;
+
+        // Footprint fractions.
+        let (s, c) = pose.yaw.sin_cos();
+        let (mut other, mut off) = (0usize, 0usize);
+        for q in &self.footprint {
+            let w = [pose.x + c * q[0] - s * q[1], pose.y + s * q[0] + c * q[1]];
+            match town.area(w) {
+                Area::Lane { heading, .. } => {
+                    if (heading - rp.heading).cos() < 0.0 {
+                        other += 1;
+                    }
+                }
+                Area::Junction(_) => {}
+                Area::Sidewalk | Area::Offroad => off += 1,
+            }
+        }
+        let n = self.footprint.len() as f64;
+        let other_lane_fraction = other as f64 / n;
+        let off_road_fraction = off as f64 / n;
+
+        // Collisions over the window.
+        if self.impulses.len() == self.window_len {
+            self.impulses.pop_front();
+        }
+        self.impulses.push_back(contact.impulse);
+        let window_impulse: f64 = self.impulses.iter().sum();
+        if contact.any() && v_fwd.abs() < 0.5 {
+            self.stuck_time += dt;
+        } else {
+            self.stuck_time = 0.0;
+        }
+        let blocking = contact.any()
+            && (window_impulse >= e.blocking_impulse || self.stuck_time >= e.stuck_time_s - 1e-9);
+
+        if off_road_fraction >= e.off_road_threshold {
+            self.off_road_time += dt;
+        } else {
+            self.off_road_time = 0.0;
+        }
+        let backwards = heading_error.abs() > std::f64::consts::FRAC_PI_2;
+        let length = self.route.length();
+        let goal = rp.s >= length - e.goal_tolerance;
+        let started = dt > 0.0;
+        let end = if !started {
+            None
+        } else if blocking {
+            Some(EndReason::Collision)
+        } else if self.off_road_time > e.off_road_grace_s {
+            Some(EndReason::OffRoad)
+        } else if backwards {
+            Some(EndReason::Backwards)
+        } else if rp.distance > e.max_route_deviation {
+            Some(EndReason::LeftRoute)
+        } else if goal && e.kind == EpisodeKind::Route {
+            Some(EndReason::GoalReached)
+        } else if goal {
+            Some(EndReason::RouteExhausted)
+        } else if self.info.time >= self.time_limit - 1e-9 {
+            Some(EndReason::TimeLimit)
+        } else {
+            None
+        };
+        let off_track = matches!(
+            end,
+            Some(EndReason::OffRoad | EndReason::Backwards | EndReason::LeftRoute)
+        );
+        let (command, command_distance) = self.route.next_command(rp.s);
+        self.info.measurements = Measurements {
+            speed: v_fwd,
+            lateral_speed: v_left,
+            yaw_rate: self.world.yaw_rate(),
+            heading_error,
+            lateral_offset: rp.lateral,
+            half_lane_width,
+            other_lane_fraction,
+            off_road_fraction,
+            collision: contact.any(),
+            collision_impulse: contact.impulse,
+            steer: f64::from(a.steer),
+            throttle_brake: f64::from(a.throttle_brake),
+            off_track,
+            backwards,
+            route_s: rp.s,
+            route_progress: (rp.s / length).clamp(0.0, 1.0),
+            distance_to_goal: (length - rp.s).max(0.0),
+            command,
+            command_distance,
+        };
+        self.info.contact = contact;
+        self.info.window_impulse = window_impulse;
+        self.info.blocking_collision = blocking;
+        self.info.end = end;
+        self.info.success = matches!(
+            (end, e.kind),
+            (Some(EndReason::GoalReached), _)
+                | (
+                    Some(EndReason::TimeLimit | EndReason::RouteExhausted),
+                    EpisodeKind::Duration
+                )
+        );
+        self.ended = end;
+    }
+}
+
+/// `a` wrapped into (−π, π].
+fn wrap(a: f64) -> f64 {
+    let mut a = a % std::f64::consts::TAU;
+    if a > std::f64::consts::PI {
+        a -= std::f64::consts::TAU;
+    } else if a <= -std::f64::consts::PI {
+        a += std::f64::consts::TAU;
+    }
+    a
 }
