@@ -6,12 +6,13 @@
 //! Two casters give the same distances (a test pins it):
 //!
 //! - [`RayBackend::Grid`] (default): the segments binned in a uniform 2D grid (4 m cells),
-//!   traversed cell by cell along the ray (Amanatides-Woo), about 0.1-0.2 µs per ray on
-//!   town1.
+//!   traversed cell by cell along the ray (Amanatides-Woo).
 //! - [`RayBackend::Parry`]: each segment as one triangle standing on it (its cut with z = 0
-//!   is exactly the segment) in a parry `TriMesh`, cast with parry's BVH. Measured here at
-//!   2.5-4 µs per ray on town1 (3,000-4,000 segments): too slow for the 20k steps/s bar, so
-//!   it is kept as the reference the grid is checked against.
+//!   is exactly the segment) in a parry `TriMesh`, cast with parry's BVH. An order of
+//!   magnitude slower than the grid, so it is kept as the reference the grid is checked
+//!   against.
+//!
+//! What each costs per ray is measured in `sim/README.md` ("Pieces", "Speed").
 
 use ocirl_towns::{Town, Vec2};
 use rapier3d::parry::query::{Ray, RayCast};
@@ -94,7 +95,7 @@ pub enum RayBackend {
     /// Uniform 2D grid of segments (fast; default).
     #[default]
     Grid,
-    /// parry `TriMesh` (the reference; about 20x slower here).
+    /// parry `TriMesh` (the reference; much slower, see the module docs).
     Parry,
 }
 

@@ -15,7 +15,8 @@ fn open_ground() -> StaticScene {
     }
 }
 
-/// A start pose that is deliberately not axis-aligned (see STACK-NOTES).
+/// A start pose that is deliberately not axis-aligned (`START_YAW_TILT`; `sim/README.md`,
+/// "Episodes").
 fn start() -> Pose2 {
     Pose2 {
         x: 0.013,

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn setup_script() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/setup.sh")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("setup.sh")
 }
 
 fn run(venv: &Path, args: &[&str]) -> Output {

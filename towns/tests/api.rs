@@ -1,4 +1,5 @@
-//! The API the simulator relies on (see /work/towns-contract.md), on the hand-written presets.
+//! The API the simulator relies on (the queries in `towns/README.md`), on the hand-written
+//! presets.
 
 use ocirl_towns::*;
 
