@@ -2,7 +2,7 @@
 //!
 //! - [`splitmix64`] (and its output function [`mix64`]): the hash behind
 //!   [`crate::episode_seed`], the reset seed of every training episode of a [`crate::VecEnv`].
-//! - [`derive`]: a seed for one [`Purpose`] (and an index, e.g. the segment or the update) of
+//! - [`derive()`]: a seed for one [`Purpose`] (and an index, e.g. the segment or the update) of
 //!   a run seed. Each purpose has its own stream, so the run's generator, the envs' seeds and
 //!   libtorch's dropout masks never share one.
 //! - [`keyed`]: the seed of stream `key` for a seed, `key · γ ^ seed` (the autopilot's
@@ -34,7 +34,7 @@ pub const fn splitmix64(x: u64) -> u64 {
     mix64(x.wrapping_add(GOLDEN_GAMMA))
 }
 
-/// What a seed [`derive`]d from a run seed is for. The numbers are frozen (they are the
+/// What a seed [`derive()`]d from a run seed is for. The numbers are frozen (they are the
 /// streams of every recorded run); a new purpose takes a new number.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u64)]
