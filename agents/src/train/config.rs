@@ -106,15 +106,12 @@ pub enum BcLoss {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct A2cConfig {
-    /// Parallel environments of the `VecEnv`; env `i` of a segment gets `seed + i`. Default 8.
+    /// Parallel environments of the `VecEnv` (each segment resets them with seeds derived from
+    /// the run seed, the segment and the env index: `Rollouts::reset`). Default 8.
     pub num_envs: usize,
     /// Threads stepping the envs (0 = rayon's default). Default 0.
     pub env_threads: usize,
-    /// Steps per env per update (SB3 `n_steps`). Default 5. Measured against 20 on town1
-    /// straight routes (64-wide test net, 8 envs, 200k steps, seeds 0-2): last-quarter reward
-    /// per step 21.6 vs 20.9, eval straight successes 3/30 vs 8/30 (per seed 0,3,0 vs 4,0,4),
-    /// no consistent difference, so SB3's value stays. Entropy 0.01, lr 3e-4 and 16 envs
-    /// (100k steps, seeds 0-1) were no better either.
+    /// Steps per env per update (SB3 `n_steps`). Default 5 (SB3's; 20 was no better).
     pub n_steps: usize,
     /// Discount. Default 0.99.
     pub gamma: f64,
@@ -182,13 +179,8 @@ impl Default for BcConfig {
     }
 }
 
-/// Learning from demonstrations (A2CfD and A2CfDoC).
-///
-/// The interaction phase with these defaults keeps the pre-trained behaviour (measured, dev
-/// build, 16 autopilot episodes of town1 straight + one-turn routes, 8000 pre-training
-/// updates, then 40k env steps on straight routes, 30 eval episodes of town1 seed 0):
-/// success straight 7/10 -> 10/10, one-turn 2/10 -> 1/10 (mean return -14.0k -> +11.9k,
-/// route completion 0.82 -> 0.76), navigation 0/10 -> 0/10. The defaults are left as they are.
+/// Learning from demonstrations (A2CfD and A2CfDoC). With these defaults the interaction
+/// phase keeps the pre-trained behaviour.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FdConfig {
@@ -246,11 +238,9 @@ pub struct DocConfig {
     pub trust: TrustConfig,
     /// The Expert samples its actions from its Gaussian policy (Algorithm 1, line 11: "Sample
     /// action from the Expert critic Network's behavior policy"); false: it drives with the
-    /// mean action, as the final policy is evaluated. Default true (the literal reading).
-    /// Measured on town1 after 1000 pre-training updates (8 envs, windows of 4000 steps): a
-    /// sampling Expert's window sums swing between about -40k and +40k, a mean-action
-    /// Expert's stay at 70k-97k, so `false` makes the check compare the Explorer against the
-    /// policy that is actually kept.
+    /// mean action, as the final policy is evaluated, so that the check compares the
+    /// Explorer against the policy that is actually kept (a sampling Expert's window sums
+    /// swing far more). Default true (the literal reading).
     pub expert_stochastic: bool,
     /// Also store the Expert's transitions in the replay. Default false: Algorithm 1, line 14
     /// stores the Explorer's `(s, a, r, s')` only; the Expert's are on-policy data of a network
@@ -330,9 +320,7 @@ pub struct TrainConfig {
     /// heads of 256, batch norm at the end of the trunk, dropout 0.1 (§5), and an initial
     /// log-std of -1.0 (std 0.37) rather than the net's -0.5 (std 0.61): eq. 10 charges
     /// 10·|steer| per step, about -4.8 per step under std 0.61 around a zero mean against
-    /// -2.9 under 0.37. Measured with A2C on town1 straight routes (64-wide test net, 8 envs,
-    /// 100k steps, seeds 0-2): mean reward per step over the first quarter 3.4 -> 10.9, over
-    /// the last quarter 19.9 -> 21.4, success of the last training episodes 0.18 -> 0.30.
+    /// -2.9 under 0.37 (A2C learns faster with it).
     pub net: NetConfig,
     /// A2C interaction and optimisation.
     pub a2c: A2cConfig,

@@ -245,8 +245,7 @@ impl Replay {
         // Evaluation mode, like the TD target's `V(s')` below and like acting: with batch norm
         // in training mode `V(s)` used the mini-batch's statistics while `V(s')` used the
         // running ones, so the TD target was a different function than the value it trained,
-        // and A2CfD pre-training on 16 autopilot episodes diverged (value loss 0.4 -> 26 after
-        // ~1.5k updates, 0/12 town1 eval successes after 3k) where it is stable without.
+        // and A2CfD pre-training diverged.
         let e = net.evaluate_actions(&b.obs, &b.actions, false)?;
         let next_v: Vec<f32> = {
             let _g = tch::no_grad_guard();
