@@ -117,6 +117,16 @@ impl Optimizer {
         norm
     }
 
+    /// One gradient-descent step on `loss` with the gradient norm clipped at `max_norm`;
+    /// returns the norm before clipping.
+    pub fn descend(&mut self, loss: &Tensor, max_norm: f64) -> f64 {
+        self.zero_grad();
+        loss.backward();
+        let norm = self.clip_grad_norm(max_norm);
+        self.step();
+        norm
+    }
+
     /// Clamps every gradient component to `[-eps, eps]` (value clipping, eq. 2-3).
     pub fn clip_grad_value(&mut self, eps: f64) {
         tch::no_grad(|| {

@@ -62,6 +62,16 @@ impl Segment {
         }
     }
 
+    /// Env steps of the segment (`T * B`).
+    pub fn steps(&self) -> u64 {
+        (self.t * self.b) as u64
+    }
+
+    /// The mean env reward per step (env units).
+    pub fn reward_per_step(&self) -> f64 {
+        self.raw_rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / self.raw_rewards.len() as f64
+    }
+
     /// Whether env `b` ended (terminated or truncated) at step `t`.
     pub fn ended(&self, t: usize, b: usize) -> bool {
         let i = t * self.b + b;
@@ -117,7 +127,8 @@ impl Rollouts {
         self.dim
     }
 
-    /// Resets env `i` with `seed + i` (every running episode is dropped).
+    /// Resets every env, dropping its running episode: env `i` starts with
+    /// [`ocirl_sim::episode_seed`]`(seed, i, 0)` and continues with episode `k`'s.
     pub fn reset(&mut self, seed: u64) {
         self.venv.reset(seed);
         self.returns.fill(0.0);
@@ -142,6 +153,20 @@ impl Rollouts {
 
     fn tensor(&self, rows: &[f32]) -> Tensor {
         Tensor::from_slice(rows).reshape([(rows.len() / self.dim) as i64, self.dim as i64])
+    }
+
+    /// Plays a segment of `config.a2c.n_steps` steps ([`Rollouts::collect`] with the config's
+    /// reward scale).
+    pub fn play(
+        &mut self,
+        net: &ActorCritic,
+        rng: &mut ChaCha8Rng,
+        stochastic: bool,
+        config: &TrainConfig,
+        window: &mut EpisodeWindow,
+    ) -> Result<Segment, TrainError> {
+        let (t, scale) = (config.a2c.n_steps, config.reward_scale);
+        self.collect(net, rng, stochastic, t, scale, window)
     }
 
     /// Plays `t` steps with `net` (one batched forward per step, in evaluation mode, without
