@@ -14,16 +14,14 @@ use tch::{Kind, Tensor};
 
 use crate::dataset::Dataset;
 use crate::nets::ActorCritic;
-use crate::train::common::{
-    Counters, Net, Rates, finite, fresh_rng, load_net, log_row, restore, row, save_net, state,
-    write_policy,
-};
+use crate::train::checkpoint::{Loader, NET_FILE, Saver};
 use crate::train::config::BcLoss;
-use crate::train::metrics::{EpisodeWindow, LossMeans};
+use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Update, finite, row};
+use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::{env_spec, obs_shape};
 use crate::train::{
-    Context, Outcome, Phase, TrainError, derive_seed, seed_torch_for_update, torch_generator,
+    Phase, TrainConfig, TrainError, derive_seed, purpose, seed_torch_for_update, torch_generator,
 };
 
 /// Network input rows and expert actions of a dataset.
@@ -111,112 +109,118 @@ fn validation_loss(
     Ok(Some(sum / n as f64))
 }
 
-/// Runs BC.
-pub(crate) fn run(ctx: &mut Context<'_, '_>, demos: &Dataset) -> Result<Outcome, TrainError> {
-    let config = ctx.config;
-    let bc = &config.bc;
-    let env = ocirl_sim::Env::new(config.env_config())?;
-    let spec = env_spec(&env);
-    demos.check_compatible(&spec)?;
-    let shape = obs_shape(&env);
-    let dim = shape.flat_dim() as usize;
-    let (train_set, val_set) = if bc.validation_fraction > 0.0 && demos.episodes() >= 2 {
-        demos.split_episodes(bc.validation_fraction, derive_seed(config.seed, 3, 0))?
-    } else {
-        (demos.clone(), demos.select_episodes(&[])?)
-    };
-    if train_set.is_empty() {
-        return Err(TrainError::Demos("no training transitions".into()));
+/// BC's learner.
+pub(crate) struct Bc<'a> {
+    config: &'a TrainConfig,
+    env: ocirl_sim::Env,
+    net: Net,
+    opt: Optimizer,
+    train_rows: Rows,
+    val_rows: Rows,
+}
+
+impl<'a> Bc<'a> {
+    /// Splits `demos` and builds the network and its Adam.
+    pub fn new(config: &'a TrainConfig, demos: &Dataset) -> Result<Self, TrainError> {
+        let bc = &config.bc;
+        let env = ocirl_sim::Env::new(config.env_config())?;
+        demos.check_compatible(&env_spec(&env))?;
+        let shape = obs_shape(&env);
+        let dim = shape.flat_dim() as usize;
+        let (train_set, val_set) = if bc.validation_fraction > 0.0 && demos.episodes() >= 2 {
+            let seed = derive_seed(config.seed, purpose::BC_SPLIT, 0);
+            demos.split_episodes(bc.validation_fraction, seed)?
+        } else {
+            (demos.clone(), demos.select_episodes(&[])?)
+        };
+        if train_set.is_empty() {
+            return Err(TrainError::Demos("no training transitions".into()));
+        }
+        let train_rows = Rows::of(&train_set, dim)?;
+        let val_rows = Rows::of(&val_set, dim)?;
+        let [net] = Net::seeded(shape, config)?;
+        let opt = Optimizer::new(&net.vs, OptimKind::Adam, bc.lr);
+        Ok(Bc {
+            config,
+            env,
+            net,
+            opt,
+            train_rows,
+            val_rows,
+        })
     }
-    let train_rows = Rows::of(&train_set, dim)?;
-    let val_rows = Rows::of(&val_set, dim)?;
-    let [mut net] = Net::seeded(shape, config)?;
-    let mut opt = Optimizer::new(&net.vs, OptimKind::Adam, bc.lr);
-    let mut rng = fresh_rng(config);
-    let mut counters = Counters::default();
-    if let Some((st, dir)) = ctx.run.resume_from.take() {
-        (counters, rng) = restore(&st, &dir)?;
-        load_net(&mut net, &dir.join("net.safetensors"))?;
-        opt.load(&dir.join("optim.safetensors"))?;
+}
+
+impl Learner for Bc<'_> {
+    fn plan(&self) -> Plan {
+        Plan {
+            stages: vec![(Phase::Train, self.config.bc.updates)],
+            env_steps: 0,
+        }
     }
-    counters.phase = Phase::Train;
-    let totals = (0, bc.updates);
-    let per_segment = config.log.checkpoint_every_updates;
-    let mut losses = LossMeans::default();
-    let mut rates = Rates::new(&counters);
-    let no_episodes = EpisodeWindow::new(1);
-    let n = train_rows.len();
-    let batch = bc.batch_size.min(n.max(2));
-    while counters.updates < bc.updates {
-        let u = counters.updates;
-        let idx: Vec<usize> = (0..batch).map(|_| rng.random_range(0..n)).collect();
-        let (o, a) = train_rows.batch(&idx);
+
+    fn env(&self) -> &ocirl_sim::Env {
+        &self.env
+    }
+
+    fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
+        ck.net(NET_FILE, &mut self.net)?;
+        ck.optim(&mut self.opt)
+    }
+
+    fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
+        ck.net(NET_FILE, &self.net)?;
+        ck.optim(&self.opt)
+    }
+
+    fn begin_stage(&mut self, _: Phase) -> Result<(), TrainError> {
+        Ok(())
+    }
+
+    /// BC plays no episodes.
+    fn begin_segment(&mut self, _: u64) {}
+
+    /// One Adam step on a uniform mini-batch of training rows, in training mode (dropout
+    /// masks from the seed and the update number).
+    fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
+        let bc = &self.config.bc;
+        let n = self.train_rows.len();
+        let batch = bc.batch_size.min(n.max(2));
+        let idx: Vec<usize> = (0..batch).map(|_| u.rng.random_range(0..n)).collect();
+        let (o, a) = self.train_rows.batch(&idx);
         let loss = {
             let _generator = torch_generator();
-            seed_torch_for_update(config.seed, u);
-            bc_loss(&net.net, &o, &a, bc.loss, true)?
+            seed_torch_for_update(self.config.seed, u.number);
+            bc_loss(&self.net.net, &o, &a, bc.loss, true)?
         };
-        let l = finite(u, "the BC loss", &loss)?;
-        opt.zero_grad();
+        let l = finite(u.number, "the BC loss", &loss)?;
+        self.opt.zero_grad();
         loss.backward();
-        opt.step();
-        losses.add(&[("bc_loss", l)]);
-        counters.updates += 1;
-        let u = counters.updates;
-        let checkpoint = u.is_multiple_of(per_segment) || u == bc.updates;
-        if u.is_multiple_of(config.log.every_updates) || checkpoint {
-            let mut r = row(&counters, "policy", &no_episodes);
-            r.losses = losses.take();
-            r.losses.insert("log_std".into(), net.log_std());
-            if let Some(v) = validation_loss(&net.net, &val_rows, bc.loss)? {
-                r.losses.insert("val_loss".into(), v);
-            }
-            rates.fill(&counters, &mut r);
-            if checkpoint {
-                counters.segment += 1;
-                let every = config.log.eval_every_checkpoints;
-                if (u == bc.updates || (every > 0 && counters.segment.is_multiple_of(every)))
-                    && let Some((sr, ret)) = ctx.evaluate(&net.net, &spec, u)?
-                {
-                    r.eval_success_rate = Some(sr);
-                    r.eval_return = Some(ret);
-                    // BC's curve is its evaluation.
-                    r.episode_return = Some(ret);
-                    r.success_rate = Some(sr);
-                    r.episodes = config.log.eval_episodes as u64;
-                }
-            }
-            log_row(ctx, r, totals)?;
-        }
-        if checkpoint {
-            let st = state(
-                config,
-                &counters,
-                &rng,
-                &["net.safetensors", "optim.safetensors"],
-            );
-            let (netr, optr) = (&net, &opt);
-            ctx.run.save_checkpoint(st, |dir| {
-                save_net(netr, &dir.join("net.safetensors"))?;
-                optr.save(&dir.join("optim.safetensors"))
-            })?;
-            if u < bc.updates && ctx.should_stop(u) {
-                return Ok(Outcome {
-                    finished: false,
-                    curve: ctx.run.metrics.curve("policy"),
-                    trust_checks: Vec::new(),
-                    env_steps: 0,
-                    updates: u,
-                });
-            }
-        }
+        self.opt.step();
+        Ok(Step::offline(vec![("bc_loss".into(), l)]))
     }
-    write_policy(ctx, &net, shape, &spec, &counters)?;
-    Ok(Outcome {
-        finished: true,
-        curve: ctx.run.metrics.curve("policy"),
-        trust_checks: Vec::new(),
-        env_steps: 0,
-        updates: counters.updates,
-    })
+
+    /// The row with the validation loss; with an evaluation, its episode columns are the
+    /// evaluation's (BC's curve is its evaluation).
+    fn rows(
+        &self,
+        c: &Counters,
+        losses: Losses,
+        eval: Eval,
+    ) -> Result<Vec<MetricsRow>, TrainError> {
+        let mut r = row(c, "policy", &EpisodeWindow::new(1), &self.net, losses);
+        if let Some(v) = validation_loss(&self.net.net, &self.val_rows, self.config.bc.loss)? {
+            r.losses.insert("val_loss".into(), v);
+        }
+        if let Some((sr, ret)) = eval {
+            r.episode_return = Some(ret);
+            r.success_rate = Some(sr);
+            r.episodes = self.config.log.eval_episodes as u64;
+        }
+        Ok(vec![r])
+    }
+
+    fn evaluated(&self) -> &Net {
+        &self.net
+    }
 }

@@ -1,4 +1,4 @@
-//! The run directory and its checkpoints.
+//! The run directory and its checkpoints: every file name of a run is spelled here.
 //!
 //! A checkpoint is the directory `out/checkpoint/` holding:
 //!
@@ -22,11 +22,36 @@ use std::path::{Path, PathBuf};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::nets::{load_weights, save_weights};
+use crate::train::driver::Net;
 use crate::train::metrics::{EpisodeWindow, MetricsFiles, MetricsRow, write_atomic};
+use crate::train::optim::Optimizer;
+use crate::train::replay::Replay;
 use crate::train::{Algo, Phase, TrainConfig, TrainError, TrustCheckRow};
 
 /// `format` of `state.json`.
 pub const STATE_FORMAT: &str = "ocirl-train-checkpoint";
+
+/// The run's config in the run directory.
+pub const CONFIG_FILE: &str = "config.toml";
+/// A2CfDoC's trust-region checks in the run directory.
+pub const CHECKS_FILE: &str = "checks.csv";
+/// The latest checkpoint directory in the run directory.
+pub const CHECKPOINT_DIR: &str = "checkpoint";
+/// Where a checkpoint is written before it is swapped in.
+const CHECKPOINT_TMP: &str = "checkpoint.tmp";
+/// Where the previous checkpoint waits while the new one is swapped in.
+const CHECKPOINT_OLD: &str = "checkpoint.old";
+/// A checkpoint's counters, generator, rows and trust region ([`State`]).
+pub const STATE_FILE: &str = "state.json";
+/// A checkpoint's trained network (A2CfDoC: the Explorer).
+pub const NET_FILE: &str = "net.safetensors";
+/// A2CfDoC's Expert in a checkpoint.
+pub const EXPERT_FILE: &str = "expert.safetensors";
+/// A checkpoint's optimiser state.
+pub const OPTIM_FILE: &str = "optim.safetensors";
+/// A checkpoint's replay (A2CfD, A2CfDoC).
+pub const PER_FILE: &str = "per.safetensors";
 
 /// A `ChaCha8Rng`'s full state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -85,7 +110,7 @@ pub struct State {
     pub updates: u64,
     /// Env steps so far.
     pub env_steps: u64,
-    /// Interaction segments finished.
+    /// Training segments finished (pre-training's are not counted).
     pub segment: u64,
     /// The run's generator.
     pub rng: RngState,
@@ -101,6 +126,100 @@ pub struct State {
     pub files: Vec<String>,
 }
 
+/// What a learner writes into a checkpoint directory: each tensor file is named in
+/// `state.files` as it is written.
+pub(crate) struct Saver<'a> {
+    dir: &'a Path,
+    /// The checkpoint's state (a learner sets its trust region and checks here).
+    pub state: &'a mut State,
+}
+
+impl Saver<'_> {
+    /// Saves a network as `name` ([`NET_FILE`], [`EXPERT_FILE`]).
+    pub fn net(&mut self, name: &str, net: &Net) -> Result<(), TrainError> {
+        save_weights(&net.vs, &self.dir.join(name))?;
+        self.state.files.push(name.into());
+        Ok(())
+    }
+
+    /// Saves the optimiser.
+    pub fn optim(&mut self, opt: &Optimizer) -> Result<(), TrainError> {
+        opt.save(&self.dir.join(OPTIM_FILE))?;
+        self.state.files.push(OPTIM_FILE.into());
+        Ok(())
+    }
+
+    /// Saves the replay.
+    pub fn replay(&mut self, replay: &Replay) -> Result<(), TrainError> {
+        replay.save(&self.dir.join(PER_FILE))?;
+        self.state.files.push(PER_FILE.into());
+        Ok(())
+    }
+
+    /// Keeps the episode window of `series`.
+    pub fn window(&mut self, series: &str, window: &EpisodeWindow) {
+        self.state.windows.insert(series.into(), window.clone());
+    }
+}
+
+/// A checkpoint to resume (or warm-start) from: its directory and state.
+pub(crate) struct Loader<'a> {
+    dir: &'a Path,
+    /// The checkpoint's state.
+    pub state: &'a State,
+}
+
+impl<'a> Loader<'a> {
+    /// The checkpoint in `dir` with `state` ([`read_state`]).
+    pub fn new(dir: &'a Path, state: &'a State) -> Self {
+        Loader { dir, state }
+    }
+
+    /// Whether the checkpoint holds the tensor file `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.state.files.iter().any(|f| f == name)
+    }
+
+    /// Loads the network saved as `name` into `net`, naming the file on error.
+    pub fn net(&self, name: &str, net: &mut Net) -> Result<(), TrainError> {
+        let path = self.dir.join(name);
+        load_weights(&mut net.vs, &path).map_err(|e| TrainError::Checkpoint {
+            path,
+            message: e.to_string(),
+        })
+    }
+
+    /// Loads the optimiser.
+    pub fn optim(&self, opt: &mut Optimizer) -> Result<(), TrainError> {
+        opt.load(&self.dir.join(OPTIM_FILE))
+    }
+
+    /// The replay of `config.per` for `dim`-wide network inputs.
+    pub fn replay(&self, config: &TrainConfig, dim: usize) -> Result<Replay, TrainError> {
+        Replay::load(&self.dir.join(PER_FILE), config, dim)
+    }
+
+    /// Replaces `window` by the saved window of `series`, if there is one.
+    pub fn window(&self, series: &str, window: &mut EpisodeWindow) {
+        if let Some(w) = self.state.windows.get(series) {
+            *window = w.clone();
+        }
+    }
+
+    /// An error about the checkpoint's `state.json`.
+    pub fn corrupt(&self, message: String) -> TrainError {
+        TrainError::Checkpoint {
+            path: self.dir.join(STATE_FILE),
+            message,
+        }
+    }
+
+    /// The generator at the checkpoint.
+    pub fn rng(&self) -> Result<ChaCha8Rng, TrainError> {
+        self.state.rng.restore().map_err(|m| self.corrupt(m))
+    }
+}
+
 /// The run directory (see [`crate::train`]).
 #[derive(Debug)]
 pub struct RunDir {
@@ -111,8 +230,6 @@ pub struct RunDir {
     /// The checkpoint to resume from, if any.
     pub resume_from: Option<(State, PathBuf)>,
 }
-
-const CONFIG_FILE: &str = "config.toml";
 
 impl RunDir {
     /// Opens `out` for a new run (it must be absent or empty) or, with `resume`, for
@@ -159,9 +276,9 @@ impl RunDir {
                 saved.differences(config, "run has", "given")
             )));
         }
-        let ckpt = [out.join("checkpoint"), out.join("checkpoint.old")]
+        let ckpt = [out.join(CHECKPOINT_DIR), out.join(CHECKPOINT_OLD)]
             .into_iter()
-            .find(|p| p.join("state.json").exists());
+            .find(|p| p.join(STATE_FILE).exists());
         let resume_from = match ckpt {
             None => None,
             Some(dir) => Some((read_state(&dir, config.algo)?, dir)),
@@ -178,25 +295,27 @@ impl RunDir {
         })
     }
 
-    /// Writes a checkpoint: `state` plus the tensor files `write_files` puts into the
-    /// directory it is given (they must be the names in `state.files`).
-    pub fn save_checkpoint(
+    /// Writes a checkpoint: `state` plus the tensor files `write_files` puts into it.
+    pub(crate) fn save_checkpoint(
         &mut self,
         mut state: State,
-        write_files: impl FnOnce(&Path) -> Result<(), TrainError>,
+        write_files: impl FnOnce(&mut Saver<'_>) -> Result<(), TrainError>,
     ) -> Result<(), TrainError> {
         let io = |p: &Path, e: std::io::Error| TrainError::Io {
             path: p.to_path_buf(),
             message: e.to_string(),
         };
-        let tmp = self.path.join("checkpoint.tmp");
-        let cur = self.path.join("checkpoint");
-        let old = self.path.join("checkpoint.old");
+        let tmp = self.path.join(CHECKPOINT_TMP);
+        let cur = self.path.join(CHECKPOINT_DIR);
+        let old = self.path.join(CHECKPOINT_OLD);
         if tmp.exists() {
             std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
         }
         std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
-        write_files(&tmp)?;
+        write_files(&mut Saver {
+            dir: &tmp,
+            state: &mut state,
+        })?;
         for f in &state.files {
             let p = tmp.join(f);
             std::fs::File::open(&p)
@@ -205,7 +324,7 @@ impl RunDir {
         }
         state.rows = self.metrics.rows.clone();
         let json = serde_json::to_vec(&state).expect("a state serialises");
-        write_atomic(&tmp.join("state.json"), &json)?;
+        write_atomic(&tmp.join(STATE_FILE), &json)?;
         if old.exists() {
             std::fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
         }
@@ -225,7 +344,7 @@ impl RunDir {
 
 /// Reads and checks `state.json` of a checkpoint directory.
 pub fn read_state(dir: &Path, algo: Algo) -> Result<State, TrainError> {
-    let path = dir.join("state.json");
+    let path = dir.join(STATE_FILE);
     let corrupt = |message: String| TrainError::Checkpoint {
         path: path.clone(),
         message,

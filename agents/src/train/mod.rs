@@ -1,6 +1,15 @@
 //! Training: BC, A2C, A2CfD and A2CfDoC (§4-§6, Algorithm 1) on the building blocks of this
 //! crate (`nets`, `losses`, `per`, `returns`, `dataset`, `eval`), into a run directory.
 //!
+//! # Code
+//!
+//! [`driver`] is the one training loop (stages and segments, seeding, the logging and
+//! evaluation cadence, checkpoints, resume and stopping); each algorithm is a learner it runs:
+//! [`bc`], [`a2c`], [`a2cfd`], and [`a2cfdoc`], which reads as the paper's Algorithm 1. Their
+//! blocks: [`rollout`] (batched acting), [`replay`] (`D^PER` and its loss), [`optim`],
+//! [`metrics`], [`checkpoint`] (the run directory and every file name in it), [`policy`] (the
+//! final policy) and [`config`].
+//!
 //! # Run directory
 //!
 //! - `config.toml`: the [`TrainConfig`] of the run (a resumed run must have the same).
@@ -24,12 +33,12 @@
 //! ([`LogConfig::checkpoint_every_updates`]), so `--resume` continues bit-identically.
 
 pub mod a2c;
+pub mod a2cfd;
+pub mod a2cfdoc;
 pub mod bc;
 pub mod checkpoint;
-mod common;
 pub mod config;
-pub mod doc;
-pub mod fd;
+pub mod driver;
 pub mod metrics;
 pub mod optim;
 pub mod policy;
@@ -40,10 +49,16 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub use checkpoint::CHECKS_FILE;
 pub use config::{A2cConfig, Algo, BcConfig, BcLoss, DocConfig, FdConfig, LogConfig, TrainConfig};
 pub use policy::{NetPolicy, PolicyFile, env_spec, load_policy};
 
 use crate::dataset::{Dataset, DatasetError};
+use crate::train::a2c::A2c;
+use crate::train::a2cfd::A2cfd;
+use crate::train::a2cfdoc::A2cfdoc;
+use crate::train::bc::Bc;
+use crate::train::driver::Context;
 
 /// Errors of training and of trained policies.
 #[derive(Debug, thiserror::Error)]
@@ -283,11 +298,15 @@ pub fn train(
         stop_after: options.stop_after_updates,
         observer: options.observer,
     };
+    let demos = || demos.expect("checked above");
     let outcome = match config.algo {
-        Algo::Bc => bc::run(&mut ctx, demos.expect("checked above"))?,
-        Algo::A2c => a2c::run(&mut ctx)?,
-        Algo::A2cfd => fd::run(&mut ctx, demos.expect("checked above"))?,
-        Algo::A2cfdoc => doc::run(&mut ctx, demos.expect("checked above"))?,
+        Algo::Bc => driver::run(&mut ctx, &mut Bc::new(config, demos())?)?,
+        Algo::A2c => driver::run(&mut ctx, &mut A2c::new(config)?)?,
+        Algo::A2cfd => driver::run(&mut ctx, &mut A2cfd::new(config, demos())?)?,
+        Algo::A2cfdoc => {
+            let path = ctx.run.path.clone();
+            driver::run(&mut ctx, &mut A2cfdoc::new(config, demos(), path)?)?
+        }
     };
     Ok(TrainSummary {
         policy_path: out.join(policy::POLICY_FILE),
@@ -300,51 +319,17 @@ pub fn train(
     })
 }
 
-/// What an algorithm's loop hands back to [`train`].
-pub(crate) struct Outcome {
-    pub finished: bool,
-    pub curve: Vec<CurvePoint>,
-    pub trust_checks: Vec<TrustCheckRow>,
-    pub env_steps: u64,
-    pub updates: u64,
-}
-
-/// What every algorithm's loop needs from [`train`].
-pub(crate) struct Context<'a, 'b> {
-    pub config: &'a TrainConfig,
-    pub run: &'a mut checkpoint::RunDir,
-    pub progress: Option<&'b mut dyn FnMut(&TrainProgress)>,
-    pub stop_after: Option<u64>,
-    pub observer: Option<&'b mut dyn crate::eval::EpisodeObserver>,
-}
-
-impl Context<'_, '_> {
-    /// Reports progress to the callback, if any.
-    pub fn report(&mut self, p: TrainProgress) {
-        if let Some(f) = self.progress.as_mut() {
-            f(&p);
-        }
-    }
-
-    /// The periodic evaluation of `net` at update `updates`, shown to the observer if any:
-    /// `(success rate, mean return)`, or `None` when disabled.
-    pub fn evaluate(
-        &mut self,
-        net: &crate::nets::ActorCritic,
-        spec: &crate::dataset::EnvSpec,
-        updates: u64,
-    ) -> Result<Option<(f64, f64)>, TrainError> {
-        let observer = self
-            .observer
-            .as_mut()
-            .map(|o| &mut **o as &mut dyn crate::eval::EpisodeObserver);
-        common::evaluate_net_observed(self.config, net, spec, observer, updates)
-    }
-
-    /// Whether to stop after a checkpoint at `updates`.
-    pub fn should_stop(&self, updates: u64) -> bool {
-        self.stop_after.is_some_and(|s| updates >= s)
-    }
+/// What a seed derived from the run seed is for: [`derive_seed`]'s `purpose`. The values are
+/// part of every run's numbers.
+pub(crate) mod purpose {
+    /// The run's generator (action noise, replay and BC mini-batch sampling).
+    pub const RNG: u64 = 1;
+    /// The training envs of a segment (indexed by the segment number).
+    pub const ENVS: u64 = 2;
+    /// BC's split of the demonstration episodes into training and validation sets.
+    pub const BC_SPLIT: u64 = 3;
+    /// BC's dropout masks (indexed by the update number).
+    pub const DROPOUT: u64 = 7;
 }
 
 /// A seed derived from the run seed and a purpose (splitmix64), below 2^62 so every env seed
@@ -362,7 +347,7 @@ pub(crate) fn derive_seed(seed: u64, purpose: u64, index: u64) -> u64 {
 }
 
 /// libtorch's generator is process-wide. What draws from it in training (network
-/// initialisation, [`common::Net::seeded`], and BC's dropout masks, [`seed_torch_for_update`])
+/// initialisation, `driver::Net::seeded`, and BC's dropout masks, [`seed_torch_for_update`])
 /// holds this lock from its `manual_seed` to its last draw, so trainings on several threads of
 /// one process stay deterministic. Nothing else does: action noise and replay sampling use the
 /// run's `ChaCha8Rng`, and A2C, A2CfD and A2CfDoC evaluate their losses in acting mode
@@ -379,7 +364,7 @@ pub(crate) fn torch_generator() -> std::sync::MutexGuard<'static, ()> {
 /// Seeds libtorch's generator for the dropout masks of update `update` (see the module docs);
 /// the caller holds [`torch_generator`] until the update's forward pass is done.
 pub(crate) fn seed_torch_for_update(seed: u64, update: u64) {
-    tch::manual_seed((derive_seed(seed, 7, update) >> 1) as i64);
+    tch::manual_seed((derive_seed(seed, purpose::DROPOUT, update) >> 1) as i64);
 }
 
 #[cfg(test)]

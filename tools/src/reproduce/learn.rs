@@ -194,9 +194,7 @@ pub struct TrustSummary {
 
 /// Reads `checks.csv` of the run `id` in `runs_dir`; `None` when the run has none yet.
 pub fn trust_summary(runs_dir: &Path, id: &str) -> Result<Option<TrustSummary>> {
-    let path = runs_dir
-        .join(id)
-        .join(ocirl_agents::train::doc::CHECKS_FILE);
+    let path = runs_dir.join(id).join(ocirl_agents::train::CHECKS_FILE);
     if !path.exists() {
         return Ok(None);
     }

@@ -1,0 +1,244 @@
+//! A2CfD: A2C from demonstrations (§5.1, eq. 6-8).
+//!
+//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, [`pretrain_update`]): the replay
+//!    holds only the demonstrations; each update samples a prioritized mini-batch and minimises
+//!    the A2C loss on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with
+//!    RMSprop at `fd.pretrain_lr` and the gradient-norm clip.
+//! 2. **Training while interacting**: A2C's update ([`crate::train::a2c`]), where every update
+//!    also stores the segment's transitions in the replay (replacing the oldest, or the
+//!    lowest-priority, self-generated ones; demonstrations stay) and adds the loss of a
+//!    replayed mini-batch of demonstrations and self-generated transitions (`lambda_E` only on
+//!    demonstrations) to `fd.onpolicy_coef` times the on-policy loss.
+//!
+//! With `fd.pretrained` a run starts where another run's pre-training ended ([`start`]).
+
+use std::path::PathBuf;
+
+use tch::Tensor;
+
+use crate::dataset::Dataset;
+use crate::train::a2c::{onpolicy_terms, plan, rmsprop};
+use crate::train::checkpoint::{
+    CHECKPOINT_DIR, CONFIG_FILE, Loader, NET_FILE, Saver, State, read_state,
+};
+use crate::train::driver::{
+    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite, row,
+};
+use crate::train::metrics::{EpisodeWindow, MetricsRow};
+use crate::train::optim::Optimizer;
+use crate::train::policy::obs_shape;
+use crate::train::replay::Replay;
+use crate::train::rollout::{Rollouts, Segment};
+use crate::train::{Algo, Phase, TrainConfig, TrainError};
+
+/// One pre-training update of `net` (A2CfD's, and A2CfDoC's Explorer's): the loss of a
+/// replayed mini-batch, a norm-clipped gradient step, the new priorities.
+pub(crate) fn pretrain_update(
+    net: &Net,
+    opt: &mut Optimizer,
+    replay: &mut Replay,
+    config: &TrainConfig,
+    u: &mut Update<'_>,
+) -> Result<Terms, TrainError> {
+    let loss = replay.step_loss(&net.net, config, u.rng, u.number)?;
+    let total = finite(u.number, "the pre-training loss", &loss.total)?;
+    let norm = opt.descend(&loss.total, config.a2c.max_grad_norm);
+    replay.commit_priorities()?;
+    let mut terms = loss.values;
+    terms.push(("total".into(), total));
+    terms.push(("grad_norm".into(), norm));
+    Ok(terms)
+}
+
+/// A2CfD's loss of an interaction update (eq. 6-8): `fd.onpolicy_coef` times the on-policy
+/// loss of `seg` plus the loss of a replayed mini-batch sampled after `stored` went into the
+/// replay; with its terms (`total` checked finite, naming the loss `what`).
+pub(crate) fn a2cfd_loss(
+    net: &Net,
+    seg: &Segment,
+    stored: &[&Segment],
+    replay: &mut Replay,
+    config: &TrainConfig,
+    u: &mut Update<'_>,
+    what: &str,
+) -> Result<(Tensor, Terms), TrainError> {
+    let onpolicy = onpolicy_terms(net, seg, config)?;
+    for s in stored {
+        replay.push_segment(s)?;
+    }
+    let replayed = replay.step_loss(&net.net, config, u.rng, u.number)?;
+    let mut terms: Terms = onpolicy
+        .values()
+        .into_iter()
+        .map(|(k, v)| (format!("onpolicy_{k}"), v))
+        .collect();
+    terms.extend(replayed.values);
+    let total = &onpolicy.total * config.fd.onpolicy_coef + &replayed.total;
+    terms.push(("total".into(), finite(u.number, what, &total)?));
+    Ok((total, terms))
+}
+
+/// A fresh A2CfD or A2CfDoC run's start ([`Learner::start`]): without `fd.pretrained` the
+/// demonstrations go into the replay `replay(learner)`; with it, `learner` loads that run's
+/// finished pre-training (an A2CfD run with `env_steps = 0`, its checkpoint at update
+/// `fd.pretrain_updates`, this run's pre-training settings, as many demonstration
+/// transitions), whose checkpoint is returned.
+pub(crate) fn start<L: Learner>(
+    learner: &mut L,
+    replay: fn(&mut L) -> &mut Replay,
+    config: &TrainConfig,
+    demos: &Dataset,
+) -> Result<Option<(State, PathBuf)>, TrainError> {
+    let Some(src) = &config.fd.pretrained else {
+        replay(learner).push_demos(demos, config.a2c.gamma)?;
+        return Ok(None);
+    };
+    let bad = |message: String| TrainError::Pretrained {
+        path: src.clone(),
+        message,
+    };
+    let cfg_path = src.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&cfg_path).map_err(|e| {
+        bad(format!(
+            "cannot read {} ({e}); expected the run directory of a pre-training \
+             (`ocirl train --algo a2cfd --set env_steps=0`)",
+            cfg_path.display()
+        ))
+    })?;
+    let theirs = TrainConfig::from_toml_str(&text, &cfg_path.display().to_string())?;
+    if theirs.algo != Algo::A2cfd || theirs.env_steps != 0 {
+        return Err(bad(format!(
+            "is a {} run with env_steps = {}, not a pre-training (a2cfd with env_steps = 0)",
+            theirs.algo, theirs.env_steps
+        )));
+    }
+    let (a, b) = (theirs.pretraining_view(), config.pretraining_view());
+    if a != b {
+        return Err(bad(format!(
+            "its pre-training settings differ from this run's: {}",
+            a.differences(&b, "it has", "this run")
+        )));
+    }
+    let dir = src.join(CHECKPOINT_DIR);
+    let st = read_state(&dir, Algo::A2cfd)?;
+    let k = config.fd.pretrain_updates;
+    if st.phase != Phase::Pretrain || st.updates != k {
+        return Err(bad(format!(
+            "its pre-training has not finished: the checkpoint is at update {} of {k}",
+            st.updates
+        )));
+    }
+    learner.load(&Loader::new(&dir, &st))?;
+    let n_demo = replay(learner).per().n_demo();
+    if n_demo != demos.len() {
+        return Err(bad(format!(
+            "it pre-trained on {n_demo} demonstration transitions, this run has {}",
+            demos.len()
+        )));
+    }
+    Ok(Some((st, dir)))
+}
+
+/// A2CfD's learner.
+pub(crate) struct A2cfd<'a> {
+    config: &'a TrainConfig,
+    demos: &'a Dataset,
+    envs: Rollouts,
+    net: Net,
+    opt: Optimizer,
+    replay: Replay,
+    window: EpisodeWindow,
+}
+
+impl<'a> A2cfd<'a> {
+    /// The envs, network, optimiser and (empty) replay of `config`.
+    pub fn new(config: &'a TrainConfig, demos: &'a Dataset) -> Result<Self, TrainError> {
+        let envs = Rollouts::of(config)?;
+        demos.check_compatible(&crate::train::env_spec(envs.env()))?;
+        let [net] = Net::seeded(obs_shape(envs.env()), config)?;
+        let opt = rmsprop(&net, config);
+        let replay = Replay::new(config, envs.dim())?;
+        Ok(A2cfd {
+            config,
+            demos,
+            envs,
+            net,
+            opt,
+            replay,
+            window: EpisodeWindow::new(config.log.window_episodes),
+        })
+    }
+}
+
+impl Learner for A2cfd<'_> {
+    fn plan(&self) -> Plan {
+        plan(self.config, Some(self.config.fd.pretrain_updates))
+    }
+
+    fn env(&self) -> &ocirl_sim::Env {
+        self.envs.env()
+    }
+
+    fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
+        let (config, demos) = (self.config, self.demos);
+        start(self, |l| &mut l.replay, config, demos)
+    }
+
+    fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
+        ck.net(NET_FILE, &mut self.net)?;
+        ck.optim(&mut self.opt)?;
+        ck.window("policy", &mut self.window);
+        self.replay = ck.replay(self.config, self.envs.dim())?;
+        Ok(())
+    }
+
+    fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
+        ck.net(NET_FILE, &self.net)?;
+        ck.optim(&self.opt)?;
+        ck.replay(&self.replay)?;
+        ck.window("policy", &self.window);
+        Ok(())
+    }
+
+    fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
+        self.opt.set_lr(match phase {
+            Phase::Pretrain => self.config.fd.pretrain_lr,
+            Phase::Train => self.config.a2c.lr,
+        });
+        Ok(())
+    }
+
+    fn begin_segment(&mut self, env_seed: u64) {
+        self.envs.reset(env_seed);
+    }
+
+    fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {
+        let config = self.config;
+        let (net, replay) = (&self.net, &mut self.replay);
+        if u.phase == Phase::Pretrain {
+            let terms = pretrain_update(net, &mut self.opt, replay, config, &mut u)?;
+            return Ok(Step::offline(terms));
+        }
+        let seg = self.envs.play(
+            &net.net,
+            u.rng,
+            config.a2c.stochastic,
+            config,
+            &mut self.window,
+        )?;
+        let (total, mut terms) =
+            a2cfd_loss(net, &seg, &[&seg], replay, config, &mut u, "the loss")?;
+        let norm = self.opt.descend(&total, config.a2c.max_grad_norm);
+        self.replay.commit_priorities()?;
+        terms.push(("grad_norm".into(), norm));
+        Ok(Step::played(&seg, terms))
+    }
+
+    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
+        Ok(vec![row(c, "policy", &self.window, &self.net, losses)])
+    }
+
+    fn evaluated(&self) -> &Net {
+        &self.net
+    }
+}

@@ -1,0 +1,396 @@
+//! A2CfDoC, Algorithm 1 of the paper: A2CfD with an Explorer and an Expert-critic network
+//! and the Expert's trust region (§4.2, eq. 1-3), configured by
+//! [`DocConfig`](crate::train::DocConfig). The file follows the algorithm's lines; the driver
+//! ([`crate::train::driver`]) runs them: pre-training, then interaction segments, logging,
+//! evaluation (the Expert's) and checkpoints.
+//!
+//! - **Line 1, inputs** ([`A2cfdoc::new`], [`Learner::start`]): the replay `D^PER` holds the
+//!   demonstrations; the Explorer is built from the generator state A2CfD's network is built
+//!   from, the Expert right after it and then set to the Explorer's weights.
+//! - **Lines 2-7, pre-training**: exactly A2CfD's ([`a2cfd::pretrain_update`]) on the
+//!   Explorer's network and optimiser. The Expert equals the trained network throughout
+//!   (line 6: each pre-training checkpoint stores it under both names) and takes its weights
+//!   when the interaction starts (§5.4: "both explorer and expert critic networks are
+//!   instantiated by the expert's driving skills").
+//! - **Lines 9-12, acting**: per update, the Explorer plays `a2c.n_steps` steps in each of its
+//!   `a2c.num_envs` envs, sampling its actions; the Expert does the same in its own envs, which
+//!   are reset with the same seeds at every segment start (it samples too, line 11, unless
+//!   `doc.expert_stochastic = false`).
+//! - **Lines 14-17, the Explorer's update**: its transitions go into the replay (line 14;
+//!   demonstrations stay, self-generated ones are replaced per `per.replacement`; the Expert's
+//!   only with `doc.store_expert_transitions`); one gradient step on A2CfD's loss
+//!   (`fd.onpolicy_coef` times the on-policy n-step loss plus the loss of a replayed
+//!   mini-batch, `lambda_E` on demonstrations only), its gradients **value-clipped** at
+//!   `eps = alpha / beta` (eq. 2; [`clip_grad_value`]) instead of A2C's norm clip. The Expert
+//!   never learns.
+//! - **Lines 13 and 18, the trust region**: every env step of the update, in time-major order
+//!   (step `t` of env 0, env 1, ...), goes to [`TrustRegion::record`] with both agents'
+//!   per-step rewards (env units) and whether each one's episode ended; a segment's last step
+//!   counts as an episode end for both, since every episode is truncated there. A window that
+//!   ends within the update's steps is decided after the gradient step: on accept the Expert
+//!   takes the Explorer's weights ([`copy_weights`], batch-norm statistics included); on
+//!   reject the Expert keeps its own, and with `doc.trust.rollback_on_reject` the Explorer is
+//!   reset to the Expert's weights **and its RMSprop state is zeroed** (the moments describe
+//!   the discarded trajectory's gradients). Every check is appended to `checks.csv` and to
+//!   [`TrainSummary::trust_checks`](crate::train::TrainSummary); its `step` is the Explorer's
+//!   env steps in the interaction phase at the window's end.
+//!
+//! `env_steps` counts the Explorer's steps; the Expert plays as many again. Metrics rows come
+//! in pairs, series `explorer` (with the loss terms) then `expert`; the periodic evaluation is
+//! the Expert's (on the `expert` row), and the final policy is the Expert network. A
+//! checkpoint holds both networks, the Explorer's optimiser, the replay, both episode windows,
+//! the trust region's state (mid-window sums included) and every check, so `--resume`
+//! continues bit-identically.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::dataset::Dataset;
+use crate::nets::copy_weights;
+use crate::train::a2c::{plan, rmsprop};
+use crate::train::a2cfd::{self, a2cfd_loss, pretrain_update};
+use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
+use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, row};
+use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
+use crate::train::optim::Optimizer;
+use crate::train::policy::obs_shape;
+use crate::train::replay::Replay;
+use crate::train::rollout::{Rollouts, Segment};
+use crate::train::{Phase, TrainConfig, TrainError, TrustCheckRow};
+use crate::trust::{TrustCheck, TrustDecision, TrustRegion, clip_grad_value};
+
+/// A2CfDoC's learner.
+pub(crate) struct A2cfdoc<'a> {
+    config: &'a TrainConfig,
+    demos: &'a Dataset,
+    /// The run directory (for `checks.csv`).
+    run_dir: PathBuf,
+    explorer_envs: Rollouts,
+    expert_envs: Rollouts,
+    explorer: Net,
+    expert: Net,
+    /// The Explorer's optimiser (the Expert has none).
+    opt: Optimizer,
+    replay: Replay,
+    explorer_window: EpisodeWindow,
+    expert_window: EpisodeWindow,
+    trust: TrustRegion,
+    checks: Vec<TrustCheckRow>,
+    /// Whether the interaction has started (the Expert is its own network).
+    interacting: bool,
+}
+
+impl<'a> A2cfdoc<'a> {
+    /// Line 1: the inputs of a run writing into `run_dir`.
+    pub fn new(
+        config: &'a TrainConfig,
+        demos: &'a Dataset,
+        run_dir: PathBuf,
+    ) -> Result<Self, TrainError> {
+        let explorer_envs = Rollouts::of(config)?;
+        let expert_envs = Rollouts::of(config)?;
+        demos.check_compatible(&crate::train::env_spec(explorer_envs.env()))?;
+        let [explorer, mut expert] = Net::seeded(obs_shape(explorer_envs.env()), config)?;
+        copy_weights(&mut expert.vs, &explorer.vs)?;
+        let opt = rmsprop(&explorer, config);
+        let replay = Replay::new(config, explorer_envs.dim())?;
+        let w = config.log.window_episodes;
+        let trust = TrustRegion::new(config.doc.trust.clone())
+            .map_err(|e| TrainError::Config(format!("doc.{e}")))?;
+        Ok(A2cfdoc {
+            config,
+            demos,
+            run_dir,
+            explorer_envs,
+            expert_envs,
+            explorer,
+            expert,
+            opt,
+            replay,
+            explorer_window: EpisodeWindow::new(w),
+            expert_window: EpisodeWindow::new(w),
+            trust,
+            checks: Vec::new(),
+            interacting: false,
+        })
+    }
+}
+
+impl Learner for A2cfdoc<'_> {
+    /// Line 2: `k` pre-training updates; line 8: the interaction updates of the budget.
+    fn plan(&self) -> Plan {
+        plan(self.config, Some(self.config.fd.pretrain_updates))
+    }
+
+    fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
+        if phase == Phase::Pretrain {
+            self.opt.set_lr(self.config.fd.pretrain_lr);
+            return Ok(());
+        }
+        if !self.interacting {
+            // Line 8: both agents start from the pre-trained network.
+            copy_weights(&mut self.expert.vs, &self.explorer.vs)?;
+            self.interacting = true;
+        }
+        self.opt.set_lr(self.config.a2c.lr);
+        Ok(())
+    }
+
+    /// Both agents' envs start the segment's episodes from the same seeds.
+    fn begin_segment(&mut self, env_seed: u64) {
+        self.explorer_envs.reset(env_seed);
+        self.expert_envs.reset(env_seed);
+    }
+
+    fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {
+        if u.phase == Phase::Pretrain {
+            // Lines 2-7.
+            let (net, replay) = (&self.explorer, &mut self.replay);
+            let terms = pretrain_update(net, &mut self.opt, replay, self.config, &mut u)?;
+            return Ok(Step::offline(terms));
+        }
+        // Lines 9-18.
+        let (seg, expert_seg, mut terms) = self.interact(&mut u)?;
+        terms.push((
+            "expert_reward_per_step".into(),
+            expert_seg.reward_per_step(),
+        ));
+        let (accepted, rejected) = self.trust_region(&seg, &expert_seg, u.ends_segment)?;
+        terms.push(("trust_accepted".into(), accepted as f64));
+        terms.push(("trust_rejected".into(), rejected as f64));
+        Ok(Step::played(&seg, terms))
+    }
+
+    /// In pre-training the trained network's row; then the `explorer` row (with the loss
+    /// means) and the `expert` row.
+    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
+        if !self.interacting {
+            return Ok(vec![row(
+                c,
+                "policy",
+                &self.explorer_window,
+                &self.explorer,
+                losses,
+            )]);
+        }
+        let mut explorer = row(c, "explorer", &self.explorer_window, &self.explorer, losses);
+        explorer
+            .losses
+            .insert("clip_value".into(), self.trust.clip_value());
+        let mut expert = row(
+            c,
+            "expert",
+            &self.expert_window,
+            &self.expert,
+            BTreeMap::new(),
+        );
+        expert
+            .losses
+            .insert("trust_accepted_total".into(), self.trust.accepted() as f64);
+        expert
+            .losses
+            .insert("trust_rejected_total".into(), self.trust.rejected() as f64);
+        Ok(vec![explorer, expert])
+    }
+
+    fn evaluated(&self) -> &Net {
+        if self.interacting {
+            &self.expert
+        } else {
+            &self.explorer
+        }
+    }
+
+    fn curve_series(&self) -> &'static str {
+        if self.interacting { "expert" } else { "policy" }
+    }
+
+    fn trust_checks(&self) -> Vec<TrustCheckRow> {
+        self.checks.clone()
+    }
+
+    fn env(&self) -> &ocirl_sim::Env {
+        self.explorer_envs.env()
+    }
+
+    fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
+        let (config, demos) = (self.config, self.demos);
+        let start = a2cfd::start(self, |l| &mut l.replay, config, demos)?;
+        if start.is_none() {
+            write_checks(&self.run_dir, &self.checks)?;
+        }
+        Ok(start)
+    }
+
+    /// Takes over a checkpoint of this run, or of A2CfD's pre-training (`fd.pretrained`: no
+    /// Expert, no trust region, no checks).
+    fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
+        ck.net(NET_FILE, &mut self.explorer)?;
+        if ck.has(EXPERT_FILE) {
+            ck.net(EXPERT_FILE, &mut self.expert)?;
+        }
+        ck.optim(&mut self.opt)?;
+        ck.window("explorer", &mut self.explorer_window);
+        ck.window("expert", &mut self.expert_window);
+        if let Some(v) = &ck.state.trust {
+            self.trust = serde_json::from_value(v.clone())
+                .map_err(|e| ck.corrupt(format!("trust region state: {e}")))?;
+            if self.trust.config() != &self.config.doc.trust {
+                return Err(
+                    ck.corrupt("the trust region's config is not the run's doc.trust".into())
+                );
+            }
+            self.interacting = true;
+        }
+        self.checks = ck.state.checks.clone();
+        self.replay = ck.replay(self.config, self.explorer_envs.dim())?;
+        write_checks(&self.run_dir, &self.checks)
+    }
+
+    fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
+        ck.net(NET_FILE, &self.explorer)?;
+        // Line 6: in pre-training the Expert is the trained network.
+        ck.net(
+            EXPERT_FILE,
+            if self.interacting {
+                &self.expert
+            } else {
+                &self.explorer
+            },
+        )?;
+        ck.optim(&self.opt)?;
+        ck.replay(&self.replay)?;
+        if self.interacting {
+            ck.window("explorer", &self.explorer_window);
+            ck.window("expert", &self.expert_window);
+            ck.state.trust =
+                Some(serde_json::to_value(&self.trust).expect("a trust region serialises"));
+            ck.state.checks = self.checks.clone();
+        }
+        Ok(())
+    }
+}
+
+impl A2cfdoc<'_> {
+    /// Lines 9-17: both agents act, the Explorer learns.
+    fn interact(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment, Terms), TrainError> {
+        let config = self.config;
+        // Lines 9-10: the Explorer acts.
+        let seg = self.explorer_envs.play(
+            &self.explorer.net,
+            u.rng,
+            config.a2c.stochastic,
+            config,
+            &mut self.explorer_window,
+        )?;
+        // Lines 11-12: the Expert acts.
+        let expert_seg = self.expert_envs.play(
+            &self.expert.net,
+            u.rng,
+            config.doc.expert_stochastic,
+            config,
+            &mut self.expert_window,
+        )?;
+        // Lines 14-16: the Explorer's transitions go into the replay (the Expert's too with
+        // `doc.store_expert_transitions`), a mini-batch is sampled, and the loss is A2CfD's.
+        let stored: &[&Segment] = if config.doc.store_expert_transitions {
+            &[&seg, &expert_seg]
+        } else {
+            &[&seg]
+        };
+        let what = "the Explorer's loss";
+        let (total, mut terms) = a2cfd_loss(
+            &self.explorer,
+            &seg,
+            stored,
+            &mut self.replay,
+            config,
+            u,
+            what,
+        )?;
+        // Line 17: a gradient step with value-clipped gradients (eq. 2).
+        self.opt.zero_grad();
+        total.backward();
+        let norm = self.opt.grad_norm();
+        clip_grad_value(&self.explorer.vs, self.trust.clip_value())
+            .map_err(|e| TrainError::Config(format!("doc.trust: {e}")))?;
+        terms.push(("grad_norm".into(), norm));
+        terms.push(("grad_norm_clipped".into(), self.opt.grad_norm()));
+        self.opt.step();
+        self.replay.commit_priorities()?;
+        Ok((seg, expert_seg, terms))
+    }
+
+    /// Lines 13 and 18: feeds the update's steps to the trust region and acts on every
+    /// decision; returns the numbers of accepted and rejected checks.
+    fn trust_region(
+        &mut self,
+        seg: &Segment,
+        expert_seg: &Segment,
+        segment_ends: bool,
+    ) -> Result<(u64, u64), TrainError> {
+        let (mut accepted, mut rejected) = (0, 0);
+        let mut any = false;
+        for t in 0..seg.t {
+            let cut = segment_ends && t + 1 == seg.t;
+            for b in 0..seg.b {
+                let i = t * seg.b + b;
+                let decision = self.trust.record(
+                    f64::from(seg.raw_rewards[i]),
+                    f64::from(expert_seg.raw_rewards[i]),
+                    cut || seg.ended(t, b),
+                    cut || expert_seg.ended(t, b),
+                );
+                match decision {
+                    TrustDecision::Continue => continue,
+                    TrustDecision::Accept(c) => {
+                        copy_weights(&mut self.expert.vs, &self.explorer.vs)?;
+                        self.checks.push(check_row(&c));
+                        accepted += 1;
+                    }
+                    TrustDecision::Reject { check, rollback } => {
+                        if rollback {
+                            copy_weights(&mut self.explorer.vs, &self.expert.vs)?;
+                            self.opt = rmsprop(&self.explorer, self.config);
+                        }
+                        self.checks.push(check_row(&check));
+                        rejected += 1;
+                    }
+                }
+                any = true;
+            }
+        }
+        if any {
+            write_checks(&self.run_dir, &self.checks)?;
+        }
+        Ok((accepted, rejected))
+    }
+}
+
+/// `checks.csv`: header `step,r_explorer,r_expert,threshold,accepted`, one line per check.
+pub fn checks_csv(checks: &[TrustCheckRow]) -> String {
+    let mut s = String::from("step,r_explorer,r_expert,threshold,accepted\n");
+    for c in checks {
+        s.push_str(&format!(
+            "{},{},{},{},{}\n",
+            c.step, c.r_explorer, c.r_expert, c.threshold, c.accepted
+        ));
+    }
+    s
+}
+
+/// Rewrites `checks.csv` of `dir` atomically (checks come every tau steps: rewriting is cheap,
+/// and a resumed run's file is exactly its checkpoint's checks).
+fn write_checks(dir: &Path, checks: &[TrustCheckRow]) -> Result<(), TrainError> {
+    write_atomic(&dir.join(CHECKS_FILE), checks_csv(checks).as_bytes())
+}
+
+fn check_row(c: &TrustCheck) -> TrustCheckRow {
+    TrustCheckRow {
+        step: c.step,
+        r_explorer: c.r_explorer,
+        r_expert: c.r_expert,
+        threshold: c.threshold,
+        accepted: c.accepted,
+    }
+}
