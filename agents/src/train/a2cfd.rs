@@ -1,6 +1,6 @@
 //! A2CfD: A2C from demonstrations (§5.1, eq. 6-8).
 //!
-//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, [`pretrain_update`]): the replay
+//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, `pretrain_update`): the replay
 //!    holds only the demonstrations; each update samples a prioritized mini-batch and minimises
 //!    the A2C loss on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with
 //!    RMSprop at `fd.pretrain_lr` and the gradient-norm clip.
@@ -10,7 +10,7 @@
 //!    replayed mini-batch of demonstrations and self-generated transitions (`lambda_E` only on
 //!    demonstrations) to `fd.onpolicy_coef` times the on-policy loss.
 //!
-//! With `fd.pretrained` a run starts where another run's pre-training ended ([`start`]).
+//! With `fd.pretrained` a run starts where another run's pre-training ended (`start`).
 
 use std::path::PathBuf;
 

@@ -4,10 +4,10 @@
 //! ([`crate::train::driver`]) runs them: pre-training, then interaction segments, logging,
 //! evaluation (the Expert's) and checkpoints.
 //!
-//! - **Line 1, inputs** ([`A2cfdoc::new`], [`Learner::start`]): the replay `D^PER` holds the
+//! - **Line 1, inputs** (`A2cfdoc::new`, `Learner::start`): the replay `D^PER` holds the
 //!   demonstrations; the Explorer is built from the generator state A2CfD's network is built
 //!   from, the Expert right after it and then set to the Explorer's weights.
-//! - **Lines 2-7, pre-training**: exactly A2CfD's ([`a2cfd::pretrain_update`]) on the
+//! - **Lines 2-7, pre-training**: exactly A2CfD's (`a2cfd::pretrain_update`) on the
 //!   Explorer's network and optimiser. The Expert equals the trained network throughout
 //!   (line 6: each pre-training checkpoint stores it under both names) and takes its weights
 //!   when the interaction starts (§5.4: "both explorer and expert critic networks are

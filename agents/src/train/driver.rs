@@ -1,33 +1,33 @@
 //! The training loop every learner runs in: stages and segments, seeding, the logging and
-//! evaluation cadence, checkpoints, resume and stopping. A learner ([`Learner`]: BC, A2C,
+//! evaluation cadence, checkpoints, resume and stopping. A learner (`Learner`: BC, A2C,
 //! A2CfD, A2CfDoC) brings only its algorithm: its update, its state to save and load, and its
 //! metric rows.
 //!
 //! # The loop
 //!
-//! A run is a list of stages ([`Plan`]): A2CfD's and A2CfDoC's pre-training
+//! A run is a list of stages (`Plan`): A2CfD's and A2CfDoC's pre-training
 //! ([`Phase::Pretrain`], `fd.pretrain_updates` updates), then training ([`Phase::Train`]: the
 //! interaction updates of the env-step budget, or BC's `bc.updates`). A stage runs in segments
 //! of `log.checkpoint_every_updates` updates counted from its start (its last one may be
 //! shorter):
 //!
-//! - a training segment starts with [`Learner::begin_segment`]: every env is reset with the
+//! - a training segment starts with `Learner::begin_segment`: every env is reset with the
 //!   seeds of the segment number (so every episode of the run is a function of the seed and the
 //!   segment, also after a resume);
-//! - each update is [`Learner::update`]; every `log.every_updates` updates (counted over the
-//!   run) the learner's rows ([`Learner::rows`]) are logged with the loss terms averaged since
+//! - each update is `Learner::update`; every `log.every_updates` updates (counted over the
+//!   run) the learner's rows (`Learner::rows`) are logged with the loss terms averaged since
 //!   the previous rows, the throughput on the first and the progress callback given the last;
 //! - a segment ends with the rows, carrying on the last one the evaluation of
-//!   [`Learner::evaluated`] every `log.eval_every_checkpoints` training segments and at the end
+//!   `Learner::evaluated` every `log.eval_every_checkpoints` training segments and at the end
 //!   of each stage, then a checkpoint; with `stop_after_updates` the run stops there once past
 //!   it.
 //!
 //! Pre-training's segments are checkpoint intervals only: they are not counted (the first
 //! interaction segment is segment 0) and pre-training is evaluated once, at its end. A run
 //! starts from a resumed checkpoint, from the checkpoint a learner starts from
-//! ([`Learner::start`], A2CfD's `fd.pretrained`), or fresh: networks from libtorch's
-//! generator seeded with the run seed ([`Net::seeded`]), the run's `ChaCha8Rng` from the seed.
-//! The final policy is [`Learner::evaluated`] at the end of the last stage.
+//! (`Learner::start`, A2CfD's `fd.pretrained`), or fresh: networks from libtorch's
+//! generator seeded with the run seed (`Net::seeded`), the run's `ChaCha8Rng` from the seed.
+//! The final policy is `Learner::evaluated` at the end of the last stage.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
