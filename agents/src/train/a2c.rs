@@ -140,8 +140,8 @@ impl Learner for A2c<'_> {
         Ok(())
     }
 
-    fn begin_segment(&mut self, env_seed: u64) {
-        self.envs.reset(env_seed);
+    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
+        self.envs.reset(env_seed)
     }
 
     fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {

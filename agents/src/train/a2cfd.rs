@@ -208,8 +208,8 @@ impl Learner for A2cfd<'_> {
         Ok(())
     }
 
-    fn begin_segment(&mut self, env_seed: u64) {
-        self.envs.reset(env_seed);
+    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
+        self.envs.reset(env_seed)
     }
 
     fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {

@@ -137,9 +137,9 @@ impl Learner for A2cfdoc<'_> {
     }
 
     /// Both agents' envs start the segment's episodes from the same seeds.
-    fn begin_segment(&mut self, env_seed: u64) {
-        self.explorer_envs.reset(env_seed);
-        self.expert_envs.reset(env_seed);
+    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
+        self.explorer_envs.reset(env_seed)?;
+        self.expert_envs.reset(env_seed)
     }
 
     fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {

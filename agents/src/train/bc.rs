@@ -9,6 +9,7 @@
 //! rows) is logged with every metrics row. BC has no env steps: its learning curve is the mean
 //! return of the periodic evaluation episodes.
 
+use ocirl_sim::seed::{self, Purpose};
 use rand::RngExt;
 use tch::{Kind, Tensor};
 
@@ -20,9 +21,7 @@ use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Upd
 use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::{env_spec, obs_shape};
-use crate::train::{
-    Phase, TrainConfig, TrainError, derive_seed, purpose, seed_torch_for_update, torch_generator,
-};
+use crate::train::{Phase, TrainConfig, TrainError, seed_torch_for_update, torch_generator};
 
 /// Network input rows and expert actions of a dataset.
 struct Rows {
@@ -128,7 +127,7 @@ impl<'a> Bc<'a> {
         let shape = obs_shape(&env);
         let dim = shape.flat_dim() as usize;
         let (train_set, val_set) = if bc.validation_fraction > 0.0 && demos.episodes() >= 2 {
-            let seed = derive_seed(config.seed, purpose::BC_SPLIT, 0);
+            let seed = seed::derive(config.seed, Purpose::ValidationSplit, 0);
             demos.split_episodes(bc.validation_fraction, seed)?
         } else {
             (demos.clone(), demos.select_episodes(&[])?)
@@ -178,7 +177,9 @@ impl Learner for Bc<'_> {
     }
 
     /// BC plays no episodes.
-    fn begin_segment(&mut self, _: u64) {}
+    fn begin_segment(&mut self, _: u64) -> Result<(), TrainError> {
+        Ok(())
+    }
 
     /// One Adam step on a uniform mini-batch of training rows, in training mode (dropout
     /// masks from the seed and the update number).

@@ -32,6 +32,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+use ocirl_sim::seed::{self, Purpose};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tch::nn::VarStore;
@@ -45,8 +46,7 @@ use crate::train::metrics::{EpisodeWindow, LossMeans, MetricsFiles, MetricsRow};
 use crate::train::policy::{BorrowedPolicy, POLICY_FORMAT, PolicyFile, env_spec, obs_shape};
 use crate::train::rollout::Segment;
 use crate::train::{
-    CurvePoint, Phase, TrainConfig, TrainError, TrainProgress, TrustCheckRow, derive_seed, purpose,
-    torch_generator,
+    CurvePoint, Phase, TrainConfig, TrainError, TrainProgress, TrustCheckRow, torch_generator,
 };
 
 /// A network with its variable store.
@@ -186,8 +186,9 @@ pub(crate) trait Learner {
     /// it has no updates left.
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError>;
 
-    /// A training segment starts: every env is reset with `env_seed + i`.
-    fn begin_segment(&mut self, env_seed: u64);
+    /// A training segment starts: env `i` is reset with
+    /// [`ocirl_sim::episode_seed`]`(env_seed, i, 0)`.
+    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError>;
 
     /// One update.
     fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError>;
@@ -267,7 +268,7 @@ pub(crate) fn run(
             phase: plan.stages[0].0,
             ..Counters::default()
         },
-        rng: ChaCha8Rng::seed_from_u64(derive_seed(config.seed, purpose::RNG, 0)),
+        rng: ChaCha8Rng::seed_from_u64(seed::derive(config.seed, Purpose::RunRng, 0)),
         totals: (plan.env_steps, plan.stages.iter().map(|s| s.1).sum()),
         ctx,
         learner,
@@ -330,8 +331,8 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
         let mut rates = Rates::new(&self.c);
         while self.c.updates < end {
             if training {
-                let seed = derive_seed(config.seed, purpose::ENVS, self.c.segment);
-                self.learner.begin_segment(seed);
+                let seed = seed::derive(config.seed, Purpose::Segment, self.c.segment);
+                self.learner.begin_segment(seed)?;
             }
             let segment_end =
                 (start + ((self.c.updates - start) / per_segment + 1) * per_segment).min(end);

@@ -319,33 +319,6 @@ pub fn train(
     })
 }
 
-/// What a seed derived from the run seed is for: [`derive_seed`]'s `purpose`. The values are
-/// part of every run's numbers.
-pub(crate) mod purpose {
-    /// The run's generator (action noise, replay and BC mini-batch sampling).
-    pub const RNG: u64 = 1;
-    /// The training envs of a segment (indexed by the segment number).
-    pub const ENVS: u64 = 2;
-    /// BC's split of the demonstration episodes into training and validation sets.
-    pub const BC_SPLIT: u64 = 3;
-    /// BC's dropout masks (indexed by the update number).
-    pub const DROPOUT: u64 = 7;
-}
-
-/// A seed derived from the run seed and a purpose (splitmix64), below 2^62 so every env seed
-/// `derived + i + k * N` stays in the training half of the seed space.
-pub(crate) fn derive_seed(seed: u64, purpose: u64, index: u64) -> u64 {
-    let mut z = seed
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(purpose.wrapping_mul(0xD1B5_4A32_D192_ED03))
-        .wrapping_add(index.wrapping_mul(0x94D0_49BB_1331_11EB))
-        .wrapping_add(0x632B_E59B_D9B4_E019);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
-    z >> 2
-}
-
 /// libtorch's generator is process-wide. What draws from it in training (network
 /// initialisation, `driver::Net::seeded`, and BC's dropout masks, [`seed_torch_for_update`])
 /// holds this lock from its `manual_seed` to its last draw, so trainings on several threads of
@@ -364,7 +337,9 @@ pub(crate) fn torch_generator() -> std::sync::MutexGuard<'static, ()> {
 /// Seeds libtorch's generator for the dropout masks of update `update` (see the module docs);
 /// the caller holds [`torch_generator`] until the update's forward pass is done.
 pub(crate) fn seed_torch_for_update(seed: u64, update: u64) {
-    tch::manual_seed((derive_seed(seed, purpose::DROPOUT, update) >> 1) as i64);
+    tch::manual_seed(
+        (ocirl_sim::seed::derive(seed, ocirl_sim::seed::Purpose::Dropout, update) >> 1) as i64,
+    );
 }
 
 #[cfg(test)]

@@ -129,10 +129,11 @@ impl Rollouts {
 
     /// Resets every env, dropping its running episode: env `i` starts with
     /// [`ocirl_sim::episode_seed`]`(seed, i, 0)` and continues with episode `k`'s.
-    pub fn reset(&mut self, seed: u64) {
-        self.venv.reset(seed);
+    pub fn reset(&mut self, seed: u64) -> Result<(), TrainError> {
+        self.venv.try_reset(seed)?;
         self.returns.fill(0.0);
         self.current = self.rows(false);
+        Ok(())
     }
 
     /// Network input rows of the current (or final) observations.
