@@ -2,17 +2,15 @@
 //! BC, A2C, prioritized replay, A2CfD and A2CfDoC, and evaluation.
 #![warn(missing_docs)]
 
-pub mod autopilot;
-pub mod collect;
-pub mod dataset;
+// The crate's parts, one folder each: the expert and its data, the learning blocks, and
+// evaluation. The modules are re-exported at the crate root, so their public paths
+// (`ocirl_agents::train`, `ocirl_agents::dataset`, ...) are those of every earlier release.
 pub mod eval;
-pub mod losses;
-pub mod nets;
-pub mod per;
-pub mod returns;
-pub mod torch_check;
-pub mod train;
-pub mod trust;
+pub mod expert;
+pub mod learn;
+
+pub use expert::{autopilot, collect, dataset};
+pub use learn::{losses, nets, per, returns, torch_check, train, trust};
 
 pub use autopilot::{Autopilot, AutopilotConfig, AutopilotOutput, SteerNoise};
 pub use eval::{EvalConfig, EvalError, EvalReport, Policy, PolicyError, evaluate};

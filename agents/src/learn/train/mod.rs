@@ -27,7 +27,7 @@
 //! runs train on other threads of the process: network initialisation follows
 //! `tch::manual_seed(seed)`, BC's dropout masks `tch::manual_seed` of a value derived from the
 //! seed and the update number (so no libtorch generator state needs saving; both hold the
-//! process-wide generator while they draw, [`torch_generator`]),
+//! process-wide generator while they draw, `torch_generator`),
 //! action noise and replay sampling one `ChaCha8Rng`, and env seeds the seed and the segment
 //! number. Checkpoints are taken at segment ends, where every episode ends
 //! ([`LogConfig::checkpoint_every_updates`]), so `--resume` continues bit-identically.
@@ -273,7 +273,7 @@ pub struct TrainSummary {
 /// Trains `config` into the run directory `out` (see the [module documentation](self)).
 /// `demos` is required by BC, A2CfD and A2CfDoC and is checked against the env. Refuses an
 /// existing non-empty `out` unless `options.resume`. Several calls may run at once on
-/// different threads (each stays deterministic: [`torch_generator`]); libtorch's thread count
+/// different threads (each stays deterministic: `torch_generator`); libtorch's thread count
 /// is process-wide, so give concurrent runs the same `torch_threads`.
 pub fn train(
     config: &TrainConfig,

@@ -15,7 +15,7 @@
 //!
 //! **Seeds.** Episode `i` is reset with `seed + i` ([`collect_episode_seed`]). Every one of
 //! them is checked, before anything is driven, to lie in the training half of the seed space
-//! ([`check_training_seeds`]): evaluation seeds have bit 63 set, so no demonstration episode
+//! ([`crate::eval::check_training_seeds`]): evaluation seeds have bit 63 set, so no demonstration episode
 //! is ever an evaluation episode.
 //!
 //! **Observing.** An [`EpisodeObserver`] sees every episode (labels
