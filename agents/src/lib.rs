@@ -4,10 +4,13 @@
 
 pub mod autopilot;
 pub mod collect;
+pub mod csvio;
 pub mod dataset;
 pub mod eval;
+pub mod fsio;
 pub mod losses;
 pub mod nets;
+pub mod overrides;
 pub mod per;
 pub mod returns;
 pub mod torch_check;
