@@ -84,32 +84,6 @@ pub fn progress(len: u64, hidden: bool, what: &str) -> ProgressBar {
     bar
 }
 
-/// Writes `text` to `path` atomically: a temporary file in the same directory, then a rename.
-pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = path
-        .file_name()
-        .with_context(|| format!("{} is not a file path", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| -> Result<()> {
-        std::fs::write(&tmp, text)?;
-        std::fs::File::open(&tmp)?.sync_all()?;
-        std::fs::rename(&tmp, path)?;
-        Ok(())
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.with_context(|| format!("writing {}", path.display()))
-}
-
 /// `autopilot`, or a trained policy: a run directory of `ocirl train` or its
 /// `policy.safetensors` (with `policy.json` beside it).
 pub fn load_policy_arg(spec: &str) -> Result<Box<dyn Policy>> {
@@ -158,7 +132,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let report = report.context("evaluation failed")?;
     closed?;
     if let Some(csv) = &args.csv {
-        write_atomic(csv, &report.to_csv())?;
+        ocirl_agents::fsio::write_atomic(csv, report.to_csv().as_bytes())?;
     }
     let mut text = if args.json {
         format!("{}\n", report.to_json())

@@ -14,7 +14,7 @@
 use std::path::Path;
 use std::sync::OnceLock;
 
-use anyhow::{Context, Result, bail, ensure};
+use anyhow::{Context, Result, ensure};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
@@ -696,7 +696,7 @@ fn render_png(
 /// Writes a rendered chart to `path` atomically.
 fn save_png(path: &Path, png: Result<Vec<u8>>) -> Result<()> {
     let png = png.with_context(|| format!("rendering {}", path.display()))?;
-    write_atomic(path, &png)
+    Ok(ocirl_agents::fsio::write_atomic(path, &png)?)
 }
 
 /// Encodes an RGB8 buffer as PNG.
@@ -711,27 +711,6 @@ fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>> {
         writer.finish().context("encoding PNG")?;
     }
     Ok(out)
-}
-
-/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let Some(name) = path.file_name() else {
-        bail!("{} is not a file path", path.display());
-    };
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.with_context(|| format!("writing {}", path.display()))
 }
 
 #[cfg(test)]

@@ -1,7 +1,6 @@
 //! `ocirl town ...`: statistics, PNG maps, generated layout files, layout validation.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
@@ -246,7 +245,7 @@ fn render(a: &RenderArgs) -> Result<()> {
     };
     let pixmap = render_map::render(&town, route.as_ref(), &style)?;
     let png = pixmap.encode_png().context("cannot encode the PNG")?;
-    write_atomically(&a.output, &png)?;
+    ocirl_agents::fsio::write_atomic(&a.output, &png)?;
     print!(
         "wrote {} ({} x {} px): {}",
         a.output.display(),
@@ -274,7 +273,7 @@ fn generate(a: &GenerateArgs) -> Result<()> {
     let town = Town::generate(&params, a.seed)
         .with_context(|| format!("cannot generate a town with seed {}", a.seed))?;
     let text = town.layout().to_toml();
-    write_atomically(&a.output, text.as_bytes())?;
+    ocirl_agents::fsio::write_atomic(&a.output, text.as_bytes())?;
     println!("wrote {}: {}", a.output.display(), summary(&town));
     Ok(())
 }
@@ -302,32 +301,3 @@ fn validate(a: &ValidateArgs) -> Result<()> {
     }
 }
 
-/// Writes `bytes` to a temporary file beside `path`, then renames it into place, so that a
-/// reader never sees a half-written file.
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let file_name = path
-        .file_name()
-        .with_context(|| format!("{} is not a file path", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| -> Result<()> {
-        let mut f = std::fs::File::create(&tmp)
-            .with_context(|| format!("cannot create {}", tmp.display()))?;
-        f.write_all(bytes)
-            .and_then(|()| f.sync_all())
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}

@@ -2,7 +2,7 @@
 
 use std::borrow::Cow;
 use std::fs::{self, File};
-use std::io::{BufReader, Write};
+use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView, View};
@@ -278,15 +278,16 @@ fn expected_tensors(spec: &EnvSpec, n: usize) -> Vec<(String, Dtype, Vec<usize>)
     out
 }
 
-/// `fsync` of a directory, so that a rename in it is durable. A no-op off Unix.
+/// `fsync` of a directory, so that a rename in it is durable ([`crate::fsio::sync_dir`]).
 fn sync_dir(dir: &Path) -> Result<(), DatasetError> {
-    #[cfg(unix)]
-    File::open(dir)
-        .and_then(|f| f.sync_all())
-        .map_err(io_err(dir))?;
-    #[cfg(not(unix))]
-    let _ = dir;
-    Ok(())
+    crate::fsio::sync_dir(dir).map_err(write_err)
+}
+
+fn write_err(e: crate::fsio::WriteError) -> DatasetError {
+    DatasetError::Io {
+        path: e.path,
+        source: e.error,
+    }
 }
 
 /// Size and SHA-256 (lowercase hex) of a file, read back from disk.
@@ -297,17 +298,10 @@ fn hash_file(path: &Path) -> Result<(u64, String), DatasetError> {
     Ok((bytes, format!("{:x}", hasher.finalize())))
 }
 
-/// Writes `bytes` to `dir/tmp_name`, syncs it, renames it to `dir/name` and syncs `dir`.
+/// Writes `bytes` to `dir/tmp_name`, syncs it, renames it to `dir/name` and syncs `dir`
+/// ([`crate::fsio::write_atomic_via`]).
 fn write_atomic(dir: &Path, tmp_name: &str, name: &str, bytes: &[u8]) -> Result<(), DatasetError> {
-    let tmp = dir.join(tmp_name);
-    let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
-    f.write_all(bytes)
-        .and_then(|()| f.sync_all())
-        .map_err(io_err(&tmp))?;
-    drop(f);
-    let path = dir.join(name);
-    fs::rename(&tmp, &path).map_err(io_err(&path))?;
-    sync_dir(dir)
+    crate::fsio::write_atomic_via(&dir.join(tmp_name), &dir.join(name), bytes).map_err(write_err)
 }
 
 impl Dataset {
