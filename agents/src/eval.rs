@@ -603,33 +603,26 @@ impl EvalReport {
     /// The rows as CSV (a header line, then one line per episode; the columns are the
     /// fields of [`EpisodeRow`] in order).
     pub fn to_csv(&self) -> String {
-        let mut out = String::from(
-            "episode,seed,kind,success,end_reason,route_length_m,route_completion,distance_m,\
-             time_s,steps,collisions,blocking_collision,opposite_lane_m,offroad_m,reward,\
-             mean_speed_kmh\n",
-        );
-        for r in &self.rows {
-            out.push_str(&format!(
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-                r.episode,
-                r.seed,
-                r.kind,
-                r.success,
-                r.end_reason,
-                r.route_length_m,
-                r.route_completion,
-                r.distance_m,
-                r.time_s,
-                r.steps,
-                r.collisions,
-                r.blocking_collision,
-                r.opposite_lane_m,
-                r.offroad_m,
-                r.reward,
-                r.mean_speed_kmh
-            ));
-        }
-        out
+        // The header comes from the struct: a blank row gives it when there are no rows.
+        let blank = EpisodeRow {
+            episode: 0,
+            seed: 0,
+            kind: String::new(),
+            success: false,
+            end_reason: String::new(),
+            route_length_m: 0.0,
+            route_completion: 0.0,
+            distance_m: 0.0,
+            time_s: 0.0,
+            steps: 0,
+            collisions: 0,
+            blocking_collision: false,
+            opposite_lane_m: 0.0,
+            offroad_m: 0.0,
+            reward: 0.0,
+            mean_speed_kmh: 0.0,
+        };
+        crate::csvio::table(&blank, &self.rows)
     }
 
     /// The report as one JSON object.

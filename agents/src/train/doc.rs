@@ -64,14 +64,14 @@ const EXPERT_FILE: &str = "expert.safetensors";
 
 /// `checks.csv`: header `step,r_explorer,r_expert,threshold,accepted`, one line per check.
 pub fn checks_csv(checks: &[TrustCheckRow]) -> String {
-    let mut s = String::from("step,r_explorer,r_expert,threshold,accepted\n");
-    for c in checks {
-        s.push_str(&format!(
-            "{},{},{},{},{}\n",
-            c.step, c.r_explorer, c.r_expert, c.threshold, c.accepted
-        ));
-    }
-    s
+    let blank = TrustCheckRow {
+        step: 0,
+        r_explorer: 0.0,
+        r_expert: 0.0,
+        threshold: 0.0,
+        accepted: false,
+    };
+    crate::csvio::table(&blank, checks)
 }
 
 /// Rewrites `checks.csv` of `dir` atomically (checks come every tau steps: rewriting is cheap,

@@ -116,44 +116,50 @@ pub const CSV_LOSSES: [&str; 12] = [
     "log_std",
 ];
 
-fn csv_header() -> String {
-    let mut h = String::from(
-        "env_steps,updates,phase,series,episodes,episode_return,success_rate,\
-         eval_success_rate,eval_return,env_steps_per_s,updates_per_s",
-    );
-    for l in CSV_LOSSES {
-        h.push(',');
-        h.push_str(l);
-    }
-    h.push('\n');
-    h
+/// The columns of a `metrics.csv` line before the [`CSV_LOSSES`]: the header is these
+/// field names (the first fields of [`MetricsRow`]).
+#[derive(Serialize)]
+struct CsvColumns<'a> {
+    env_steps: u64,
+    updates: u64,
+    phase: Phase,
+    series: &'a str,
+    episodes: u64,
+    episode_return: Option<f64>,
+    success_rate: Option<f64>,
+    eval_success_rate: Option<f64>,
+    eval_return: Option<f64>,
+    env_steps_per_s: Option<f64>,
+    updates_per_s: Option<f64>,
 }
 
-fn opt(v: Option<f64>) -> String {
-    v.map_or(String::new(), |x| format!("{x}"))
+impl<'a> From<&'a MetricsRow> for CsvColumns<'a> {
+    fn from(r: &'a MetricsRow) -> Self {
+        CsvColumns {
+            env_steps: r.env_steps,
+            updates: r.updates,
+            phase: r.phase,
+            series: &r.series,
+            episodes: r.episodes,
+            episode_return: r.episode_return,
+            success_rate: r.success_rate,
+            eval_success_rate: r.eval_success_rate,
+            eval_return: r.eval_return,
+            env_steps_per_s: r.env_steps_per_s,
+            updates_per_s: r.updates_per_s,
+        }
+    }
+}
+
+fn csv_header() -> String {
+    let mut names = crate::csvio::field_names(&CsvColumns::from(&MetricsRow::default()));
+    names.extend(CSV_LOSSES.map(String::from));
+    crate::csvio::lines([names])
 }
 
 fn csv_line(r: &MetricsRow) -> String {
-    let mut s = format!(
-        "{},{},{},{},{},{},{},{},{},{},{}",
-        r.env_steps,
-        r.updates,
-        r.phase.name(),
-        r.series,
-        r.episodes,
-        opt(r.episode_return),
-        opt(r.success_rate),
-        opt(r.eval_success_rate),
-        opt(r.eval_return),
-        opt(r.env_steps_per_s),
-        opt(r.updates_per_s),
-    );
-    for l in CSV_LOSSES {
-        s.push(',');
-        s.push_str(&opt(r.losses.get(l).copied()));
-    }
-    s.push('\n');
-    s
+    let losses = CSV_LOSSES.map(|l| r.losses.get(l).copied());
+    crate::csvio::lines([(CsvColumns::from(r), losses)])
 }
 
 /// The metrics files of a run.
@@ -219,23 +225,9 @@ fn append(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
 
 /// Writes `bytes` to `path` atomically (a temporary file beside it, synced, then renamed).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    let result = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(|e| TrainError::Io {
-        path: path.to_path_buf(),
-        message: e.to_string(),
+    crate::fsio::write_atomic(path, bytes).map_err(|e| TrainError::Io {
+        path: e.path,
+        message: e.error.to_string(),
     })
 }
 

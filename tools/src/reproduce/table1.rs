@@ -39,7 +39,7 @@ pub const PAPER: [(&str, f64, f64); 4] = [
 ];
 
 /// One row of Table 1 (module docs for every column).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Row {
     /// "autopilot", "bc", "a2c", "a2cfd", "a2cfdoc".
     pub algo: String,
@@ -76,9 +76,7 @@ pub struct Row {
 /// The algorithms of the table in order: the autopilot, then the profile's.
 pub fn algos(profile: &Profile) -> Vec<String> {
     let mut v = vec![AUTOPILOT.to_string()];
-    if super::learn::AVAILABLE {
-        v.extend(profile.algos.iter().cloned());
-    }
+    v.extend(profile.algos.iter().cloned());
     v
 }
 
@@ -304,47 +302,69 @@ pub fn to_markdown(rows: &[Row], profile: &Profile) -> String {
 }
 
 /// The rows as CSV (header, then one line per row; intervals as `_lo`/`_hi` columns; empty
-/// cells for missing values).
+/// cells for missing values; rates with 6 decimals, `km` with 4).
 pub fn to_csv(rows: &[Row]) -> String {
-    let mut s = String::from(
-        "algo,town,success_rate,ci95_lo,ci95_hi,wilson95_lo,wilson95_hi,navigation_success_rate,\
-         navigation_ci95_lo,navigation_ci95_hi,route_completion,collisions_per_km,\
-         opposite_lane_fraction,offroad_fraction,km,seeds,episodes\n",
-    );
-    let o = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
-    let lo = |v: Option<[f64; 2]>| o(v.map(|c| c[0]));
-    let hi = |v: Option<[f64; 2]>| o(v.map(|c| c[1]));
-    for r in rows {
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{},{}",
-            csv_field(&r.algo),
-            csv_field(&r.town),
-            o(r.success_rate),
-            lo(r.ci95),
-            hi(r.ci95),
-            lo(r.wilson95_pooled),
-            hi(r.wilson95_pooled),
-            o(r.navigation_success_rate),
-            lo(r.navigation_ci95),
-            hi(r.navigation_ci95),
-            o(r.route_completion),
-            o(r.collisions_per_km),
-            o(r.opposite_lane_fraction),
-            o(r.offroad_fraction),
-            r.km,
-            r.seeds,
-            r.episodes
-        );
-    }
-    s
+    let lines: Vec<CsvRow<'_>> = rows.iter().map(CsvRow::from).collect();
+    ocirl_agents::csvio::table(&CsvRow::from(&Row::default()), &lines)
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_owned()
+/// One line of `table1.csv`: the header is these field names.
+#[derive(Serialize)]
+struct CsvRow<'a> {
+    algo: &'a str,
+    town: &'a str,
+    success_rate: Fixed<6>,
+    ci95_lo: Fixed<6>,
+    ci95_hi: Fixed<6>,
+    wilson95_lo: Fixed<6>,
+    wilson95_hi: Fixed<6>,
+    navigation_success_rate: Fixed<6>,
+    navigation_ci95_lo: Fixed<6>,
+    navigation_ci95_hi: Fixed<6>,
+    route_completion: Fixed<6>,
+    collisions_per_km: Fixed<6>,
+    opposite_lane_fraction: Fixed<6>,
+    offroad_fraction: Fixed<6>,
+    km: Fixed<4>,
+    seeds: usize,
+    episodes: usize,
+}
+
+impl<'a> From<&'a Row> for CsvRow<'a> {
+    fn from(r: &'a Row) -> Self {
+        let lo = |v: Option<[f64; 2]>| Fixed(v.map(|c| c[0]));
+        let hi = |v: Option<[f64; 2]>| Fixed(v.map(|c| c[1]));
+        CsvRow {
+            algo: &r.algo,
+            town: &r.town,
+            success_rate: Fixed(r.success_rate),
+            ci95_lo: lo(r.ci95),
+            ci95_hi: hi(r.ci95),
+            wilson95_lo: lo(r.wilson95_pooled),
+            wilson95_hi: hi(r.wilson95_pooled),
+            navigation_success_rate: Fixed(r.navigation_success_rate),
+            navigation_ci95_lo: lo(r.navigation_ci95),
+            navigation_ci95_hi: hi(r.navigation_ci95),
+            route_completion: Fixed(r.route_completion),
+            collisions_per_km: Fixed(r.collisions_per_km),
+            opposite_lane_fraction: Fixed(r.opposite_lane_fraction),
+            offroad_fraction: Fixed(r.offroad_fraction),
+            km: Fixed(Some(r.km)),
+            seeds: r.seeds,
+            episodes: r.episodes,
+        }
+    }
+}
+
+/// A number with `N` decimals in a CSV cell; `None` is an empty cell.
+struct Fixed<const N: usize>(Option<f64>);
+
+impl<const N: usize> Serialize for Fixed<N> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self.0 {
+            Some(v) => s.collect_str(&format_args!("{v:.N$}")),
+            None => s.serialize_none(),
+        }
     }
 }
 
