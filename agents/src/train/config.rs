@@ -410,45 +410,10 @@ impl TrainConfig {
     /// TOML value, or as a string when it does not parse as one. An unknown key or a value of
     /// the wrong type is an error naming the key; `self` is unchanged on error.
     pub fn set(&mut self, key_eq_value: &str) -> Result<(), TrainError> {
-        let bad = |msg: String| TrainError::Set {
+        *self = crate::overrides::set_dotted(self, key_eq_value).map_err(|e| TrainError::Set {
             input: key_eq_value.to_owned(),
-            message: msg,
-        };
-        let (key, raw) = key_eq_value
-            .split_once('=')
-            .ok_or_else(|| bad("expected KEY=VALUE".into()))?;
-        let key = key.trim();
-        let raw = raw.trim();
-        if key.is_empty() || key.split('.').any(str::is_empty) {
-            return Err(bad(format!("`{key}` is not a dotted key")));
-        }
-        let value = parse_value(raw);
-        let mut root = toml::Value::try_from(&*self).map_err(|e| bad(e.to_string()))?;
-        let parts: Vec<&str> = key.split('.').collect();
-        let mut node = &mut root;
-        for (i, part) in parts.iter().enumerate() {
-            let table = node
-                .as_table_mut()
-                .ok_or_else(|| bad(format!("`{}` is not a section", parts[..i].join("."))))?;
-            if i + 1 == parts.len() {
-                table.insert((*part).to_owned(), value.clone());
-                break;
-            }
-            if !table.contains_key(*part) {
-                // An absent optional section (e.g. `net.action_grid`): create it, and let
-                // deserialisation judge the key.
-                table.insert((*part).to_owned(), toml::Value::Table(Default::default()));
-            }
-            node = table.get_mut(*part).expect("inserted above");
-        }
-        let text = toml::to_string(&root).map_err(|e| bad(e.to_string()))?;
-        let next: TrainConfig = toml::from_str(&text).map_err(|e| {
-            bad(format!(
-                "{} (is `{key}` a known key with a value of the right type?)",
-                first_line(&e.to_string())
-            ))
+            message: e.to_string(),
         })?;
-        *self = next;
         Ok(())
     }
 
@@ -602,25 +567,6 @@ impl TrainConfig {
             .map_err(|e| TrainError::Config(format!("env: {e}")))?;
         // The network config is checked where the network is built (it needs the obs shape).
         Ok(())
-    }
-}
-
-fn first_line(s: &str) -> String {
-    s.lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect::<Vec<_>>()
-        .join(" ")
-}
-
-/// Reads a `--set` value: TOML (`3e-4`, `true`, `[64, 64]`, `"x"`), else a bare string.
-fn parse_value(raw: &str) -> toml::Value {
-    let doc = format!("v = {raw}");
-    match toml::from_str::<toml::Table>(&doc) {
-        Ok(mut t) => t
-            .remove("v")
-            .unwrap_or_else(|| toml::Value::String(raw.into())),
-        Err(_) => toml::Value::String(raw.to_owned()),
     }
 }
 

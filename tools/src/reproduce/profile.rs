@@ -262,29 +262,15 @@ impl Profile {
     }
 
     /// Applies one `key=value` override with a dotted key (`eval.episodes=50`,
-    /// `seeds=[0,1,2]`, `train.per_algo.bc=["bc.updates=500"]`). The value is read as TOML,
-    /// or as a string when it does not parse as one.
+    /// `seeds=[0,1,2]`, `train.per_algo.bc=["bc.updates=500"]`), as `ocirl train --set` does
+    /// ([`ocirl_agents::overrides::set_dotted`]): the value is read as TOML, or as a string
+    /// when it does not parse as one, and replaces the key's value. `self` is unchanged on
+    /// error.
     pub fn set(&mut self, key_eq_value: &str) -> Result<()> {
-        let (key, raw) = key_eq_value
-            .split_once('=')
-            .with_context(|| format!("`--set {key_eq_value}`: expected KEY=VALUE"))?;
-        let (key, raw) = (key.trim(), raw.trim());
-        ensure!(
-            !key.is_empty() && !key.split('.').any(str::is_empty),
-            "`--set {key_eq_value}`: `{key}` is not a dotted key"
-        );
-        let value = parse_value(raw);
-        // Build `{a = {b = value}}` and overlay it.
-        let mut patch = value;
-        for part in key.rsplit('.') {
-            let mut t = toml::Table::new();
-            t.insert(part.to_owned(), patch);
-            patch = toml::Value::Table(t);
-        }
-        let mut root = toml::Value::try_from(&*self).context("serialising the profile")?;
-        merge(&mut root, patch);
-        let next = Self::from_value(root)
-            .with_context(|| format!("`--set {key_eq_value}` (is `{key}` a profile key?)"))?;
+        let next = ocirl_agents::overrides::set_dotted(self, key_eq_value)
+            .with_context(|| format!("`--set {key_eq_value}`"))?;
+        next.validate()
+            .with_context(|| format!("`--set {key_eq_value}`"))?;
         *self = next;
         Ok(())
     }
@@ -416,14 +402,6 @@ fn merge(base: &mut toml::Value, patch: toml::Value) {
         }
         (b, p) => *b = p,
     }
-}
-
-/// A `--set` value: TOML if it parses as one, else a plain string.
-fn parse_value(raw: &str) -> toml::Value {
-    toml::from_str::<toml::Table>(&format!("v = {raw}"))
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(raw.to_owned()))
 }
 
 #[cfg(test)]
