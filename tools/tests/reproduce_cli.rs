@@ -172,6 +172,16 @@ fn bad_profiles_are_refused_before_any_work() {
         assert!(stderr(&o).contains(want), "`{set}`: {}", stderr(&o));
         assert!(!out.join("state.json").exists(), "`{set}` started work");
     }
+    // A bad training override: refused when the plan is made, naming the key and the profile.
+    let set = "train.per_algo.a2cfd=[\"fd.pretrain_updatez=5\"]";
+    let o = ocirl(&["reproduce", "--out", out.to_str().unwrap(), "--set", set]);
+    assert!(!o.status.success(), "`{set}` was accepted");
+    let e = stderr(&o);
+    assert!(
+        e.contains("fd.pretrain_updatez") && e.contains("profile `quick`"),
+        "`{set}`: {e}"
+    );
+    assert!(!out.exists(), "`{set}` started work");
     let o = ocirl(&[
         "reproduce",
         "--profile",

@@ -173,8 +173,8 @@ pub fn fig7(dir: &Path, profile: &Profile) -> Result<[LineChart; 2]> {
         for beta in betas {
             let mut runs = Vec::new();
             for &s in &profile.sweep.seeds {
-                if let Some(r) = read_run(dir, &super::plan::sweep_run_id(profile, kind, beta, s))?
-                {
+                let id = super::plan::sweep_run_id(profile, kind, beta, s)?;
+                if let Some(r) = read_run(dir, &id)? {
                     runs.push(r);
                 }
             }
@@ -244,15 +244,13 @@ pub fn write_all(dir: &Path, profile: &Profile, rows: &[Row]) -> Result<Vec<Stri
     let g = generalization(rows, profile);
     g.save(&dir.join("generalization.png"))?;
     names.push("generalization.png".to_string());
-    if super::learn::AVAILABLE {
-        fig8(dir, profile)?.save(&dir.join("fig8_training_curves.png"))?;
-        names.push("fig8_training_curves.png".to_string());
-        let [abs, frac] = fig7(dir, profile)?;
-        abs.save(&dir.join("fig7_beta_sweep_absolute.png"))?;
-        frac.save(&dir.join("fig7_beta_sweep_fraction.png"))?;
-        names.push("fig7_beta_sweep_absolute.png".to_string());
-        names.push("fig7_beta_sweep_fraction.png".to_string());
-    }
+    fig8(dir, profile)?.save(&dir.join("fig8_training_curves.png"))?;
+    names.push("fig8_training_curves.png".to_string());
+    let [abs, frac] = fig7(dir, profile)?;
+    abs.save(&dir.join("fig7_beta_sweep_absolute.png"))?;
+    frac.save(&dir.join("fig7_beta_sweep_fraction.png"))?;
+    names.push("fig7_beta_sweep_absolute.png".to_string());
+    names.push("fig7_beta_sweep_fraction.png".to_string());
     Ok(names)
 }
 

@@ -19,20 +19,16 @@ use serde::{Deserialize, Serialize};
 
 use super::profile::CollectProfile;
 
-/// Whether this build can collect demonstrations and train.
-pub const AVAILABLE: bool = true;
-
-/// One training run of the study.
+/// One training run of the study: its algorithm and seed (the run's identity) and the
+/// learners' config, built and validated when the plan is made.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainJob {
-    /// "bc", "a2c", "a2cfd", "a2cfdoc".
-    pub algo: String,
-    /// The run's seed.
+    /// The study's algorithm of the run (Table 1's row).
+    pub algo: Algo,
+    /// The study's seed of the run.
     pub seed: u64,
-    /// The training town.
-    pub town: String,
-    /// `key=value` overrides of the learners' config, in order.
-    pub overrides: Vec<String>,
+    /// The learners' config (its `algo`, `seed` and `town` included), validated.
+    pub config: TrainConfig,
     /// The run folder (resumed when it holds a checkpoint).
     pub run_dir: PathBuf,
     /// The demonstrations folder.
@@ -91,22 +87,6 @@ pub fn collect(
     ))
 }
 
-/// The learners' config of `job`: the algorithm's defaults, the town and seed, then the
-/// overrides in order.
-pub fn train_config(job: &TrainJob) -> Result<TrainConfig> {
-    let algo: Algo = job.algo.parse()?;
-    let mut config = TrainConfig::defaults(algo);
-    config.town = job.town.clone();
-    config.seed = job.seed;
-    for o in &job.overrides {
-        config
-            .set(o)
-            .with_context(|| format!("training override `{o}`"))?;
-    }
-    config.validate()?;
-    Ok(config)
-}
-
 /// Pre-training updates before the first env step (A2CfD, A2CfDoC), else 0.
 fn pretrain_updates(config: &TrainConfig) -> u64 {
     match config.algo {
@@ -117,7 +97,7 @@ fn pretrain_updates(config: &TrainConfig) -> u64 {
 
 /// Trains `job`; `progress` gets the fraction done.
 pub fn train(job: &TrainJob, progress: &dyn Fn(f64)) -> Result<TrainedRun> {
-    let config = train_config(job)?;
+    let config = &job.config;
     let demos =
         if config.algo.needs_demos() {
             Some(Dataset::load(&job.demos_dir).with_context(|| {
@@ -139,7 +119,7 @@ pub fn train(job: &TrainJob, progress: &dyn Fn(f64)) -> Result<TrainedRun> {
         }
     };
     let summary = ocirl_agents::train::train(
-        &config,
+        config,
         demos.as_ref(),
         &job.run_dir,
         TrainOptions {
@@ -156,7 +136,7 @@ pub fn train(job: &TrainJob, progress: &dyn Fn(f64)) -> Result<TrainedRun> {
             job.run_dir.display()
         )
     })?;
-    let k = pretrain_updates(&config) as f64;
+    let k = pretrain_updates(config) as f64;
     let curve = summary
         .curve
         .iter()
@@ -238,10 +218,7 @@ pub fn load_policy(run_dir: &Path) -> Result<Box<dyn Policy>> {
 /// reproduce --profile full`'s stage times): BC ~115 updates/s, pre-training ~150 updates/s,
 /// A2C ~5500 env steps/s, A2CfD's interaction ~3500 and A2CfDoC's ~1300 (its Expert plays as
 /// many steps again). Rough: the bar's remaining time is re-measured as stages finish.
-pub fn estimated_cost(job: &TrainJob) -> f64 {
-    let Ok(c) = train_config(job) else {
-        return 60.0;
-    };
+pub fn estimated_cost(c: &TrainConfig) -> f64 {
     let pretraining = match c.fd.pretrained {
         Some(_) => 0.0,
         None => c.fd.pretrain_updates as f64 / 150.0,

@@ -85,17 +85,13 @@ pub fn run_study(
     quiet: bool,
     command: &[String],
 ) -> Result<String> {
+    // The plan first: every training config is built and checked before the folder is
+    // touched.
+    let stages = plan::stages(dir, profile)?;
     let toml = profile.to_toml();
     let fingerprint = format!("{:016x}", table1::fnv1a(&toml));
     let runner = Runner::open(dir, &fingerprint, resume, quiet)?;
     write_atomic(&dir.join("profile.toml"), toml.as_bytes())?;
-    if !learn::AVAILABLE && !profile.algos.is_empty() && !quiet {
-        eprintln!(
-            "note: this build has no learners yet (ocirl_agents::train, issue 6): only the \
-             autopilot's reference rows are evaluated"
-        );
-    }
-    let stages = plan::stages(dir, profile);
     let result = runner.run(stages, profile.workers());
     // Results are written from whatever is finished, also after a failure.
     let written = write_results(&runner, profile, command);
@@ -120,7 +116,7 @@ fn write_results(runner: &Runner, profile: &Profile, command: &[String]) -> Resu
     let figures = figures::write_all(dir, profile, &rows)?;
     let state = runner.state();
     let mut trust = Vec::new();
-    for id in plan::a2cfdoc_runs(profile) {
+    for id in plan::a2cfdoc_runs(profile)? {
         trust.extend(learn::trust_summary(&dir.join("runs"), &id)?);
     }
     let text = report::render(&report::ReportInput {

@@ -17,10 +17,12 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, ensure};
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig};
 use ocirl_agents::eval::{EvalConfig, EvalReport, Policy, evaluate_with};
+use ocirl_agents::overrides::set_dotted;
 use ocirl_agents::train::{Algo, TrainConfig};
+use ocirl_agents::trust::BetaScale;
 use ocirl_sim::EpisodeKind;
 use ocirl_towns::RouteKind;
 
@@ -122,11 +124,9 @@ pub fn modes(profile: &Profile) -> Vec<Mode> {
 /// The policies Table 1 evaluates: the autopilot, then every training run.
 pub fn policies(profile: &Profile) -> Vec<String> {
     let mut v = vec![AUTOPILOT.to_string()];
-    if learn::AVAILABLE {
-        for a in &profile.algos {
-            for &s in &profile.seeds {
-                v.push(run_id(a, s));
-            }
+    for a in &profile.algos {
+        for &s in &profile.seeds {
+            v.push(run_id(a, s));
         }
     }
     v
@@ -165,37 +165,87 @@ pub fn beta_label(kind: BetaKind, beta: f64) -> String {
     }
 }
 
-/// The learners' overrides that set a trust margin (and, for a fraction, the profile's
-/// `sweep.fraction_alpha`, so that the gradient clip `alpha / beta` stays on the absolute
-/// sweep's scale).
-fn beta_overrides(profile: &Profile, kind: BetaKind, beta: f64) -> Vec<String> {
+/// `config` with the trust margin `beta` of `kind` (and, for a fraction, the profile's
+/// `sweep.fraction_alpha` as `doc.trust.alpha`, so that the gradient clip `alpha / beta`
+/// stays on the absolute sweep's scale), validated.
+fn with_beta(
+    config: &TrainConfig,
+    profile: &Profile,
+    kind: BetaKind,
+    beta: f64,
+) -> Result<TrainConfig> {
+    let mut c = config.clone();
+    c.doc.trust.beta = beta;
     match kind {
-        BetaKind::Absolute => vec![
-            format!("doc.trust.beta={beta}"),
-            "doc.trust.scale=absolute".to_string(),
-        ],
-        BetaKind::Fraction => vec![
-            format!("doc.trust.beta={beta}"),
-            "doc.trust.scale=fraction_of_expert".to_string(),
-            format!("doc.trust.alpha={}", profile.sweep.fraction_alpha),
-        ],
+        BetaKind::Absolute => c.doc.trust.scale = BetaScale::Absolute,
+        BetaKind::Fraction => {
+            c.doc.trust.scale = BetaScale::FractionOfExpert;
+            c.doc.trust.alpha = profile.sweep.fraction_alpha;
+        }
     }
+    c.validate().with_context(|| {
+        format!(
+            "profile `{}`: the sweep's {}",
+            profile.name,
+            beta_label(kind, beta)
+        )
+    })?;
+    Ok(c)
 }
 
-/// The training job of `algo` with `seed` (the profile's overrides, common first).
-pub fn train_job(dir: &Path, profile: &Profile, algo: &str, seed: u64, id: &str) -> TrainJob {
-    let mut overrides = profile.train.common.clone();
-    if let Some(more) = profile.train.per_algo.get(algo) {
-        overrides.extend(more.iter().cloned());
+/// The learners' config of `algo` with `seed` in the study: the algorithm's defaults, the
+/// training town and the seed, then the profile's overrides (`train.common`, then
+/// `train.per_algo.ALGO`) in order, validated. A bad override is an error naming the
+/// profile, the list and the key.
+pub fn train_config(profile: &Profile, algo: Algo, seed: u64) -> Result<TrainConfig> {
+    let mut config = TrainConfig::defaults(algo);
+    config.town = profile.train_town.clone();
+    config.seed = seed;
+    let name = &profile.name;
+    let per_algo = profile.train.per_algo.get(algo.name());
+    let lists = [
+        ("train.common".to_string(), profile.train.common.as_slice()),
+        (
+            format!("train.per_algo.{algo}"),
+            per_algo.map_or(&[][..], Vec::as_slice),
+        ),
+    ];
+    for (list, overrides) in &lists {
+        for o in overrides.iter() {
+            config = set_dotted(&config, o)
+                .with_context(|| format!("profile `{name}`: `{list}` override `{o}`"))?;
+        }
     }
-    TrainJob {
-        algo: algo.to_owned(),
+    ensure!(
+        config.algo == algo,
+        "profile `{name}`: the overrides of {algo} set `algo` to {}; the study trains each \
+         of `algos` under its own name",
+        config.algo
+    );
+    config
+        .validate()
+        .with_context(|| format!("profile `{name}`: the training config of {algo} seed {seed}"))?;
+    Ok(config)
+}
+
+/// The training job of `algo` with `seed` in the run folder `runs/ID`.
+fn train_job(dir: &Path, profile: &Profile, algo: Algo, seed: u64, id: &str) -> Result<TrainJob> {
+    Ok(TrainJob {
+        algo,
         seed,
-        town: profile.train_town.clone(),
-        overrides,
+        config: train_config(profile, algo, seed)?,
         run_dir: dir.join("runs").join(id),
         demos_dir: dir.join("demos"),
-    }
+    })
+}
+
+/// The profile's algorithms, parsed (the profile has checked the names).
+fn algos(profile: &Profile) -> Result<Vec<Algo>> {
+    profile
+        .algos
+        .iter()
+        .map(|a| a.parse::<Algo>().map_err(anyhow::Error::from))
+        .collect()
 }
 
 /// One training stage: its run id (the folder under `runs/`), job, and the training stages it
@@ -211,13 +261,15 @@ pub struct TrainingRun {
 
 /// Every training run of the study, in stage order: each algorithm per seed, then Fig. 7's
 /// sweep runs (one whose config is a main run's is left out: it *is* that run,
-/// [`sweep_run_id`]), then the shared pre-trainings ([`share_pretraining`]).
-pub fn training_runs(dir: &Path, profile: &Profile) -> Vec<TrainingRun> {
+/// [`sweep_run_id`]), then the shared pre-trainings ([`share_pretraining`]). Every run's
+/// config is built and validated here: a bad override is an error before any stage runs.
+pub fn training_runs(dir: &Path, profile: &Profile) -> Result<Vec<TrainingRun>> {
     let mut runs = Vec::new();
-    for a in &profile.algos {
+    let algos = algos(profile)?;
+    for &a in &algos {
         for &s in &profile.seeds {
-            let id = run_id(a, s);
-            let job = train_job(dir, profile, a, s, &id);
+            let id = run_id(a.name(), s);
+            let job = train_job(dir, profile, a, s, &id)?;
             runs.push(TrainingRun {
                 id,
                 job,
@@ -226,16 +278,16 @@ pub fn training_runs(dir: &Path, profile: &Profile) -> Vec<TrainingRun> {
         }
     }
     // Fig. 7's sweep trains A2CfDoC: only when the study trains it at all.
-    if profile.algos.iter().any(|a| a == "a2cfdoc") {
+    if algos.contains(&Algo::A2cfdoc) {
         for (kind, betas) in sweep_kinds(profile) {
             for beta in betas {
                 for &s in &profile.sweep.seeds {
                     let id = sweep_id(kind, beta, s);
-                    if sweep_run_id(profile, kind, beta, s) != id {
+                    if sweep_run_id(profile, kind, beta, s)? != id {
                         continue;
                     }
-                    let mut job = train_job(dir, profile, "a2cfdoc", s, &id);
-                    job.overrides.extend(beta_overrides(profile, kind, beta));
+                    let mut job = train_job(dir, profile, Algo::A2cfdoc, s, &id)?;
+                    job.config = with_beta(&job.config, profile, kind, beta)?;
                     runs.push(TrainingRun {
                         id,
                         job,
@@ -247,36 +299,32 @@ pub fn training_runs(dir: &Path, profile: &Profile) -> Vec<TrainingRun> {
     }
     let pretrainings = share_pretraining(dir, &mut runs);
     runs.extend(pretrainings);
-    runs
+    Ok(runs)
 }
 
 /// The run whose curve is Fig. 7's `(kind, beta)` line for `seed`: the sweep run, or the main
 /// A2CfDoC run of that seed when the sweep run would train exactly its config (the paper's
 /// beta = 300 is the default).
-pub fn sweep_run_id(profile: &Profile, kind: BetaKind, beta: f64, seed: u64) -> String {
+pub fn sweep_run_id(profile: &Profile, kind: BetaKind, beta: f64, seed: u64) -> Result<String> {
     let main_trained =
         profile.algos.iter().any(|a| a == "a2cfdoc") && profile.seeds.contains(&seed);
     if main_trained {
-        let main = train_job(Path::new(""), profile, "a2cfdoc", seed, "");
-        let mut sweep = main.clone();
-        sweep.overrides.extend(beta_overrides(profile, kind, beta));
-        if let (Ok(a), Ok(b)) = (learn::train_config(&main), learn::train_config(&sweep))
-            && a == b
-        {
-            return run_id("a2cfdoc", seed);
+        let main = train_config(profile, Algo::A2cfdoc, seed)?;
+        if with_beta(&main, profile, kind, beta)? == main {
+            return Ok(run_id(Algo::A2cfdoc.name(), seed));
         }
     }
-    sweep_id(kind, beta, seed)
+    Ok(sweep_id(kind, beta, seed))
 }
 
 /// Every A2CfDoC run id (the main runs per seed, then Fig. 7's sweep runs that are not main
 /// runs), for the report's trust-region section.
-pub fn a2cfdoc_runs(profile: &Profile) -> Vec<String> {
-    training_runs(Path::new(""), profile)
+pub fn a2cfdoc_runs(profile: &Profile) -> Result<Vec<String>> {
+    Ok(training_runs(Path::new(""), profile)?
         .into_iter()
-        .filter(|r| r.job.algo == "a2cfdoc")
+        .filter(|r| r.job.algo == Algo::A2cfdoc)
         .map(|r| r.id)
-        .collect()
+        .collect())
 }
 
 /// Gives the A2CfD and A2CfDoC runs of `runs` one pre-training per seed and pre-training
@@ -287,9 +335,7 @@ pub fn a2cfdoc_runs(profile: &Profile) -> Vec<String> {
 fn share_pretraining(dir: &Path, runs: &mut [TrainingRun]) -> Vec<TrainingRun> {
     let mut shared: Vec<(TrainingRun, TrainConfig)> = Vec::new();
     for run in runs.iter_mut() {
-        let Ok(config) = learn::train_config(&run.job) else {
-            continue; // the stage reports the error when it runs
-        };
+        let config = &run.job.config;
         let pretrains = matches!(config.algo, Algo::A2cfd | Algo::A2cfdoc)
             && config.fd.pretrain_updates > 0
             && config.fd.pretrained.is_none();
@@ -307,8 +353,9 @@ fn share_pretraining(dir: &Path, runs: &mut [TrainingRun]) -> Vec<TrainingRun> {
                     n => format!("pretrain-s{seed}-{}", n + 1),
                 };
                 let mut job = run.job.clone();
-                job.algo = "a2cfd".into();
-                job.overrides.push("env_steps=0".into());
+                job.algo = Algo::A2cfd;
+                job.config.algo = Algo::A2cfd;
+                job.config.env_steps = 0;
                 job.run_dir = dir.join("runs").join(&id);
                 shared.push((
                     TrainingRun {
@@ -322,8 +369,7 @@ fn share_pretraining(dir: &Path, runs: &mut [TrainingRun]) -> Vec<TrainingRun> {
             }
         };
         let pre = &shared[i].0;
-        let path = toml::Value::String(pre.job.run_dir.display().to_string());
-        run.job.overrides.push(format!("fd.pretrained={path}"));
+        run.job.config.fd.pretrained = Some(pre.job.run_dir.clone());
         run.after.push(format!("train/{}", pre.id));
     }
     shared.into_iter().map(|(run, _)| run).collect()
@@ -340,46 +386,46 @@ fn eval_cost(profile: &Profile, mode: Mode, episodes: usize) -> f64 {
     episodes as f64 * sim_s * 20.0 / 10_000.0
 }
 
-/// The stages of a whole study: collection, training, evaluation.
-pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Vec<Stage<'s>> {
+/// The stages of a whole study: collection, training, evaluation. Every training run's
+/// config is built here ([`training_runs`]), so a bad profile is an error before any stage
+/// runs.
+pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>> {
     let mut out = Vec::new();
     let needs_demos = profile.algos.iter().any(|a| a != "a2c");
-    if learn::AVAILABLE && !profile.algos.is_empty() {
-        if needs_demos {
-            out.push(Stage {
-                id: "collect".into(),
-                after: vec![],
-                cost: profile.collect.episodes as f64 * 0.3,
-                work: Box::new(move |ctx: &StageCtx<'_>| {
-                    learn::collect(
-                        &profile.train_town,
-                        &profile.collect,
-                        &ctx.dir.join("demos"),
-                        &|f| ctx.set_fraction(f),
-                    )
-                }),
-            });
+    if needs_demos {
+        out.push(Stage {
+            id: "collect".into(),
+            after: vec![],
+            cost: profile.collect.episodes as f64 * 0.3,
+            work: Box::new(move |ctx: &StageCtx<'_>| {
+                learn::collect(
+                    &profile.train_town,
+                    &profile.collect,
+                    &ctx.dir.join("demos"),
+                    &|f| ctx.set_fraction(f),
+                )
+            }),
+        });
+    }
+    for run in training_runs(dir, profile)? {
+        let TrainingRun { id, job, mut after } = run;
+        if job.algo != Algo::A2c && needs_demos {
+            after.insert(0, "collect".to_string());
         }
-        for run in training_runs(dir, profile) {
-            let TrainingRun { id, job, mut after } = run;
-            if job.algo != "a2c" && needs_demos {
-                after.insert(0, "collect".to_string());
-            }
-            out.push(Stage {
-                id: format!("train/{id}"),
-                after,
-                cost: learn::estimated_cost(&job),
-                work: Box::new(move |ctx: &StageCtx<'_>| {
-                    let run = learn::train(&job, &|f| ctx.set_fraction(f))?;
-                    let json = serde_json::to_string_pretty(&run)?;
-                    write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
-                    Ok(format!(
-                        "{} env steps, {} updates in {:.0} s",
-                        run.env_steps, run.updates, run.wall_s
-                    ))
-                }),
-            });
-        }
+        out.push(Stage {
+            id: format!("train/{id}"),
+            after,
+            cost: learn::estimated_cost(&job.config),
+            work: Box::new(move |ctx: &StageCtx<'_>| {
+                let run = learn::train(&job, &|f| ctx.set_fraction(f))?;
+                let json = serde_json::to_string_pretty(&run)?;
+                write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
+                Ok(format!(
+                    "{} env steps, {} updates in {:.0} s",
+                    run.env_steps, run.updates, run.wall_s
+                ))
+            }),
+        });
     }
     for policy in policies(profile) {
         for (town, duration_episodes) in eval_towns(profile) {
@@ -422,7 +468,7 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Vec<Stage<'s>> {
             }
         }
     }
-    out
+    Ok(out)
 }
 
 /// Whether an episode is a success of `mode`: navigation, the sim's (goal reached in time);
@@ -479,7 +525,7 @@ mod tests {
     use super::*;
 
     fn runs(profile: &Profile) -> Vec<TrainingRun> {
-        training_runs(Path::new("out"), profile)
+        training_runs(Path::new("out"), profile).unwrap()
     }
 
     #[test]
@@ -492,15 +538,15 @@ mod tests {
         assert_eq!(ids.len(), 8 + 5 + 2, "{ids:?}");
         assert!(!ids.contains(&"sweep-abs300-s0"), "{ids:?}");
         assert_eq!(
-            sweep_run_id(&p, BetaKind::Absolute, 300.0, 0),
+            sweep_run_id(&p, BetaKind::Absolute, 300.0, 0).unwrap(),
             "a2cfdoc-s0".to_string()
         );
         assert_eq!(
-            sweep_run_id(&p, BetaKind::Absolute, 100.0, 0),
+            sweep_run_id(&p, BetaKind::Absolute, 100.0, 0).unwrap(),
             "sweep-abs100-s0".to_string()
         );
         for r in &runs {
-            let c = learn::train_config(&r.job).unwrap();
+            let c = &r.job.config;
             let warm = c.fd.pretrained.as_ref().map(|d| d.display().to_string());
             match r.id.as_str() {
                 "bc-s0" | "bc-s1" | "a2c-s0" | "a2c-s1" => {
@@ -516,7 +562,7 @@ mod tests {
                     assert_eq!(warm, Some(format!("out/runs/pretrain-s{seed}")), "{id}");
                     // The pre-training run has the same pre-training settings.
                     let pre = runs.iter().find(|q| q.id == format!("pretrain-s{seed}"));
-                    let pre = learn::train_config(&pre.unwrap().job).unwrap();
+                    let pre = &pre.unwrap().job.config;
                     assert_eq!(pre.pretraining_view(), c.pretraining_view(), "{id}");
                 }
             }
@@ -533,5 +579,74 @@ mod tests {
             .push("fd.pretrain_lr=1e-4".into());
         let ids: Vec<String> = super::tests::runs(&q).into_iter().map(|r| r.id).collect();
         assert!(ids.contains(&"pretrain-s0-2".to_string()), "{ids:?}");
+    }
+
+    /// The configs the plan builds are those the earlier string overrides made: the profile's
+    /// lists replayed through `TrainConfig::set`, then a sweep run's `doc.trust.*` and a
+    /// pre-training's `env_steps=0` (so stage folders and their results stay as they were).
+    #[test]
+    fn typed_configs_equal_the_replayed_overrides() {
+        for p in [Profile::quick(), Profile::full()] {
+            let replay = |algo: &str, seed: u64, more: &[String]| {
+                let mut c = TrainConfig::defaults(algo.parse().unwrap());
+                c.town = p.train_town.clone();
+                c.seed = seed;
+                let per_algo = p.train.per_algo.get(algo).cloned().unwrap_or_default();
+                for o in p.train.common.iter().chain(&per_algo).chain(more) {
+                    c.set(o).unwrap();
+                }
+                c.validate().unwrap();
+                c
+            };
+            for r in runs(&p) {
+                let mut c = r.job.config.clone();
+                c.fd.pretrained = None;
+                let (algo, seed) = (r.job.algo.name(), r.job.seed);
+                let more: Vec<String> = if let Some(rest) = r.id.strip_prefix("sweep-abs") {
+                    let beta = rest.split("-s").next().unwrap();
+                    vec![
+                        format!("doc.trust.beta={beta}"),
+                        "doc.trust.scale=absolute".into(),
+                    ]
+                } else if let Some(rest) = r.id.strip_prefix("sweep-frac") {
+                    let beta = rest.split("-s").next().unwrap();
+                    vec![
+                        format!("doc.trust.beta={beta}"),
+                        "doc.trust.scale=fraction_of_expert".into(),
+                        format!("doc.trust.alpha={}", p.sweep.fraction_alpha),
+                    ]
+                } else if r.id.starts_with("pretrain-") {
+                    vec!["env_steps=0".into()]
+                } else {
+                    vec![]
+                };
+                assert_eq!(c, replay(algo, seed, &more), "{} {}", p.name, r.id);
+            }
+        }
+    }
+
+    #[test]
+    fn a_bad_override_is_an_error_when_the_plan_is_made() {
+        for (list, bad, needle) in [
+            ("a2cfd", "fd.pretrain_updatez=5", "fd.pretrain_updatez"),
+            ("a2cfd", "fd.pretrain_updates=many", "fd.pretrain_updates"),
+            ("a2cfdoc", "a2c.gamma=2", "a2c.gamma"),
+            ("bc", "algo=a2c", "algo"),
+        ] {
+            let mut p = Profile::quick();
+            p.name = "mine".into();
+            p.train.per_algo.get_mut(list).unwrap().push(bad.into());
+            let e = format!("{:#}", stages(Path::new("out"), &p).err().unwrap());
+            assert!(e.contains("profile `mine`"), "{bad}: {e}");
+            assert!(e.contains(needle), "{bad}: {e}");
+            assert!(training_runs(Path::new("out"), &p).is_err(), "{bad}");
+        }
+        let mut p = Profile::quick();
+        p.train.common.push("a2c.lrr=1".into());
+        let e = format!("{:#}", stages(Path::new("out"), &p).err().unwrap());
+        assert!(
+            e.contains("profile `quick`") && e.contains("`train.common`") && e.contains("a2c.lrr"),
+            "{e}"
+        );
     }
 }

@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use super::learn::{self, TrustSummary};
+use super::learn::TrustSummary;
 use super::profile::Profile;
 use super::stages::{State, format_secs};
 use super::table1::Row;
@@ -100,14 +100,6 @@ pub fn render(input: &ReportInput<'_>) -> String {
     );
     let cmd: Vec<String> = input.command.iter().map(|a| quote(a)).collect();
     let _ = writeln!(s, "Command:\n\n```sh\n{}\n```\n", cmd.join(" "));
-    if !learn::AVAILABLE {
-        let _ = writeln!(
-            s,
-            "**This build has no learners yet**: only the autopilot's reference rows were \
-             evaluated; training (BC, A2C, A2CfD, A2CfDoC), Fig. 7 and Fig. 8 need \
-             `ocirl_agents::train` (issue 6).\n"
-        );
-    }
     // Wall time.
     let total: f64 = st.sessions.iter().map(|x| x.wall_s).sum();
     let by = |prefix: &str| -> (usize, f64) {
