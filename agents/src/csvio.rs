@@ -107,15 +107,23 @@ mod tests {
         );
         // No rows: the header alone.
         assert_eq!(table(&rows[0], &[]), "step,name,value,ok,kind\n");
-        assert_eq!(field_names(&rows[1]), ["step", "name", "value", "ok", "kind"]);
+        assert_eq!(
+            field_names(&rows[1]),
+            ["step", "name", "value", "ok", "kind"]
+        );
     }
 
     #[test]
     fn floats_are_shortest_round_trip() {
-        let v = [0.25, 300.0, -1.5e-7, 1e16, 123456.789, f64::NAN, f64::INFINITY];
-        assert_eq!(
-            lines([v]),
-            "0.25,300.0,-1.5e-7,1e16,123456.789,NaN,inf\n"
-        );
+        let v = [
+            0.25,
+            300.0,
+            -1.5e-7,
+            1e16,
+            123456.789,
+            f64::NAN,
+            f64::INFINITY,
+        ];
+        assert_eq!(lines([v]), "0.25,300.0,-1.5e-7,1e16,123456.789,NaN,inf\n");
     }
 }

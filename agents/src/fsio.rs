@@ -112,7 +112,11 @@ mod tests {
             let plain = dir.path().join("plain");
             std::fs::write(&plain, b"").unwrap();
             let want = std::fs::metadata(&plain).unwrap().permissions().mode();
-            assert_eq!(mode & 0o777, want & 0o777, "the permissions of File::create");
+            assert_eq!(
+                mode & 0o777,
+                want & 0o777,
+                "the permissions of File::create"
+            );
         }
     }
 

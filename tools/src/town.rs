@@ -300,4 +300,3 @@ fn validate(a: &ValidateArgs) -> Result<()> {
         Err(e) => Err(e).with_context(|| format!("{name} is not a valid layout")),
     }
 }
-
