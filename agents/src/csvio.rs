@@ -7,6 +7,21 @@
 
 use serde::Serialize;
 
+/// A float cell written as Rust's `{}` prints it (`2`, `0.5`, `0.0000001`), not the `csv`
+/// crate's way (`2.0`, `1e-7`), for files whose format predates the crate; `None` is an
+/// empty cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plain(pub Option<f64>);
+
+impl Serialize for Plain {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self.0 {
+            Some(v) => s.collect_str(&v),
+            None => s.serialize_none(),
+        }
+    }
+}
+
 fn writer() -> csv::Writer<Vec<u8>> {
     csv::WriterBuilder::new()
         .has_headers(false)
@@ -111,6 +126,12 @@ mod tests {
             field_names(&rows[1]),
             ["step", "name", "value", "ok", "kind"]
         );
+    }
+
+    #[test]
+    fn plain_floats_print_as_rust_does() {
+        let v = [Some(2.0), Some(0.5), Some(1e-7), None].map(Plain);
+        assert_eq!(lines([v]), "2,0.5,0.0000001,\n");
     }
 
     #[test]

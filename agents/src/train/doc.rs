@@ -64,6 +64,33 @@ const EXPERT_FILE: &str = "expert.safetensors";
 
 /// `checks.csv`: header `step,r_explorer,r_expert,threshold,accepted`, one line per check.
 pub fn checks_csv(checks: &[TrustCheckRow]) -> String {
+    use crate::csvio::Plain;
+    /// A line: the fields of [`TrustCheckRow`] (destructured whole below, so that a new field
+    /// cannot be missed), floats printed as `{}`.
+    #[derive(serde::Serialize)]
+    struct Line {
+        step: u64,
+        r_explorer: Plain,
+        r_expert: Plain,
+        threshold: Plain,
+        accepted: bool,
+    }
+    let line = |c: &TrustCheckRow| {
+        let TrustCheckRow {
+            step,
+            r_explorer,
+            r_expert,
+            threshold,
+            accepted,
+        } = *c;
+        Line {
+            step,
+            r_explorer: Plain(Some(r_explorer)),
+            r_expert: Plain(Some(r_expert)),
+            threshold: Plain(Some(threshold)),
+            accepted,
+        }
+    };
     let blank = TrustCheckRow {
         step: 0,
         r_explorer: 0.0,
@@ -71,7 +98,8 @@ pub fn checks_csv(checks: &[TrustCheckRow]) -> String {
         threshold: 0.0,
         accepted: false,
     };
-    crate::csvio::table(&blank, checks)
+    let lines: Vec<Line> = checks.iter().map(line).collect();
+    crate::csvio::table(&line(&blank), &lines)
 }
 
 /// Rewrites `checks.csv` of `dir` atomically (checks come every tau steps: rewriting is cheap,

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::csvio::Plain;
 use crate::train::{CurvePoint, Phase, TrainError};
 
 /// The last `capacity` finished training episodes (returns in env units) and counters.
@@ -117,7 +118,7 @@ pub const CSV_LOSSES: [&str; 12] = [
 ];
 
 /// The columns of a `metrics.csv` line before the [`CSV_LOSSES`]: the header is these
-/// field names (the first fields of [`MetricsRow`]).
+/// field names (the first fields of [`MetricsRow`]); floats print as `{}` does.
 #[derive(Serialize)]
 struct CsvColumns<'a> {
     env_steps: u64,
@@ -125,12 +126,12 @@ struct CsvColumns<'a> {
     phase: Phase,
     series: &'a str,
     episodes: u64,
-    episode_return: Option<f64>,
-    success_rate: Option<f64>,
-    eval_success_rate: Option<f64>,
-    eval_return: Option<f64>,
-    env_steps_per_s: Option<f64>,
-    updates_per_s: Option<f64>,
+    episode_return: Plain,
+    success_rate: Plain,
+    eval_success_rate: Plain,
+    eval_return: Plain,
+    env_steps_per_s: Plain,
+    updates_per_s: Plain,
 }
 
 impl<'a> From<&'a MetricsRow> for CsvColumns<'a> {
@@ -141,12 +142,12 @@ impl<'a> From<&'a MetricsRow> for CsvColumns<'a> {
             phase: r.phase,
             series: &r.series,
             episodes: r.episodes,
-            episode_return: r.episode_return,
-            success_rate: r.success_rate,
-            eval_success_rate: r.eval_success_rate,
-            eval_return: r.eval_return,
-            env_steps_per_s: r.env_steps_per_s,
-            updates_per_s: r.updates_per_s,
+            episode_return: Plain(r.episode_return),
+            success_rate: Plain(r.success_rate),
+            eval_success_rate: Plain(r.eval_success_rate),
+            eval_return: Plain(r.eval_return),
+            env_steps_per_s: Plain(r.env_steps_per_s),
+            updates_per_s: Plain(r.updates_per_s),
         }
     }
 }
@@ -158,7 +159,7 @@ fn csv_header() -> String {
 }
 
 fn csv_line(r: &MetricsRow) -> String {
-    let losses = CSV_LOSSES.map(|l| r.losses.get(l).copied());
+    let losses = CSV_LOSSES.map(|l| Plain(r.losses.get(l).copied()));
     crate::csvio::lines([(CsvColumns::from(r), losses)])
 }
 
