@@ -14,6 +14,8 @@
 
 use tch::Tensor;
 
+use crate::dataset::Dataset;
+
 use crate::losses::{A2cTerms, a2c_loss};
 use crate::returns::gae;
 use crate::train::checkpoint::{Loader, NET_FILE, Saver};
@@ -55,7 +57,7 @@ pub(crate) fn plan(config: &TrainConfig, pretrain_updates: Option<u64>) -> Plan 
 /// The on-policy A2C loss of a segment (eq. 4-5), from one forward pass in evaluation mode.
 ///
 /// Evaluation mode (dropout off, batch norm on its running statistics) is the mode the
-/// actions were sampled in ([`Rollouts::collect`]), so `log pi(a|s)` is the log-probability
+/// actions were sampled in ([`Rollouts::play`]), so `log pi(a|s)` is the log-probability
 /// under the policy that acted, as the policy gradient requires, and `V(s)` is the function
 /// that bootstrapped the returns (in training mode, batch norm's statistics of the segment
 /// and a fresh dropout mask moved the mean far enough for A2C not to learn: see the README).
@@ -87,19 +89,22 @@ pub(crate) fn onpolicy_terms(
     )?)
 }
 
-/// A2C's learner.
+/// A2C's learner (also A2CfD's, which adds its replay: [`crate::train::a2cfd`]).
 pub(crate) struct A2c<'a> {
-    config: &'a TrainConfig,
-    envs: Rollouts,
-    net: Net,
-    opt: Optimizer,
-    window: EpisodeWindow,
+    pub config: &'a TrainConfig,
+    pub envs: Rollouts,
+    pub net: Net,
+    pub opt: Optimizer,
+    pub window: EpisodeWindow,
 }
 
 impl<'a> A2c<'a> {
-    /// The envs, network and optimiser of `config`.
-    pub fn new(config: &'a TrainConfig) -> Result<Self, TrainError> {
+    /// The envs, network and optimiser of `config`; `demos`, when given, must fit the envs.
+    pub fn new(config: &'a TrainConfig, demos: Option<&Dataset>) -> Result<Self, TrainError> {
         let envs = Rollouts::of(config)?;
+        if let Some(demos) = demos {
+            demos.check_compatible(&crate::train::env_spec(envs.env()))?;
+        }
         let [net] = Net::seeded(obs_shape(envs.env()), config)?;
         let opt = rmsprop(&net, config);
         Ok(A2c {
@@ -109,6 +114,14 @@ impl<'a> A2c<'a> {
             opt,
             window: EpisodeWindow::new(config.log.window_episodes),
         })
+    }
+
+    /// Plays a segment (sampling with `a2c.stochastic`).
+    pub fn play(&mut self, rng: &mut rand_chacha::ChaCha8Rng) -> Result<Segment, TrainError> {
+        let (net, config) = (&self.net.net, self.config);
+        let stochastic = config.a2c.stochastic;
+        self.envs
+            .play(net, rng, stochastic, config, &mut self.window)
     }
 }
 
@@ -146,11 +159,8 @@ impl Learner for A2c<'_> {
 
     fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
         let config = self.config;
-        let (net, window) = (&self.net, &mut self.window);
-        let seg = self
-            .envs
-            .play(&net.net, u.rng, config.a2c.stochastic, config, window)?;
-        let onpolicy = onpolicy_terms(net, &seg, config)?;
+        let seg = self.play(u.rng)?;
+        let onpolicy = onpolicy_terms(&self.net, &seg, config)?;
         let mut terms: Terms = onpolicy
             .values()
             .into_iter()

@@ -17,18 +17,15 @@ use std::path::PathBuf;
 use tch::Tensor;
 
 use crate::dataset::Dataset;
-use crate::train::a2c::{onpolicy_terms, plan, rmsprop};
-use crate::train::checkpoint::{
-    CHECKPOINT_DIR, CONFIG_FILE, Loader, NET_FILE, Saver, State, read_state,
-};
+use crate::train::a2c::{A2c, onpolicy_terms, plan};
+use crate::train::checkpoint::{CHECKPOINT_DIR, CONFIG_FILE, Loader, Saver, State, read_state};
 use crate::train::driver::{
-    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite, row,
+    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite,
 };
-use crate::train::metrics::{EpisodeWindow, MetricsRow};
+use crate::train::metrics::MetricsRow;
 use crate::train::optim::Optimizer;
-use crate::train::policy::obs_shape;
 use crate::train::replay::Replay;
-use crate::train::rollout::{Rollouts, Segment};
+use crate::train::rollout::Segment;
 use crate::train::{Algo, Phase, TrainConfig, TrainError};
 
 /// One pre-training update of `net` (A2CfD's, and A2CfDoC's Explorer's): the loss of a
@@ -139,106 +136,89 @@ pub(crate) fn start<L: Learner>(
     Ok(Some((st, dir)))
 }
 
-/// A2CfD's learner.
+/// A2CfD's learner: A2C's with the replay.
 pub(crate) struct A2cfd<'a> {
-    config: &'a TrainConfig,
+    a2c: A2c<'a>,
     demos: &'a Dataset,
-    envs: Rollouts,
-    net: Net,
-    opt: Optimizer,
     replay: Replay,
-    window: EpisodeWindow,
 }
 
 impl<'a> A2cfd<'a> {
-    /// The envs, network, optimiser and (empty) replay of `config`.
+    /// A2C's envs, network and optimiser, and the (empty) replay of `config`.
     pub fn new(config: &'a TrainConfig, demos: &'a Dataset) -> Result<Self, TrainError> {
-        let envs = Rollouts::of(config)?;
-        demos.check_compatible(&crate::train::env_spec(envs.env()))?;
-        let [net] = Net::seeded(obs_shape(envs.env()), config)?;
-        let opt = rmsprop(&net, config);
-        let replay = Replay::new(config, envs.dim())?;
-        Ok(A2cfd {
-            config,
-            demos,
-            envs,
-            net,
-            opt,
-            replay,
-            window: EpisodeWindow::new(config.log.window_episodes),
-        })
+        let a2c = A2c::new(config, Some(demos))?;
+        let replay = Replay::new(config, a2c.envs.dim())?;
+        Ok(A2cfd { a2c, demos, replay })
     }
 }
 
 impl Learner for A2cfd<'_> {
     fn plan(&self) -> Plan {
-        plan(self.config, Some(self.config.fd.pretrain_updates))
+        plan(self.a2c.config, Some(self.a2c.config.fd.pretrain_updates))
     }
 
     fn env(&self) -> &ocirl_sim::Env {
-        self.envs.env()
+        self.a2c.env()
     }
 
     fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
-        let (config, demos) = (self.config, self.demos);
+        let (config, demos) = (self.a2c.config, self.demos);
         start(self, |l| &mut l.replay, config, demos)
     }
 
     fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &mut self.net)?;
-        ck.optim(&mut self.opt)?;
-        ck.window("policy", &mut self.window);
-        self.replay = ck.replay(self.config, self.envs.dim())?;
+        self.a2c.load(ck)?;
+        self.replay = ck.replay(self.a2c.config, self.a2c.envs.dim())?;
         Ok(())
     }
 
+    /// A2C's files and the replay.
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &self.net)?;
-        ck.optim(&self.opt)?;
-        ck.replay(&self.replay)?;
-        ck.window("policy", &self.window);
-        Ok(())
+        self.a2c.save(ck)?;
+        ck.replay(&self.replay)
     }
 
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
-        self.opt.set_lr(match phase {
-            Phase::Pretrain => self.config.fd.pretrain_lr,
-            Phase::Train => self.config.a2c.lr,
+        let config = self.a2c.config;
+        self.a2c.opt.set_lr(match phase {
+            Phase::Pretrain => config.fd.pretrain_lr,
+            Phase::Train => config.a2c.lr,
         });
         Ok(())
     }
 
     fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
-        self.envs.reset(env_seed)
+        self.a2c.begin_segment(env_seed)
     }
 
     fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {
-        let config = self.config;
-        let (net, replay) = (&self.net, &mut self.replay);
+        let config = self.a2c.config;
+        let replay = &mut self.replay;
         if u.phase == Phase::Pretrain {
-            let terms = pretrain_update(net, &mut self.opt, replay, config, &mut u)?;
+            let (net, opt) = (&self.a2c.net, &mut self.a2c.opt);
+            let terms = pretrain_update(net, opt, replay, config, &mut u)?;
             return Ok(Step::offline(terms));
         }
-        let seg = self.envs.play(
-            &net.net,
-            u.rng,
-            config.a2c.stochastic,
-            config,
-            &mut self.window,
-        )?;
+        let seg = self.a2c.play(u.rng)?;
+        let net = &self.a2c.net;
         let (total, mut terms) =
             a2cfd_loss(net, &seg, &[&seg], replay, config, &mut u, "the loss")?;
-        let norm = self.opt.descend(&total, config.a2c.max_grad_norm);
+        let norm = self.a2c.opt.descend(&total, config.a2c.max_grad_norm);
         self.replay.commit_priorities()?;
         terms.push(("grad_norm".into(), norm));
         Ok(Step::played(&seg, terms))
     }
 
-    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
-        Ok(vec![row(c, "policy", &self.window, &self.net, losses)])
+    fn rows(
+        &self,
+        c: &Counters,
+        losses: Losses,
+        eval: Eval,
+    ) -> Result<Vec<MetricsRow>, TrainError> {
+        self.a2c.rows(c, losses, eval)
     }
 
     fn evaluated(&self) -> &Net {
-        &self.net
+        &self.a2c.net
     }
 }

@@ -172,15 +172,6 @@ impl Learner for Bc<'_> {
         ck.optim(&self.opt)
     }
 
-    fn begin_stage(&mut self, _: Phase) -> Result<(), TrainError> {
-        Ok(())
-    }
-
-    /// BC plays no episodes.
-    fn begin_segment(&mut self, _: u64) -> Result<(), TrainError> {
-        Ok(())
-    }
-
     /// One Adam step on a uniform mini-batch of training rows, in training mode (dropout
     /// masks from the seed and the update number).
     fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {

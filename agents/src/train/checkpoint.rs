@@ -54,7 +54,7 @@ pub const OPTIM_FILE: &str = "optim.safetensors";
 pub const PER_FILE: &str = "per.safetensors";
 
 /// A `ChaCha8Rng`'s full state.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct RngState {
     /// The 32-byte seed, hex.
     pub seed: String,
@@ -97,7 +97,7 @@ impl RngState {
 }
 
 /// `state.json` of a checkpoint (see the [module documentation](self)).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct State {
     /// Always [`STATE_FORMAT`].
@@ -135,25 +135,30 @@ pub(crate) struct Saver<'a> {
 }
 
 impl Saver<'_> {
-    /// Saves a network as `name` ([`NET_FILE`], [`EXPERT_FILE`]).
-    pub fn net(&mut self, name: &str, net: &Net) -> Result<(), TrainError> {
-        save_weights(&net.vs, &self.dir.join(name))?;
+    /// Writes the tensor file `name` with `write` and names it in `state.files`.
+    fn file(
+        &mut self,
+        name: &str,
+        write: impl FnOnce(&Path) -> Result<(), TrainError>,
+    ) -> Result<(), TrainError> {
+        write(&self.dir.join(name))?;
         self.state.files.push(name.into());
         Ok(())
     }
 
+    /// Saves a network as `name` ([`NET_FILE`], [`EXPERT_FILE`]).
+    pub fn net(&mut self, name: &str, net: &Net) -> Result<(), TrainError> {
+        self.file(name, |p| Ok(save_weights(&net.vs, p)?))
+    }
+
     /// Saves the optimiser.
     pub fn optim(&mut self, opt: &Optimizer) -> Result<(), TrainError> {
-        opt.save(&self.dir.join(OPTIM_FILE))?;
-        self.state.files.push(OPTIM_FILE.into());
-        Ok(())
+        self.file(OPTIM_FILE, |p| opt.save(p))
     }
 
     /// Saves the replay.
     pub fn replay(&mut self, replay: &Replay) -> Result<(), TrainError> {
-        replay.save(&self.dir.join(PER_FILE))?;
-        self.state.files.push(PER_FILE.into());
-        Ok(())
+        self.file(PER_FILE, |p| replay.save(p))
     }
 
     /// Keeps the episode window of `series`.
@@ -240,10 +245,6 @@ impl RunDir {
             path: out.to_path_buf(),
             message,
         };
-        let io = |p: &Path, e: std::io::Error| TrainError::Io {
-            path: p.to_path_buf(),
-            message: e.to_string(),
-        };
         let exists_nonempty = std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
         if !resume {
             if exists_nonempty {
@@ -253,7 +254,7 @@ impl RunDir {
                         .into(),
                 ));
             }
-            std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+            std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
             write_atomic(&out.join(CONFIG_FILE), config.to_toml().as_bytes())?;
             let metrics = MetricsFiles::create(out, Vec::new())?;
             return Ok(RunDir {
@@ -301,10 +302,7 @@ impl RunDir {
         mut state: State,
         write_files: impl FnOnce(&mut Saver<'_>) -> Result<(), TrainError>,
     ) -> Result<(), TrainError> {
-        let io = |p: &Path, e: std::io::Error| TrainError::Io {
-            path: p.to_path_buf(),
-            message: e.to_string(),
-        };
+        let io = TrainError::io;
         let tmp = self.path.join(CHECKPOINT_TMP);
         let cur = self.path.join(CHECKPOINT_DIR);
         let old = self.path.join(CHECKPOINT_OLD);

@@ -43,10 +43,13 @@ use crate::eval::{EpisodeObserver, EvalConfig, evaluate, evaluate_observed};
 use crate::nets::{ActorCritic, ObsShape};
 use crate::train::checkpoint::{Loader, RunDir, STATE_FORMAT, Saver, State};
 use crate::train::metrics::{EpisodeWindow, LossMeans, MetricsFiles, MetricsRow};
-use crate::train::policy::{BorrowedPolicy, POLICY_FORMAT, PolicyFile, env_spec, obs_shape};
+use crate::train::policy::{
+    BorrowedPolicy, POLICY_FILE, POLICY_FORMAT, PolicyFile, env_spec, obs_shape,
+};
 use crate::train::rollout::Segment;
 use crate::train::{
-    CurvePoint, Phase, TrainConfig, TrainError, TrainProgress, TrustCheckRow, torch_generator,
+    Phase, TrainConfig, TrainError, TrainOptions, TrainProgress, TrainSummary, TrustCheckRow,
+    torch_generator,
 };
 
 /// A network with its variable store.
@@ -183,12 +186,16 @@ pub(crate) trait Learner {
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError>;
 
     /// A stage starts (or continues after a resume); the last stage always starts, also when
-    /// it has no updates left.
-    fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError>;
+    /// it has no updates left. By default nothing changes.
+    fn begin_stage(&mut self, _phase: Phase) -> Result<(), TrainError> {
+        Ok(())
+    }
 
     /// A training segment starts: env `i` is reset with
-    /// [`ocirl_sim::episode_seed`]`(env_seed, i, 0)`.
-    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError>;
+    /// [`ocirl_sim::episode_seed`]`(env_seed, i, 0)`. By default (BC) nothing is played.
+    fn begin_segment(&mut self, _env_seed: u64) -> Result<(), TrainError> {
+        Ok(())
+    }
 
     /// One update.
     fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError>;
@@ -235,30 +242,19 @@ pub(crate) fn row(
     }
 }
 
-/// What a run hands back to [`train`](crate::train::train).
-pub(crate) struct Outcome {
-    pub finished: bool,
-    pub curve: Vec<CurvePoint>,
-    pub trust_checks: Vec<TrustCheckRow>,
-    pub env_steps: u64,
-    pub updates: u64,
-}
-
 /// What the driver needs from [`train`](crate::train::train).
 pub(crate) struct Context<'a, 'b> {
     pub config: &'a TrainConfig,
     pub run: &'a mut RunDir,
-    pub progress: Option<&'b mut dyn FnMut(&TrainProgress)>,
-    pub stop_after: Option<u64>,
-    pub observer: Option<&'b mut dyn EpisodeObserver>,
+    pub options: TrainOptions<'b>,
 }
 
 /// Runs (or continues) `learner` in `ctx`'s run directory (see the
-/// [module documentation](self)).
+/// [module documentation](self)); the summary's `wall_s` is left to the caller.
 pub(crate) fn run(
     ctx: &mut Context<'_, '_>,
     learner: &mut impl Learner,
-) -> Result<Outcome, TrainError> {
+) -> Result<TrainSummary, TrainError> {
     let config = ctx.config;
     let plan = learner.plan();
     let mut driver = Driver {
@@ -286,12 +282,12 @@ pub(crate) fn run(
         if (driver.c.updates < end || i + 1 == plan.stages.len())
             && driver.stage(phase, start, end)?
         {
-            return Ok(driver.outcome(false));
+            return Ok(driver.summary(false));
         }
         start = end;
     }
     driver.write_policy()?;
-    Ok(driver.outcome(true))
+    Ok(driver.summary(true))
 }
 
 /// A run in progress.
@@ -371,7 +367,11 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             self.log(&mut losses, &mut rates, eval)?;
             self.checkpoint()?;
             if self.c.updates < self.totals.1
-                && self.ctx.stop_after.is_some_and(|s| self.c.updates >= s)
+                && self
+                    .ctx
+                    .options
+                    .stop_after_updates
+                    .is_some_and(|s| self.c.updates >= s)
             {
                 return Ok(true);
             }
@@ -409,7 +409,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
         for r in rows {
             self.ctx.run.metrics.push(r)?;
         }
-        if let Some(f) = self.ctx.progress.as_mut() {
+        if let Some(f) = self.ctx.options.progress.as_mut() {
             f(&p);
         }
         Ok(())
@@ -430,7 +430,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             net: &self.learner.evaluated().net,
             spec: &self.spec,
         };
-        let report = match self.ctx.observer.as_mut() {
+        let report = match self.ctx.options.observer.as_mut() {
             None => evaluate(&eval, &mut policy)?,
             Some(inner) => {
                 let mut labelled = Labelled {
@@ -453,11 +453,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             env_steps: self.c.env_steps,
             segment: self.c.segment,
             rng: crate::train::checkpoint::RngState::of(&self.rng),
-            windows: BTreeMap::new(),
-            rows: Vec::new(),
-            trust: None,
-            checks: Vec::new(),
-            files: Vec::new(),
+            ..State::default()
         };
         let learner = &*self.learner;
         self.ctx.run.save_checkpoint(state, |ck| learner.save(ck))
@@ -482,13 +478,15 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
         Ok(())
     }
 
-    fn outcome(&self, finished: bool) -> Outcome {
-        Outcome {
+    fn summary(&self, finished: bool) -> TrainSummary {
+        TrainSummary {
+            policy_path: self.ctx.run.path.join(POLICY_FILE),
             finished,
             curve: self.ctx.run.metrics.curve(self.learner.curve_series()),
             trust_checks: self.learner.trust_checks(),
             env_steps: self.c.env_steps,
             updates: self.c.updates,
+            wall_s: 0.0,
         }
     }
 }

@@ -152,6 +152,16 @@ pub enum TrainError {
     },
 }
 
+impl TrainError {
+    /// [`TrainError::Io`] on `path`.
+    pub(crate) fn io(path: &Path, e: impl std::fmt::Display) -> Self {
+        TrainError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
+    }
+}
+
 /// Phase of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -294,14 +304,12 @@ pub fn train(
     let mut ctx = Context {
         config,
         run: &mut run,
-        progress: options.progress,
-        stop_after: options.stop_after_updates,
-        observer: options.observer,
+        options,
     };
     let demos = || demos.expect("checked above");
-    let outcome = match config.algo {
+    let summary = match config.algo {
         Algo::Bc => driver::run(&mut ctx, &mut Bc::new(config, demos())?)?,
-        Algo::A2c => driver::run(&mut ctx, &mut A2c::new(config)?)?,
+        Algo::A2c => driver::run(&mut ctx, &mut A2c::new(config, None)?)?,
         Algo::A2cfd => driver::run(&mut ctx, &mut A2cfd::new(config, demos())?)?,
         Algo::A2cfdoc => {
             let path = ctx.run.path.clone();
@@ -309,13 +317,8 @@ pub fn train(
         }
     };
     Ok(TrainSummary {
-        policy_path: out.join(policy::POLICY_FILE),
-        finished: outcome.finished,
-        curve: outcome.curve,
-        trust_checks: outcome.trust_checks,
-        env_steps: outcome.env_steps,
-        updates: outcome.updates,
         wall_s: started.elapsed().as_secs_f64(),
+        ..summary
     })
 }
 

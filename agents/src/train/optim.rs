@@ -66,11 +66,6 @@ impl Optimizer {
         }
     }
 
-    /// Steps taken so far.
-    pub fn steps(&self) -> u64 {
-        self.steps
-    }
-
     /// Sets the learning rate.
     pub fn set_lr(&mut self, lr: f64) {
         self.lr = lr;
@@ -127,18 +122,6 @@ impl Optimizer {
         norm
     }
 
-    /// Clamps every gradient component to `[-eps, eps]` (value clipping, eq. 2-3).
-    pub fn clip_grad_value(&mut self, eps: f64) {
-        tch::no_grad(|| {
-            for p in self.params.values() {
-                let mut g = p.grad();
-                if g.defined() {
-                    let _ = g.clamp_(-eps, eps);
-                }
-            }
-        });
-    }
-
     /// One update from the current gradients (variables without a gradient are skipped).
     pub fn step(&mut self) {
         self.steps += 1;
@@ -176,8 +159,9 @@ impl Optimizer {
         });
     }
 
-    /// The state as named tensors: `m.<name>`, `v.<name>` and `steps` (Int64 scalar).
-    pub fn state_tensors(&self) -> Vec<(String, Tensor)> {
+    /// Writes the state to `path` (`.safetensors`) as named tensors: `m.<name>`, `v.<name>`
+    /// and `steps` (Int64 scalar).
+    pub fn save(&self, path: &Path) -> Result<(), TrainError> {
         let mut out: Vec<(String, Tensor)> = Vec::new();
         for (k, t) in &self.m {
             out.push((format!("m.{k}"), t.shallow_clone()));
@@ -189,17 +173,8 @@ impl Optimizer {
             "steps".into(),
             Tensor::from_slice(&[self.steps as i64]).reshape([1]),
         ));
-        out
-    }
-
-    /// Writes the state to `path` (`.safetensors`).
-    pub fn save(&self, path: &Path) -> Result<(), TrainError> {
-        let named = self.state_tensors();
-        let refs: Vec<(&str, &Tensor)> = named.iter().map(|(k, t)| (k.as_str(), t)).collect();
-        Tensor::write_safetensors(&refs, path).map_err(|e| TrainError::Io {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })
+        let refs: Vec<(&str, &Tensor)> = out.iter().map(|(k, t)| (k.as_str(), t)).collect();
+        Tensor::write_safetensors(&refs, path).map_err(|e| TrainError::io(path, e))
     }
 
     /// Reads the state from `path`; the tensors must match this optimiser's exactly.
@@ -316,9 +291,6 @@ mod tests {
         let norm = opt.clip_grad_norm(0.5);
         assert!((norm - (3.0f64 * 36.0).sqrt()).abs() < 1e-4);
         assert!((opt.grad_norm() - 0.5).abs() < 1e-4);
-        opt.clip_grad_value(0.1);
-        let g: Vec<f32> = Vec::try_from(&vs.variables()["x"].grad()).unwrap();
-        assert!(g.iter().all(|v| (v.abs() - 0.1).abs() < 1e-6), "{g:?}");
     }
 
     #[test]

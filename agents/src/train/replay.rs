@@ -330,10 +330,7 @@ impl Replay {
             ("meta", Tensor::from_slice(&meta)),
         ];
         let refs: Vec<(&str, &Tensor)> = tensors.iter().map(|(k, t)| (*k, t)).collect();
-        Tensor::write_safetensors(&refs, path).map_err(|e| TrainError::Io {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })
+        Tensor::write_safetensors(&refs, path).map_err(|e| TrainError::io(path, e))
     }
 
     /// Reads a buffer written by [`Replay::save`] for the run's `config`.

@@ -5,7 +5,7 @@
 //! the reset observation, both for bootstrapping (`final_values`: `V(s_final)` of truncated
 //! episodes) and for the transitions given to the replay.
 
-use ocirl_sim::{EnvConfig, VecEnv};
+use ocirl_sim::VecEnv;
 use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
 
@@ -91,18 +91,10 @@ pub struct Rollouts {
 
 impl Rollouts {
     /// The training envs of `config`: `a2c.num_envs` envs of its env config on
-    /// `a2c.env_threads` threads.
+    /// `a2c.env_threads` threads (0 = rayon's default).
     pub fn of(config: &TrainConfig) -> Result<Self, TrainError> {
-        Rollouts::new(
-            config.env_config(),
-            config.a2c.num_envs,
-            config.a2c.env_threads,
-        )
-    }
-
-    /// `n` envs of `config` on `threads` threads (0 = rayon's default).
-    pub fn new(config: EnvConfig, n: usize, threads: usize) -> Result<Self, TrainError> {
-        let venv = VecEnv::new(config, n, threads)?;
+        let n = config.a2c.num_envs;
+        let venv = VecEnv::new(config.env_config(), n, config.a2c.env_threads)?;
         let dim = venv.obs_dim() + venv.raster_len();
         Ok(Rollouts {
             venv,
@@ -115,11 +107,6 @@ impl Rollouts {
     /// The env (for its spec and shape).
     pub fn env(&self) -> &ocirl_sim::Env {
         &self.venv.envs()[0]
-    }
-
-    /// Number of envs.
-    pub fn num_envs(&self) -> usize {
-        self.venv.num_envs()
     }
 
     /// Network input width.
@@ -156,8 +143,9 @@ impl Rollouts {
         Tensor::from_slice(rows).reshape([(rows.len() / self.dim) as i64, self.dim as i64])
     }
 
-    /// Plays a segment of `config.a2c.n_steps` steps ([`Rollouts::collect`] with the config's
-    /// reward scale).
+    /// Plays `config.a2c.n_steps` steps with `net` (one batched forward per step, in
+    /// evaluation mode, without gradient), sampling from `rng` when `stochastic`, rewards
+    /// times `config.reward_scale`. Finished episodes go into `window`.
     pub fn play(
         &mut self,
         net: &ActorCritic,
@@ -166,21 +154,7 @@ impl Rollouts {
         config: &TrainConfig,
         window: &mut EpisodeWindow,
     ) -> Result<Segment, TrainError> {
-        let (t, scale) = (config.a2c.n_steps, config.reward_scale);
-        self.collect(net, rng, stochastic, t, scale, window)
-    }
-
-    /// Plays `t` steps with `net` (one batched forward per step, in evaluation mode, without
-    /// gradient), sampling from `rng` when `stochastic`. Finished episodes go into `window`.
-    pub fn collect(
-        &mut self,
-        net: &ActorCritic,
-        rng: &mut ChaCha8Rng,
-        stochastic: bool,
-        t: usize,
-        reward_scale: f64,
-        window: &mut EpisodeWindow,
-    ) -> Result<Segment, TrainError> {
+        let (t, reward_scale) = (config.a2c.n_steps, config.reward_scale);
         let b = self.venv.num_envs();
         let d = self.dim;
         let mut s = Segment {
