@@ -5,8 +5,8 @@
 //! evaluation (the Expert's) and checkpoints.
 //!
 //! - **Line 1, inputs** (`A2cfdoc::new`, `Learner::start`): the replay `D^PER` holds the
-//!   demonstrations; the Explorer is built from the generator state A2CfD's network is built
-//!   from, the Expert right after it and then set to the Explorer's weights.
+//!   demonstrations; the Explorer is A2C's learner (envs, network, optimiser, episode window)
+//!   as A2CfD builds it, the Expert a network built from the same generator state (so equal).
 //! - **Lines 2-7, pre-training**: exactly A2CfD's (`a2cfd::pretrain_update`) on the
 //!   Explorer's network and optimiser. The Expert equals the trained network throughout
 //!   (line 6: each pre-training checkpoint stores it under both names) and takes its weights
@@ -47,12 +47,11 @@ use std::path::{Path, PathBuf};
 
 use crate::dataset::Dataset;
 use crate::nets::copy_weights;
-use crate::train::a2c::{plan, rmsprop};
+use crate::train::a2c::{A2c, plan, rmsprop};
 use crate::train::a2cfd::{self, a2cfd_loss, pretrain_update};
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
 use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, row};
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
-use crate::train::optim::Optimizer;
 use crate::train::policy::obs_shape;
 use crate::train::replay::Replay;
 use crate::train::rollout::{Rollouts, Segment};
@@ -65,14 +64,11 @@ pub(crate) struct A2cfdoc<'a> {
     demos: &'a Dataset,
     /// The run directory (for `checks.csv`).
     run_dir: PathBuf,
-    explorer_envs: Rollouts,
+    /// The Explorer: A2C's envs, network, optimiser (the Expert has none) and episode window.
+    explorer: A2c<'a>,
     expert_envs: Rollouts,
-    explorer: Net,
     expert: Net,
-    /// The Explorer's optimiser (the Expert has none).
-    opt: Optimizer,
     replay: Replay,
-    explorer_window: EpisodeWindow,
     expert_window: EpisodeWindow,
     trust: TrustRegion,
     checks: Vec<TrustCheckRow>,
@@ -87,28 +83,21 @@ impl<'a> A2cfdoc<'a> {
         demos: &'a Dataset,
         run_dir: PathBuf,
     ) -> Result<Self, TrainError> {
-        let explorer_envs = Rollouts::of(config)?;
+        let explorer = A2c::new(config, Some(demos))?;
         let expert_envs = Rollouts::of(config)?;
-        demos.check_compatible(&crate::train::env_spec(explorer_envs.env()))?;
-        let [explorer, mut expert] = Net::seeded(obs_shape(explorer_envs.env()), config)?;
-        copy_weights(&mut expert.vs, &explorer.vs)?;
-        let opt = rmsprop(&explorer, config);
-        let replay = Replay::new(config, explorer_envs.dim())?;
-        let w = config.log.window_episodes;
+        let [expert] = Net::seeded(obs_shape(expert_envs.env()), config)?;
+        let replay = Replay::new(config, explorer.envs.dim())?;
         let trust = TrustRegion::new(config.doc.trust.clone())
             .map_err(|e| TrainError::Config(format!("doc.{e}")))?;
         Ok(A2cfdoc {
             config,
             demos,
             run_dir,
-            explorer_envs,
-            expert_envs,
             explorer,
+            expert_envs,
             expert,
-            opt,
             replay,
-            explorer_window: EpisodeWindow::new(w),
-            expert_window: EpisodeWindow::new(w),
+            expert_window: EpisodeWindow::new(config.log.window_episodes),
             trust,
             checks: Vec::new(),
             interacting: false,
@@ -124,29 +113,29 @@ impl Learner for A2cfdoc<'_> {
 
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
         if phase == Phase::Pretrain {
-            self.opt.set_lr(self.config.fd.pretrain_lr);
+            self.explorer.opt.set_lr(self.config.fd.pretrain_lr);
             return Ok(());
         }
         if !self.interacting {
             // Line 8: both agents start from the pre-trained network.
-            copy_weights(&mut self.expert.vs, &self.explorer.vs)?;
+            copy_weights(&mut self.expert.vs, &self.explorer.net.vs)?;
             self.interacting = true;
         }
-        self.opt.set_lr(self.config.a2c.lr);
+        self.explorer.opt.set_lr(self.config.a2c.lr);
         Ok(())
     }
 
     /// Both agents' envs start the segment's episodes from the same seeds.
     fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
-        self.explorer_envs.reset(env_seed)?;
+        self.explorer.envs.reset(env_seed)?;
         self.expert_envs.reset(env_seed)
     }
 
     fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {
         if u.phase == Phase::Pretrain {
             // Lines 2-7.
-            let (net, replay) = (&self.explorer, &mut self.replay);
-            let terms = pretrain_update(net, &mut self.opt, replay, self.config, &mut u)?;
+            let (net, opt) = (&self.explorer.net, &mut self.explorer.opt);
+            let terms = pretrain_update(net, opt, &mut self.replay, self.config, &mut u)?;
             return Ok(Step::offline(terms));
         }
         // Lines 9-18.
@@ -163,17 +152,22 @@ impl Learner for A2cfdoc<'_> {
 
     /// In pre-training the trained network's row; then the `explorer` row (with the loss
     /// means) and the `expert` row.
-    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
+    fn rows(
+        &self,
+        c: &Counters,
+        losses: Losses,
+        eval: Eval,
+    ) -> Result<Vec<MetricsRow>, TrainError> {
         if !self.interacting {
-            return Ok(vec![row(
-                c,
-                "policy",
-                &self.explorer_window,
-                &self.explorer,
-                losses,
-            )]);
+            return self.explorer.rows(c, losses, eval);
         }
-        let mut explorer = row(c, "explorer", &self.explorer_window, &self.explorer, losses);
+        let mut explorer = row(
+            c,
+            "explorer",
+            &self.explorer.window,
+            &self.explorer.net,
+            losses,
+        );
         explorer
             .losses
             .insert("clip_value".into(), self.trust.clip_value());
@@ -197,7 +191,7 @@ impl Learner for A2cfdoc<'_> {
         if self.interacting {
             &self.expert
         } else {
-            &self.explorer
+            &self.explorer.net
         }
     }
 
@@ -210,7 +204,7 @@ impl Learner for A2cfdoc<'_> {
     }
 
     fn env(&self) -> &ocirl_sim::Env {
-        self.explorer_envs.env()
+        self.explorer.envs.env()
     }
 
     fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
@@ -225,12 +219,12 @@ impl Learner for A2cfdoc<'_> {
     /// Takes over a checkpoint of this run, or of A2CfD's pre-training (`fd.pretrained`: no
     /// Expert, no trust region, no checks).
     fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &mut self.explorer)?;
+        ck.net(NET_FILE, &mut self.explorer.net)?;
         if ck.has(EXPERT_FILE) {
             ck.net(EXPERT_FILE, &mut self.expert)?;
         }
-        ck.optim(&mut self.opt)?;
-        ck.window("explorer", &mut self.explorer_window);
+        ck.optim(&mut self.explorer.opt)?;
+        ck.window("explorer", &mut self.explorer.window);
         ck.window("expert", &mut self.expert_window);
         if let Some(v) = &ck.state.trust {
             self.trust = serde_json::from_value(v.clone())
@@ -243,25 +237,18 @@ impl Learner for A2cfdoc<'_> {
             self.interacting = true;
         }
         self.checks = ck.state.checks.clone();
-        self.replay = ck.replay(self.config, self.explorer_envs.dim())?;
+        self.replay = ck.replay(self.config, self.explorer.envs.dim())?;
         write_checks(&self.run_dir, &self.checks)
     }
 
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &self.explorer)?;
+        ck.net(NET_FILE, &self.explorer.net)?;
         // Line 6: in pre-training the Expert is the trained network.
-        ck.net(
-            EXPERT_FILE,
-            if self.interacting {
-                &self.expert
-            } else {
-                &self.explorer
-            },
-        )?;
-        ck.optim(&self.opt)?;
+        ck.net(EXPERT_FILE, self.evaluated())?;
+        ck.optim(&self.explorer.opt)?;
         ck.replay(&self.replay)?;
         if self.interacting {
-            ck.window("explorer", &self.explorer_window);
+            ck.window("explorer", &self.explorer.window);
             ck.window("expert", &self.expert_window);
             ck.state.trust =
                 Some(serde_json::to_value(&self.trust).expect("a trust region serialises"));
@@ -276,13 +263,7 @@ impl A2cfdoc<'_> {
     fn interact(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment, Terms), TrainError> {
         let config = self.config;
         // Lines 9-10: the Explorer acts.
-        let seg = self.explorer_envs.play(
-            &self.explorer.net,
-            u.rng,
-            config.a2c.stochastic,
-            config,
-            &mut self.explorer_window,
-        )?;
+        let seg = self.explorer.play(u.rng)?;
         // Lines 11-12: the Expert acts.
         let expert_seg = self.expert_envs.play(
             &self.expert.net,
@@ -298,25 +279,17 @@ impl A2cfdoc<'_> {
         } else {
             &[&seg]
         };
-        let what = "the Explorer's loss";
-        let (total, mut terms) = a2cfd_loss(
-            &self.explorer,
-            &seg,
-            stored,
-            &mut self.replay,
-            config,
-            u,
-            what,
-        )?;
+        let (net, what) = (&self.explorer.net, "the Explorer's loss");
+        let (total, mut terms) = a2cfd_loss(net, &seg, stored, &mut self.replay, config, u, what)?;
         // Line 17: a gradient step with value-clipped gradients (eq. 2).
-        self.opt.zero_grad();
+        self.explorer.opt.zero_grad();
         total.backward();
-        let norm = self.opt.grad_norm();
-        clip_grad_value(&self.explorer.vs, self.trust.clip_value())
+        let norm = self.explorer.opt.grad_norm();
+        clip_grad_value(&self.explorer.net.vs, self.trust.clip_value())
             .map_err(|e| TrainError::Config(format!("doc.trust: {e}")))?;
         terms.push(("grad_norm".into(), norm));
-        terms.push(("grad_norm_clipped".into(), self.opt.grad_norm()));
-        self.opt.step();
+        terms.push(("grad_norm_clipped".into(), self.explorer.opt.grad_norm()));
+        self.explorer.opt.step();
         self.replay.commit_priorities()?;
         Ok((seg, expert_seg, terms))
     }
@@ -344,14 +317,14 @@ impl A2cfdoc<'_> {
                 match decision {
                     TrustDecision::Continue => continue,
                     TrustDecision::Accept(c) => {
-                        copy_weights(&mut self.expert.vs, &self.explorer.vs)?;
+                        copy_weights(&mut self.expert.vs, &self.explorer.net.vs)?;
                         self.checks.push(check_row(&c));
                         accepted += 1;
                     }
                     TrustDecision::Reject { check, rollback } => {
                         if rollback {
-                            copy_weights(&mut self.explorer.vs, &self.expert.vs)?;
-                            self.opt = rmsprop(&self.explorer, self.config);
+                            copy_weights(&mut self.explorer.net.vs, &self.expert.vs)?;
+                            self.explorer.opt = rmsprop(&self.explorer.net, self.config);
                         }
                         self.checks.push(check_row(&check));
                         rejected += 1;
