@@ -5,9 +5,7 @@
 //! Each update: act for `a2c.n_steps` in every env with one batched forward per step; compute
 //! n-step returns and advantages (truncated episodes bootstrap from `V` of their real final
 //! observation); evaluate the actions again, with gradient, in the evaluation mode they were
-//! sampled in (`onpolicy_terms`); minimise the A2C loss; clip the gradient norm; step. The
-//! driver ([`crate::train::driver`]) resets the envs at every segment start and evaluates and
-//! checkpoints at its end.
+//! sampled in (`onpolicy_terms`); minimise the A2C loss; clip the gradient norm; step.
 //!
 //! A2CfD's interaction phase is this update with a replayed mini-batch added
 //! ([`crate::train::a2cfd`]).

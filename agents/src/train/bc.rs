@@ -96,14 +96,10 @@ fn validation_loss(
     }
     let _g = tch::no_grad_guard();
     let mut sum = 0.0;
-    let chunk = 4096;
-    let mut start = 0;
-    while start < n {
-        let end = (start + chunk).min(n);
-        let idx: Vec<usize> = (start..end).collect();
+    for start in (0..n).step_by(4096) {
+        let idx: Vec<usize> = (start..(start + 4096).min(n)).collect();
         let (o, a) = rows.batch(&idx);
-        sum += bc_loss(net, &o, &a, loss, false)?.double_value(&[]) * (end - start) as f64;
-        start = end;
+        sum += bc_loss(net, &o, &a, loss, false)?.double_value(&[]) * idx.len() as f64;
     }
     Ok(Some(sum / n as f64))
 }

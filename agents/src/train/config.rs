@@ -499,7 +499,6 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), TrainError> {
         let err = |key: &str, why: &str| Err(TrainError::Config(format!("`{key}` {why}")));
         let pos = |v: f64| v.is_finite() && v > 0.0;
-        let unit = |v: f64| (0.0..=1.0).contains(&v);
         if self.town.trim().is_empty() {
             return err("town", "is empty");
         }
@@ -513,11 +512,10 @@ impl TrainConfig {
             return err("reward_scale", "must be finite and > 0");
         }
         let a = &self.a2c;
-        if a.num_envs == 0 {
-            return err("a2c.num_envs", "must be at least 1");
-        }
-        if a.n_steps == 0 {
-            return err("a2c.n_steps", "must be at least 1");
+        for (k, v) in [("a2c.num_envs", a.num_envs), ("a2c.n_steps", a.n_steps)] {
+            if v == 0 {
+                return err(k, "must be at least 1");
+            }
         }
         if a.num_envs * a.n_steps < 2 && self.net.batch_norm {
             return err(
@@ -525,11 +523,10 @@ impl TrainConfig {
                 "times a2c.n_steps must be at least 2 with batch norm (net.batch_norm)",
             );
         }
-        if !unit(a.gamma) {
-            return err("a2c.gamma", "must lie in [0, 1]");
-        }
-        if !unit(a.gae_lambda) {
-            return err("a2c.gae_lambda", "must lie in [0, 1]");
+        for (k, v) in [("a2c.gamma", a.gamma), ("a2c.gae_lambda", a.gae_lambda)] {
+            if !(0.0..=1.0).contains(&v) {
+                return err(k, "must lie in [0, 1]");
+            }
         }
         for (k, v) in [
             ("a2c.lr", a.lr),
@@ -566,14 +563,14 @@ impl TrainConfig {
             return err("fd.batch_size", "must be at least 2");
         }
         let l = &self.log;
-        if l.every_updates == 0 {
-            return err("log.every_updates", "must be at least 1");
-        }
-        if l.checkpoint_every_updates == 0 {
-            return err("log.checkpoint_every_updates", "must be at least 1");
-        }
-        if l.window_episodes == 0 {
-            return err("log.window_episodes", "must be at least 1");
+        for (k, v) in [
+            ("log.every_updates", l.every_updates),
+            ("log.checkpoint_every_updates", l.checkpoint_every_updates),
+            ("log.window_episodes", l.window_episodes as u64),
+        ] {
+            if v == 0 {
+                return err(k, "must be at least 1");
+            }
         }
         if l.eval_seed > crate::eval::MAX_EVAL_SEED {
             return err("log.eval_seed", "must be at most 2^31 - 1");

@@ -340,13 +340,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
                     ends_segment,
                     rng: &mut self.rng,
                 })?;
-                losses.add(
-                    &step
-                        .terms
-                        .iter()
-                        .map(|(k, v)| (k.as_str(), *v))
-                        .collect::<Vec<_>>(),
-                );
+                losses.add(&step.terms);
                 self.c.updates += 1;
                 self.c.env_steps += step.env_steps;
                 if self.c.updates.is_multiple_of(config.log.every_updates) && !ends_segment {
@@ -387,11 +381,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
         eval: Eval,
     ) -> Result<(), TrainError> {
         let mut rows = self.learner.rows(&self.c, losses.take(), eval)?;
-        rates.fill(&self.c, &mut rows[0]);
-        let (env_steps_per_s, updates_per_s) = (rows[0].env_steps_per_s, rows[0].updates_per_s);
-        for r in &mut rows[1..] {
-            (r.env_steps_per_s, r.updates_per_s) = (env_steps_per_s, updates_per_s);
-        }
+        rates.fill(&self.c, &mut rows);
         let last = rows.last_mut().expect("a learner logs a row");
         if let Some((sr, ret)) = eval {
             last.eval_success_rate = Some(sr);
@@ -529,14 +519,15 @@ impl Rates {
         }
     }
 
-    /// Fills the rate columns and restarts.
-    fn fill(&mut self, c: &Counters, row: &mut MetricsRow) {
+    /// Fills the rate columns of `rows` and restarts.
+    fn fill(&mut self, c: &Counters, rows: &mut [MetricsRow]) {
         let dt = self.at.elapsed().as_secs_f64().max(1e-9);
-        if c.env_steps > self.steps {
-            row.env_steps_per_s = Some((c.env_steps - self.steps) as f64 / dt);
-        }
-        if c.updates > self.updates {
-            row.updates_per_s = Some((c.updates - self.updates) as f64 / dt);
+        let env_steps_per_s =
+            (c.env_steps > self.steps).then(|| (c.env_steps - self.steps) as f64 / dt);
+        let updates_per_s =
+            (c.updates > self.updates).then(|| (c.updates - self.updates) as f64 / dt);
+        for r in rows {
+            (r.env_steps_per_s, r.updates_per_s) = (env_steps_per_s, updates_per_s);
         }
         *self = Rates::new(c);
     }

@@ -248,10 +248,10 @@ pub struct LossMeans {
 
 impl LossMeans {
     /// Adds one update's terms.
-    pub fn add(&mut self, terms: &[(&str, f64)]) {
+    pub fn add(&mut self, terms: &[(impl AsRef<str>, f64)]) {
         for (k, v) in terms {
-            *self.sums.entry((*k).to_owned()).or_default() += v;
-            *self.counts.entry((*k).to_owned()).or_default() += 1;
+            *self.sums.entry(k.as_ref().to_owned()).or_default() += v;
+            *self.counts.entry(k.as_ref().to_owned()).or_default() += 1;
         }
     }
 

@@ -19,13 +19,14 @@
 //!   expert's. The margin alone would train only the discrete head and the trunk, never the
 //!   Gaussian actor that drives, so it comes on top of the NLL term rather than replacing it.
 //!
-//! Every forward pass is in evaluation mode (dropout off, batch norm on its running
-//! statistics), as acting is: the TD target and the value it regresses must be one function,
-//! and the policy gradient needs the acting policy's log-probability. The network's dropout
-//! and batch norm are thus active only in BC.
+//! Every forward pass is in evaluation mode, as acting is (`a2c::onpolicy_terms`): the TD
+//! target and the value it regresses must be one function (with batch norm in training mode
+//! `V(s)` used the mini-batch's statistics, `V(s')` the running ones, and A2CfD pre-training
+//! diverged), and the policy gradient needs the acting policy's log-probability.
 //!
-//! New priorities `|y - V(s)|` are written after the optimiser step ([`Replay::commit_priorities`]).
-//! The priority exponent's `beta` anneals with the update count ([`crate::per::PerConfig::beta_at`]).
+//! New priorities `|y - V(s)|` are written after the optimiser step
+//! ([`Replay::commit_priorities`]). The priority exponent's `beta` anneals with the update count
+//! ([`crate::per::PerConfig::beta_at`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -242,10 +243,7 @@ impl Replay {
             config.reward_scale,
             grid.as_ref(),
         )?;
-        // Evaluation mode, like the TD target's `V(s')` below and like acting: with batch norm
-        // in training mode `V(s)` used the mini-batch's statistics while `V(s')` used the
-        // running ones, so the TD target was a different function than the value it trained,
-        // and A2CfD pre-training diverged.
+        // Evaluation mode, like the TD target's `V(s')` below (see the module docs).
         let e = net.evaluate_actions(&b.obs, &b.actions, false)?;
         let next_v: Vec<f32> = {
             let _g = tch::no_grad_guard();
@@ -343,15 +341,8 @@ impl Replay {
             .map_err(|e| corrupt(e.to_string()))?
             .into_iter()
             .collect();
-        let get = |k: &str| {
-            file.get(k)
-                .ok_or_else(|| corrupt(format!("replay file lacks `{k}`")))
-        };
-        let f32s = |k: &str| -> Result<Vec<f32>, TrainError> {
-            Vec::try_from(&get(k)?.flatten(0, -1)).map_err(|e| corrupt(format!("`{k}`: {e}")))
-        };
-        let meta: Vec<i64> =
-            Vec::try_from(get("meta")?).map_err(|e| corrupt(format!("`meta`: {e}")))?;
+        let f32s = |k: &str| column::<f32>(&file, k).map_err(corrupt);
+        let meta = column::<i64>(&file, "meta").map_err(corrupt)?;
         if meta.len() != 3 || meta[2] != dim as i64 {
             return Err(corrupt(format!(
                 "replay meta {meta:?} does not fit a {dim}-wide network input"
@@ -360,12 +351,9 @@ impl Replay {
         let (obs, next, actions) = (f32s("obs")?, f32s("next_obs")?, f32s("actions")?);
         let rewards = f32s("rewards")?;
         let mc = f32s("mc_return")?;
-        let term: Vec<u8> =
-            Vec::try_from(get("terminated")?).map_err(|e| corrupt(format!("`terminated`: {e}")))?;
-        let priorities: Vec<f64> =
-            Vec::try_from(get("priorities")?).map_err(|e| corrupt(format!("`priorities`: {e}")))?;
-        let max_p: Vec<f64> = Vec::try_from(get("max_priority")?)
-            .map_err(|e| corrupt(format!("`max_priority`: {e}")))?;
+        let term = column::<u8>(&file, "terminated").map_err(corrupt)?;
+        let priorities = column::<f64>(&file, "priorities").map_err(corrupt)?;
+        let max_p = column::<f64>(&file, "max_priority").map_err(corrupt)?;
         let n = rewards.len();
         if obs.len() != n * dim
             || next.len() != n * dim
@@ -402,6 +390,17 @@ impl Replay {
             pending: None,
         })
     }
+}
+
+/// Column `k` of a replay file, flattened; the error names it.
+fn column<T: tch::kind::Element + Copy>(
+    file: &BTreeMap<String, Tensor>,
+    k: &str,
+) -> Result<Vec<T>, String> {
+    let t = file
+        .get(k)
+        .ok_or_else(|| format!("replay file lacks `{k}`"))?;
+    Vec::try_from(&t.flatten(0, -1)).map_err(|e| format!("`{k}`: {e}"))
 }
 
 /// Discounted return-to-go of every demonstration row within its episode (env units).
