@@ -164,10 +164,8 @@ impl Learner for A2c<'_> {
             .into_iter()
             .map(|(k, v)| (k.into(), v))
             .collect();
-        terms.push((
-            "total".into(),
-            finite(u.number, "the loss", &onpolicy.total)?,
-        ));
+        let total = finite(u.number, "the loss", &onpolicy.total)?;
+        terms.push(("total".into(), total));
         let norm = self.opt.descend(&onpolicy.total, config.a2c.max_grad_norm);
         terms.push(("grad_norm".into(), norm));
         Ok(Step::played(&seg, terms))

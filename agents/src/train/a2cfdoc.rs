@@ -42,7 +42,6 @@
 //! the trust region's state (mid-window sums included) and every check, so `--resume`
 //! continues bit-identically.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::dataset::Dataset;
@@ -140,10 +139,8 @@ impl Learner for A2cfdoc<'_> {
         }
         // Lines 9-18.
         let (seg, expert_seg, mut terms) = self.interact(&mut u)?;
-        terms.push((
-            "expert_reward_per_step".into(),
-            expert_seg.reward_per_step(),
-        ));
+        let expert_reward = expert_seg.reward_per_step();
+        terms.push(("expert_reward_per_step".into(), expert_reward));
         let (accepted, rejected) = self.trust_region(&seg, &expert_seg, u.ends_segment)?;
         terms.push(("trust_accepted".into(), accepted as f64));
         terms.push(("trust_rejected".into(), rejected as f64));
@@ -155,35 +152,26 @@ impl Learner for A2cfdoc<'_> {
     fn rows(
         &self,
         c: &Counters,
-        losses: Losses,
+        mut losses: Losses,
         eval: Eval,
     ) -> Result<Vec<MetricsRow>, TrainError> {
         if !self.interacting {
             return self.explorer.rows(c, losses, eval);
         }
-        let mut explorer = row(
+        losses.insert("clip_value".into(), self.trust.clip_value());
+        let explorer = row(
             c,
             "explorer",
             &self.explorer.window,
             &self.explorer.net,
             losses,
         );
-        explorer
-            .losses
-            .insert("clip_value".into(), self.trust.clip_value());
-        let mut expert = row(
-            c,
-            "expert",
-            &self.expert_window,
-            &self.expert,
-            BTreeMap::new(),
-        );
-        expert
-            .losses
-            .insert("trust_accepted_total".into(), self.trust.accepted() as f64);
-        expert
-            .losses
-            .insert("trust_rejected_total".into(), self.trust.rejected() as f64);
+        let (accepted, rejected) = (self.trust.accepted() as f64, self.trust.rejected() as f64);
+        let totals = Losses::from([
+            ("trust_accepted_total".into(), accepted),
+            ("trust_rejected_total".into(), rejected),
+        ]);
+        let expert = row(c, "expert", &self.expert_window, &self.expert, totals);
         Ok(vec![explorer, expert])
     }
 

@@ -188,10 +188,7 @@ impl<'a> Loader<'a> {
     /// Loads the network saved as `name` into `net`, naming the file on error.
     pub fn net(&self, name: &str, net: &mut Net) -> Result<(), TrainError> {
         let path = self.dir.join(name);
-        load_weights(&mut net.vs, &path).map_err(|e| TrainError::Checkpoint {
-            path,
-            message: e.to_string(),
-        })
+        load_weights(&mut net.vs, &path).map_err(|e| TrainError::checkpoint(&path, e))
     }
 
     /// Loads the optimiser.
@@ -213,10 +210,7 @@ impl<'a> Loader<'a> {
 
     /// An error about the checkpoint's `state.json`.
     pub fn corrupt(&self, message: String) -> TrainError {
-        TrainError::Checkpoint {
-            path: self.dir.join(STATE_FILE),
-            message,
-        }
+        TrainError::checkpoint(&self.dir.join(STATE_FILE), message)
     }
 
     /// The generator at the checkpoint.
@@ -343,10 +337,7 @@ impl RunDir {
 /// Reads and checks `state.json` of a checkpoint directory.
 pub fn read_state(dir: &Path, algo: Algo) -> Result<State, TrainError> {
     let path = dir.join(STATE_FILE);
-    let corrupt = |message: String| TrainError::Checkpoint {
-        path: path.clone(),
-        message,
-    };
+    let corrupt = |message: String| TrainError::checkpoint(&path, message);
     let bytes = std::fs::read(&path).map_err(|e| corrupt(format!("cannot read: {e}")))?;
     let state: State = serde_json::from_slice(&bytes)
         .map_err(|e| corrupt(format!("corrupt checkpoint state: {e}")))?;

@@ -464,8 +464,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             updates: self.c.updates,
             env_steps: self.c.env_steps,
         };
-        crate::train::policy::save_policy(&self.ctx.run.path, &self.learner.evaluated().vs, &file)?;
-        Ok(())
+        crate::train::policy::save_policy(&self.ctx.run.path, &self.learner.evaluated().vs, &file)
     }
 
     fn summary(&self, finished: bool) -> TrainSummary {

@@ -160,6 +160,14 @@ impl TrainError {
             message: e.to_string(),
         }
     }
+
+    /// [`TrainError::Checkpoint`] on `path`.
+    pub(crate) fn checkpoint(path: &Path, message: impl std::fmt::Display) -> Self {
+        TrainError::Checkpoint {
+            path: path.to_path_buf(),
+            message: message.to_string(),
+        }
+    }
 }
 
 /// Phase of a run.
@@ -322,12 +330,10 @@ pub fn train(
     })
 }
 
-/// libtorch's generator is process-wide. What draws from it in training (network
-/// initialisation, `driver::Net::seeded`, and BC's dropout masks, [`seed_torch_for_update`])
-/// holds this lock from its `manual_seed` to its last draw, so trainings on several threads of
-/// one process stay deterministic. Nothing else does: action noise and replay sampling use the
-/// run's `ChaCha8Rng`, and A2C, A2CfD and A2CfDoC evaluate their losses in acting mode
-/// (no dropout).
+/// libtorch's generator is process-wide. What draws from it in training (`driver::Net::seeded`
+/// and BC's dropout masks, [`seed_torch_for_update`]) holds this lock from its `manual_seed` to
+/// its last draw, so concurrent trainings stay deterministic (see the module docs); nothing
+/// else draws from it.
 static TORCH_GENERATOR: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Holds libtorch's generator (see [`TORCH_GENERATOR`]).

@@ -179,10 +179,7 @@ impl Optimizer {
 
     /// Reads the state from `path`; the tensors must match this optimiser's exactly.
     pub fn load(&mut self, path: &Path) -> Result<(), TrainError> {
-        let corrupt = |message: String| TrainError::Checkpoint {
-            path: path.to_path_buf(),
-            message,
-        };
+        let corrupt = |message: String| TrainError::checkpoint(path, message);
         let tensors = Tensor::read_safetensors(path).map_err(|e| corrupt(e.to_string()))?;
         let file: BTreeMap<String, Tensor> = tensors.into_iter().collect();
         let expected = 2 * self.params.len() + 1;

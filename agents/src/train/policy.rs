@@ -91,12 +91,10 @@ fn policy_paths(path: &Path) -> (PathBuf, PathBuf) {
 }
 
 /// Writes `policy.json` and `policy.safetensors` of `vs` into `dir`, each atomically.
-pub fn save_policy(dir: &Path, vs: &VarStore, file: &PolicyFile) -> Result<PathBuf, TrainError> {
-    let weights = dir.join(POLICY_FILE);
-    crate::nets::save_weights(vs, &weights)?;
+pub fn save_policy(dir: &Path, vs: &VarStore, file: &PolicyFile) -> Result<(), TrainError> {
+    crate::nets::save_weights(vs, &dir.join(POLICY_FILE))?;
     let json = serde_json::to_string_pretty(file).expect("a policy file serialises");
-    crate::train::metrics::write_atomic(&dir.join(POLICY_JSON), json.as_bytes())?;
-    Ok(weights)
+    crate::train::metrics::write_atomic(&dir.join(POLICY_JSON), json.as_bytes())
 }
 
 /// A trained network driving with its mean action (owns its weights).
@@ -112,10 +110,7 @@ pub struct NetPolicy {
 /// `policy.json` beside it) as an evaluation [`Policy`] (mean action).
 pub fn load_policy(path: &Path) -> Result<NetPolicy, TrainError> {
     let (weights, json) = policy_paths(path);
-    let bad = |p: &Path, message: String| TrainError::Checkpoint {
-        path: p.to_path_buf(),
-        message,
-    };
+    let bad = |p: &Path, message: String| TrainError::checkpoint(p, message);
     if !weights.exists() {
         return Err(bad(
             &weights,

@@ -333,10 +333,7 @@ impl Replay {
 
     /// Reads a buffer written by [`Replay::save`] for the run's `config`.
     pub fn load(path: &Path, config: &TrainConfig, dim: usize) -> Result<Self, TrainError> {
-        let corrupt = |message: String| TrainError::Checkpoint {
-            path: path.to_path_buf(),
-            message,
-        };
+        let corrupt = |message: String| TrainError::checkpoint(path, message);
         let file: BTreeMap<String, Tensor> = Tensor::read_safetensors(path)
             .map_err(|e| corrupt(e.to_string()))?
             .into_iter()
