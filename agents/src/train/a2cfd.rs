@@ -138,9 +138,9 @@ pub(crate) fn start<L: Learner>(
 
 /// A2CfD's learner: A2C's with the replay.
 pub(crate) struct A2cfd<'a> {
-    a2c: A2c<'a>,
-    demos: &'a Dataset,
-    replay: Replay,
+    pub a2c: A2c<'a>,
+    pub demos: &'a Dataset,
+    pub replay: Replay,
 }
 
 impl<'a> A2cfd<'a> {

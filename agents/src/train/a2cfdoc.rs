@@ -5,8 +5,8 @@
 //! evaluation (the Expert's) and checkpoints.
 //!
 //! - **Line 1, inputs** (`A2cfdoc::new`, `Learner::start`): the replay `D^PER` holds the
-//!   demonstrations; the Explorer is A2C's learner (envs, network, optimiser, episode window)
-//!   as A2CfD builds it, the Expert a network built from the same generator state (so equal).
+//!   demonstrations; the Explorer is A2CfD's learner (envs, network, optimiser, episode
+//!   window, replay), the Expert a network built from the same generator state (so equal).
 //! - **Lines 2-7, pre-training**: exactly A2CfD's (`a2cfd::pretrain_update`) on the
 //!   Explorer's network and optimiser. The Expert equals the trained network throughout
 //!   (line 6: each pre-training checkpoint stores it under both names) and takes its weights
@@ -46,13 +46,12 @@ use std::path::{Path, PathBuf};
 
 use crate::dataset::Dataset;
 use crate::nets::copy_weights;
-use crate::train::a2c::{A2c, plan, rmsprop};
-use crate::train::a2cfd::{self, a2cfd_loss, pretrain_update};
+use crate::train::a2c::rmsprop;
+use crate::train::a2cfd::{self, A2cfd, a2cfd_loss};
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
 use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, row};
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
 use crate::train::policy::obs_shape;
-use crate::train::replay::Replay;
 use crate::train::rollout::{Rollouts, Segment};
 use crate::train::{Phase, TrainConfig, TrainError, TrustCheckRow};
 use crate::trust::{TrustCheck, TrustDecision, TrustRegion, clip_grad_value};
@@ -60,14 +59,13 @@ use crate::trust::{TrustCheck, TrustDecision, TrustRegion, clip_grad_value};
 /// A2CfDoC's learner.
 pub(crate) struct A2cfdoc<'a> {
     config: &'a TrainConfig,
-    demos: &'a Dataset,
     /// The run directory (for `checks.csv`).
     run_dir: PathBuf,
-    /// The Explorer: A2C's envs, network, optimiser (the Expert has none) and episode window.
-    explorer: A2c<'a>,
+    /// The Explorer: A2CfD's learner (envs, network, optimiser, episode window, replay); the
+    /// Expert has no optimiser.
+    explorer: A2cfd<'a>,
     expert_envs: Rollouts,
     expert: Net,
-    replay: Replay,
     expert_window: EpisodeWindow,
     trust: TrustRegion,
     checks: Vec<TrustCheckRow>,
@@ -82,20 +80,17 @@ impl<'a> A2cfdoc<'a> {
         demos: &'a Dataset,
         run_dir: PathBuf,
     ) -> Result<Self, TrainError> {
-        let explorer = A2c::new(config, Some(demos))?;
+        let explorer = A2cfd::new(config, demos)?;
         let expert_envs = Rollouts::of(config)?;
         let [expert] = Net::seeded(obs_shape(expert_envs.env()), config)?;
-        let replay = Replay::new(config, explorer.envs.dim())?;
         let trust = TrustRegion::new(config.doc.trust.clone())
             .map_err(|e| TrainError::Config(format!("doc.{e}")))?;
         Ok(A2cfdoc {
             config,
-            demos,
             run_dir,
             explorer,
             expert_envs,
             expert,
-            replay,
             expert_window: EpisodeWindow::new(config.log.window_episodes),
             trust,
             checks: Vec::new(),
@@ -107,35 +102,30 @@ impl<'a> A2cfdoc<'a> {
 impl Learner for A2cfdoc<'_> {
     /// Line 2: `k` pre-training updates; line 8: the interaction updates of the budget.
     fn plan(&self) -> Plan {
-        plan(self.config, Some(self.config.fd.pretrain_updates))
+        self.explorer.plan()
     }
 
+    /// A2CfD's learning rates; line 8: both agents start the interaction from the pre-trained
+    /// network.
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
-        if phase == Phase::Pretrain {
-            self.explorer.opt.set_lr(self.config.fd.pretrain_lr);
-            return Ok(());
-        }
-        if !self.interacting {
-            // Line 8: both agents start from the pre-trained network.
-            copy_weights(&mut self.expert.vs, &self.explorer.net.vs)?;
+        self.explorer.begin_stage(phase)?;
+        if phase == Phase::Train && !self.interacting {
+            copy_weights(&mut self.expert.vs, &self.explorer.a2c.net.vs)?;
             self.interacting = true;
         }
-        self.explorer.opt.set_lr(self.config.a2c.lr);
         Ok(())
     }
 
     /// Both agents' envs start the segment's episodes from the same seeds.
     fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
-        self.explorer.envs.reset(env_seed)?;
+        self.explorer.a2c.envs.reset(env_seed)?;
         self.expert_envs.reset(env_seed)
     }
 
     fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {
         if u.phase == Phase::Pretrain {
-            // Lines 2-7.
-            let (net, opt) = (&self.explorer.net, &mut self.explorer.opt);
-            let terms = pretrain_update(net, opt, &mut self.replay, self.config, &mut u)?;
-            return Ok(Step::offline(terms));
+            // Lines 2-7: A2CfD's pre-training update.
+            return self.explorer.update(u);
         }
         // Lines 9-18.
         let (seg, expert_seg, mut terms) = self.interact(&mut u)?;
@@ -162,8 +152,8 @@ impl Learner for A2cfdoc<'_> {
         let explorer = row(
             c,
             "explorer",
-            &self.explorer.window,
-            &self.explorer.net,
+            &self.explorer.a2c.window,
+            &self.explorer.a2c.net,
             losses,
         );
         let (accepted, rejected) = (self.trust.accepted() as f64, self.trust.rejected() as f64);
@@ -179,7 +169,7 @@ impl Learner for A2cfdoc<'_> {
         if self.interacting {
             &self.expert
         } else {
-            &self.explorer.net
+            &self.explorer.a2c.net
         }
     }
 
@@ -192,12 +182,12 @@ impl Learner for A2cfdoc<'_> {
     }
 
     fn env(&self) -> &ocirl_sim::Env {
-        self.explorer.envs.env()
+        self.explorer.a2c.envs.env()
     }
 
     fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
-        let (config, demos) = (self.config, self.demos);
-        let start = a2cfd::start(self, |l| &mut l.replay, config, demos)?;
+        let (config, demos) = (self.config, self.explorer.demos);
+        let start = a2cfd::start(self, |l| &mut l.explorer.replay, config, demos)?;
         if start.is_none() {
             write_checks(&self.run_dir, &self.checks)?;
         }
@@ -207,12 +197,12 @@ impl Learner for A2cfdoc<'_> {
     /// Takes over a checkpoint of this run, or of A2CfD's pre-training (`fd.pretrained`: no
     /// Expert, no trust region, no checks).
     fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &mut self.explorer.net)?;
+        ck.net(NET_FILE, &mut self.explorer.a2c.net)?;
         if ck.has(EXPERT_FILE) {
             ck.net(EXPERT_FILE, &mut self.expert)?;
         }
-        ck.optim(&mut self.explorer.opt)?;
-        ck.window("explorer", &mut self.explorer.window);
+        ck.optim(&mut self.explorer.a2c.opt)?;
+        ck.window("explorer", &mut self.explorer.a2c.window);
         ck.window("expert", &mut self.expert_window);
         if let Some(v) = &ck.state.trust {
             self.trust = serde_json::from_value(v.clone())
@@ -225,18 +215,18 @@ impl Learner for A2cfdoc<'_> {
             self.interacting = true;
         }
         self.checks = ck.state.checks.clone();
-        self.replay = ck.replay(self.config, self.explorer.envs.dim())?;
+        self.explorer.replay = ck.replay(self.config, self.explorer.a2c.envs.dim())?;
         write_checks(&self.run_dir, &self.checks)
     }
 
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &self.explorer.net)?;
+        ck.net(NET_FILE, &self.explorer.a2c.net)?;
         // Line 6: in pre-training the Expert is the trained network.
         ck.net(EXPERT_FILE, self.evaluated())?;
-        ck.optim(&self.explorer.opt)?;
-        ck.replay(&self.replay)?;
+        ck.optim(&self.explorer.a2c.opt)?;
+        ck.replay(&self.explorer.replay)?;
         if self.interacting {
-            ck.window("explorer", &self.explorer.window);
+            ck.window("explorer", &self.explorer.a2c.window);
             ck.window("expert", &self.expert_window);
             ck.state.trust =
                 Some(serde_json::to_value(&self.trust).expect("a trust region serialises"));
@@ -250,8 +240,11 @@ impl A2cfdoc<'_> {
     /// Lines 9-17: both agents act, the Explorer learns.
     fn interact(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment, Terms), TrainError> {
         let config = self.config;
+        let A2cfd {
+            a2c: ex, replay, ..
+        } = &mut self.explorer;
         // Lines 9-10: the Explorer acts.
-        let seg = self.explorer.play(u.rng)?;
+        let seg = ex.play(u.rng)?;
         // Lines 11-12: the Expert acts.
         let expert_seg = self.expert_envs.play(
             &self.expert.net,
@@ -267,18 +260,18 @@ impl A2cfdoc<'_> {
         } else {
             &[&seg]
         };
-        let (net, what) = (&self.explorer.net, "the Explorer's loss");
-        let (total, mut terms) = a2cfd_loss(net, &seg, stored, &mut self.replay, config, u, what)?;
+        let what = "the Explorer's loss";
+        let (total, mut terms) = a2cfd_loss(&ex.net, &seg, stored, replay, config, u, what)?;
         // Line 17: a gradient step with value-clipped gradients (eq. 2).
-        self.explorer.opt.zero_grad();
+        ex.opt.zero_grad();
         total.backward();
-        let norm = self.explorer.opt.grad_norm();
-        clip_grad_value(&self.explorer.net.vs, self.trust.clip_value())
+        let norm = ex.opt.grad_norm();
+        clip_grad_value(&ex.net.vs, self.trust.clip_value())
             .map_err(|e| TrainError::Config(format!("doc.trust: {e}")))?;
         terms.push(("grad_norm".into(), norm));
-        terms.push(("grad_norm_clipped".into(), self.explorer.opt.grad_norm()));
-        self.explorer.opt.step();
-        self.replay.commit_priorities()?;
+        terms.push(("grad_norm_clipped".into(), ex.opt.grad_norm()));
+        ex.opt.step();
+        replay.commit_priorities()?;
         Ok((seg, expert_seg, terms))
     }
 
@@ -305,14 +298,14 @@ impl A2cfdoc<'_> {
                 match decision {
                     TrustDecision::Continue => continue,
                     TrustDecision::Accept(c) => {
-                        copy_weights(&mut self.expert.vs, &self.explorer.net.vs)?;
+                        copy_weights(&mut self.expert.vs, &self.explorer.a2c.net.vs)?;
                         self.checks.push(check_row(&c));
                         accepted += 1;
                     }
                     TrustDecision::Reject { check, rollback } => {
                         if rollback {
-                            copy_weights(&mut self.explorer.net.vs, &self.expert.vs)?;
-                            self.explorer.opt = rmsprop(&self.explorer.net, self.config);
+                            copy_weights(&mut self.explorer.a2c.net.vs, &self.expert.vs)?;
+                            self.explorer.a2c.opt = rmsprop(&self.explorer.a2c.net, self.config);
                         }
                         self.checks.push(check_row(&check));
                         rejected += 1;
