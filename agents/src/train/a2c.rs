@@ -103,7 +103,7 @@ impl<'a> A2c<'a> {
         if let Some(demos) = demos {
             demos.check_compatible(&crate::train::env_spec(envs.env()))?;
         }
-        let [net] = Net::seeded(obs_shape(envs.env()), config)?;
+        let net = Net::seeded(obs_shape(envs.env()), config)?;
         let opt = rmsprop(&net, config);
         Ok(A2c {
             config,
@@ -146,8 +146,12 @@ impl Learner for A2c<'_> {
         Ok(())
     }
 
-    fn begin_stage(&mut self, _: Phase) -> Result<(), TrainError> {
-        self.opt.set_lr(self.config.a2c.lr);
+    /// `a2c.lr`; A2CfD's pre-training (A2C has none) `fd.pretrain_lr`.
+    fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
+        self.opt.set_lr(match phase {
+            Phase::Pretrain => self.config.fd.pretrain_lr,
+            Phase::Train => self.config.a2c.lr,
+        });
         Ok(())
     }
 

@@ -37,11 +37,10 @@ pub(crate) fn pretrain_update(
     config: &TrainConfig,
     u: &mut Update<'_>,
 ) -> Result<Terms, TrainError> {
-    let loss = replay.step_loss(&net.net, config, u.rng, u.number)?;
-    let total = finite(u.number, "the pre-training loss", &loss.total)?;
-    let norm = opt.descend(&loss.total, config.a2c.max_grad_norm);
+    let (loss, mut terms) = replay.step_loss(&net.net, config, u.rng, u.number)?;
+    let total = finite(u.number, "the pre-training loss", &loss)?;
+    let norm = opt.descend(&loss, config.a2c.max_grad_norm);
     replay.commit_priorities()?;
-    let mut terms = loss.values;
     terms.push(("total".into(), total));
     terms.push(("grad_norm".into(), norm));
     Ok(terms)
@@ -63,14 +62,14 @@ pub(crate) fn a2cfd_loss(
     for s in stored {
         replay.push_segment(s)?;
     }
-    let replayed = replay.step_loss(&net.net, config, u.rng, u.number)?;
+    let (replayed, replayed_terms) = replay.step_loss(&net.net, config, u.rng, u.number)?;
     let mut terms: Terms = onpolicy
         .values()
         .into_iter()
         .map(|(k, v)| (format!("onpolicy_{k}"), v))
         .collect();
-    terms.extend(replayed.values);
-    let total = &onpolicy.total * config.fd.onpolicy_coef + &replayed.total;
+    terms.extend(replayed_terms);
+    let total = &onpolicy.total * config.fd.onpolicy_coef + &replayed;
     terms.push(("total".into(), finite(u.number, what, &total)?));
     Ok((total, terms))
 }
@@ -179,12 +178,7 @@ impl Learner for A2cfd<'_> {
     }
 
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
-        let config = self.a2c.config;
-        self.a2c.opt.set_lr(match phase {
-            Phase::Pretrain => config.fd.pretrain_lr,
-            Phase::Train => config.a2c.lr,
-        });
-        Ok(())
+        self.a2c.begin_stage(phase)
     }
 
     fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {

@@ -82,7 +82,7 @@ impl<'a> A2cfdoc<'a> {
     ) -> Result<Self, TrainError> {
         let explorer = A2cfd::new(config, demos)?;
         let expert_envs = Rollouts::of(config)?;
-        let [expert] = Net::seeded(obs_shape(expert_envs.env()), config)?;
+        let expert = Net::seeded(obs_shape(expert_envs.env()), config)?;
         let trust = TrustRegion::new(config.doc.trust.clone())
             .map_err(|e| TrainError::Config(format!("doc.{e}")))?;
         Ok(A2cfdoc {
@@ -208,9 +208,8 @@ impl Learner for A2cfdoc<'_> {
             self.trust = serde_json::from_value(v.clone())
                 .map_err(|e| ck.corrupt(format!("trust region state: {e}")))?;
             if self.trust.config() != &self.config.doc.trust {
-                return Err(
-                    ck.corrupt("the trust region's config is not the run's doc.trust".into())
-                );
+                let why = "the trust region's config is not the run's doc.trust";
+                return Err(ck.corrupt(why.into()));
             }
             self.interacting = true;
         }
@@ -284,7 +283,6 @@ impl A2cfdoc<'_> {
         segment_ends: bool,
     ) -> Result<(u64, u64), TrainError> {
         let (mut accepted, mut rejected) = (0, 0);
-        let mut any = false;
         for t in 0..seg.t {
             let cut = segment_ends && t + 1 == seg.t;
             for b in 0..seg.b {
@@ -311,10 +309,9 @@ impl A2cfdoc<'_> {
                         rejected += 1;
                     }
                 }
-                any = true;
             }
         }
-        if any {
+        if accepted + rejected > 0 {
             write_checks(&self.run_dir, &self.checks)?;
         }
         Ok((accepted, rejected))

@@ -133,7 +133,7 @@ impl<'a> Bc<'a> {
         }
         let train_rows = Rows::of(&train_set, dim)?;
         let val_rows = Rows::of(&val_set, dim)?;
-        let [net] = Net::seeded(shape, config)?;
+        let net = Net::seeded(shape, config)?;
         let opt = Optimizer::new(&net.vs, OptimKind::Adam, bc.lr);
         Ok(Bc {
             config,
@@ -168,8 +168,7 @@ impl Learner for Bc<'_> {
         ck.optim(&self.opt)
     }
 
-    /// One Adam step on a uniform mini-batch of training rows, in training mode (dropout
-    /// masks from the seed and the update number).
+    /// Dropout masks from the seed and the update number ([`seed_torch_for_update`]).
     fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
         let bc = &self.config.bc;
         let n = self.train_rows.len();

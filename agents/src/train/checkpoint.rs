@@ -250,10 +250,9 @@ impl RunDir {
             }
             std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
             write_atomic(&out.join(CONFIG_FILE), config.to_toml().as_bytes())?;
-            let metrics = MetricsFiles::create(out, Vec::new())?;
             return Ok(RunDir {
                 path: out.to_path_buf(),
-                metrics,
+                metrics: MetricsFiles::create(out, Vec::new())?,
                 resume_from: None,
             });
         }
@@ -282,10 +281,9 @@ impl RunDir {
             .as_ref()
             .map(|(s, _)| s.rows.clone())
             .unwrap_or_default();
-        let metrics = MetricsFiles::create(out, rows)?;
         Ok(RunDir {
             path: out.to_path_buf(),
-            metrics,
+            metrics: MetricsFiles::create(out, rows)?,
             resume_from,
         })
     }

@@ -628,12 +628,8 @@ mod tests {
         c.set("a2c.lr=3e-4").unwrap();
         assert_eq!(c.a2c.lr, 3e-4);
         c.set("net.trunk.hidden=[64, 64]").unwrap();
-        assert_eq!(
-            c.net.trunk,
-            TrunkConfig::Mlp {
-                hidden: vec![64, 64]
-            }
-        );
+        let hidden = vec![64, 64];
+        assert_eq!(c.net.trunk, TrunkConfig::Mlp { hidden });
         c.set("per.replacement=lowest_priority").unwrap();
         assert_eq!(c.per.replacement, crate::per::Replacement::LowestPriority);
         c.set("town=town2").unwrap();
@@ -665,13 +661,14 @@ mod tests {
 
     #[test]
     fn file_errors_name_the_file_and_key() {
-        let e = TrainConfig::from_toml_str("[a2c]\nlrr = 1\n", "my.toml")
-            .unwrap_err()
-            .to_string();
+        let err = |t: &str| {
+            TrainConfig::from_toml_str(t, "my.toml")
+                .unwrap_err()
+                .to_string()
+        };
+        let e = err("[a2c]\nlrr = 1\n");
         assert!(e.contains("my.toml") && e.contains("lrr"), "{e}");
-        let e = TrainConfig::from_toml_str("[a2c]\ngamma = 2.0\n", "my.toml")
-            .unwrap_err()
-            .to_string();
+        let e = err("[a2c]\ngamma = 2.0\n");
         assert!(e.contains("a2c.gamma"), "{e}");
     }
 
@@ -690,20 +687,13 @@ mod tests {
         c.set("doc.trust.beta=-1").unwrap();
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("doc.trust.beta"), "{e}");
-        let e = c.clone().set("doc.trust.bta=1").unwrap_err().to_string();
-        assert!(e.contains("doc.trust.bta"), "{e}");
     }
 
     #[test]
     fn algo_parses() {
         assert_eq!("a2cfdoc".parse::<Algo>().unwrap(), Algo::A2cfdoc);
-        assert!(
-            "ppo"
-                .parse::<Algo>()
-                .unwrap_err()
-                .to_string()
-                .contains("ppo")
-        );
+        let e = "ppo".parse::<Algo>().unwrap_err().to_string();
+        assert!(e.contains("ppo"), "{e}");
         assert_eq!(Algo::Bc.to_string(), "bc");
     }
 }

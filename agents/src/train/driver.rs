@@ -59,26 +59,15 @@ pub(crate) struct Net {
 }
 
 impl Net {
-    /// Builds `N` networks of `config` for `shape`, the first from libtorch's generator seeded
-    /// with the run seed and each next one from where the previous left it, while holding the
-    /// generator ([`torch_generator`]), so that concurrent trainings initialise
-    /// deterministically.
-    pub fn seeded<const N: usize>(
-        shape: ObsShape,
-        config: &TrainConfig,
-    ) -> Result<[Self; N], TrainError> {
+    /// Builds the network of `config` for `shape` from libtorch's generator seeded with the
+    /// run seed, while holding the generator ([`torch_generator`]), so that concurrent
+    /// trainings initialise deterministically.
+    pub fn seeded(shape: ObsShape, config: &TrainConfig) -> Result<Self, TrainError> {
         let _generator = torch_generator();
         tch::manual_seed(config.seed as i64);
-        let nets = (0..N)
-            .map(|_| {
-                let vs = VarStore::new(Device::Cpu);
-                let net = ActorCritic::new(&vs.root(), shape, &config.net)?;
-                Ok(Net { vs, net })
-            })
-            .collect::<Result<Vec<_>, TrainError>>()?;
-        Ok(nets
-            .try_into()
-            .unwrap_or_else(|_| unreachable!("N networks were built")))
+        let vs = VarStore::new(Device::Cpu);
+        let net = ActorCritic::new(&vs.root(), shape, &config.net)?;
+        Ok(Net { vs, net })
     }
 
     /// The mean of the state-independent log-std (logged).

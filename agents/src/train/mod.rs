@@ -3,12 +3,10 @@
 //!
 //! # Code
 //!
-//! [`driver`] is the one training loop (stages and segments, seeding, the logging and
-//! evaluation cadence, checkpoints, resume and stopping); each algorithm is a learner it runs:
-//! [`bc`], [`a2c`], [`a2cfd`], and [`a2cfdoc`], which reads as the paper's Algorithm 1. Their
-//! blocks: [`rollout`] (batched acting), [`replay`] (`D^PER` and its loss), [`optim`],
-//! [`metrics`], [`checkpoint`] (the run directory and every file name in it), [`policy`] (the
-//! final policy) and [`config`].
+//! [`driver`] is the one training loop; each algorithm is a learner it runs: [`bc`], [`a2c`],
+//! [`a2cfd`] and [`a2cfdoc`] (the paper's Algorithm 1). Their blocks: [`rollout`] (batched
+//! acting), [`replay`] (`D^PER` and its loss), [`optim`], [`metrics`], [`checkpoint`] (the run
+//! directory and every file name in it), [`policy`] (the final policy) and [`config`].
 //!
 //! # Run directory
 //!
@@ -27,9 +25,8 @@
 //! runs train on other threads of the process: network initialisation follows
 //! `tch::manual_seed(seed)`, BC's dropout masks `tch::manual_seed` of a value derived from the
 //! seed and the update number (so no libtorch generator state needs saving; both hold the
-//! process-wide generator while they draw, [`torch_generator`]),
-//! action noise and replay sampling one `ChaCha8Rng`, and env seeds the seed and the segment
-//! number. Checkpoints are taken at segment ends, where every episode ends
+//! process-wide generator while they draw, [`torch_generator`]), action noise and replay
+//! sampling one `ChaCha8Rng`, and env seeds the seed and the segment number. Checkpoints are taken at segment ends, where every episode ends
 //! ([`LogConfig::checkpoint_every_updates`]), so `--resume` continues bit-identically.
 
 pub mod a2c;

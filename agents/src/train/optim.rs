@@ -169,10 +169,8 @@ impl Optimizer {
         for (k, t) in &self.v {
             out.push((format!("v.{k}"), t.shallow_clone()));
         }
-        out.push((
-            "steps".into(),
-            Tensor::from_slice(&[self.steps as i64]).reshape([1]),
-        ));
+        let steps = Tensor::from_slice(&[self.steps as i64]).reshape([1]);
+        out.push(("steps".into(), steps));
         let refs: Vec<(&str, &Tensor)> = out.iter().map(|(k, t)| (k.as_str(), t)).collect();
         Tensor::write_safetensors(&refs, path).map_err(|e| TrainError::io(path, e))
     }

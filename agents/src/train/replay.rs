@@ -133,14 +133,6 @@ pub fn assemble(
     })
 }
 
-/// The loss of one replayed mini-batch.
-pub struct ReplayLoss {
-    /// What to minimise (with gradient).
-    pub total: Tensor,
-    /// Every term for logging.
-    pub values: Vec<(String, f64)>,
-}
-
 /// The replay memory with its mini-batch loss (see the [module documentation](self)).
 pub struct Replay {
     per: PrioritizedReplay<Transition>,
@@ -225,14 +217,15 @@ impl Replay {
         Ok(())
     }
 
-    /// Samples a mini-batch and computes its loss; remembers the new priorities.
+    /// Samples a mini-batch and computes its loss (with gradient) and every term of it for
+    /// logging; remembers the new priorities.
     pub fn step_loss(
         &mut self,
         net: &ActorCritic,
         config: &TrainConfig,
         rng: &mut ChaCha8Rng,
         update: u64,
-    ) -> Result<ReplayLoss, TrainError> {
+    ) -> Result<(Tensor, Vec<(String, f64)>), TrainError> {
         let beta = self.per.config().beta_at(update);
         let sample = self.per.sample(config.fd.batch_size, beta, rng)?;
         let grid = net.action_grid().cloned();
@@ -290,7 +283,7 @@ impl Replay {
         ));
         let td: Vec<f32> = Vec::try_from(&a2c.td_error)?;
         self.pending = Some((sample.indices, td));
-        Ok(ReplayLoss { total, values })
+        Ok((total, values))
     }
 
     /// Writes the priorities of the last mini-batch (after the optimiser step).
