@@ -1,6 +1,6 @@
 //! A2CfD: A2C from demonstrations (§5.1, eq. 6-8).
 //!
-//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, `pretrain_update`): the replay
+//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, `A2cfd::update`): the replay
 //!    holds only the demonstrations; each update samples a prioritized mini-batch and minimises
 //!    the A2C loss on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with
 //!    RMSprop at `fd.pretrain_lr` and the gradient-norm clip.
@@ -23,28 +23,9 @@ use crate::train::driver::{
     Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite,
 };
 use crate::train::metrics::MetricsRow;
-use crate::train::optim::Optimizer;
 use crate::train::replay::Replay;
 use crate::train::rollout::Segment;
 use crate::train::{Algo, Phase, TrainConfig, TrainError};
-
-/// One pre-training update of `net` (A2CfD's, and A2CfDoC's Explorer's): the loss of a
-/// replayed mini-batch, a norm-clipped gradient step, the new priorities.
-pub(crate) fn pretrain_update(
-    net: &Net,
-    opt: &mut Optimizer,
-    replay: &mut Replay,
-    config: &TrainConfig,
-    u: &mut Update<'_>,
-) -> Result<Terms, TrainError> {
-    let (loss, mut terms) = replay.step_loss(&net.net, config, u.rng, u.number)?;
-    let total = finite(u.number, "the pre-training loss", &loss)?;
-    let norm = opt.descend(&loss, config.a2c.max_grad_norm);
-    replay.commit_priorities()?;
-    terms.push(("total".into(), total));
-    terms.push(("grad_norm".into(), norm));
-    Ok(terms)
-}
 
 /// A2CfD's loss of an interaction update (eq. 6-8): `fd.onpolicy_coef` times the on-policy
 /// loss of `seg` plus the loss of a replayed mini-batch sampled after `stored` went into the
@@ -189,8 +170,13 @@ impl Learner for A2cfd<'_> {
         let config = self.a2c.config;
         let replay = &mut self.replay;
         if u.phase == Phase::Pretrain {
-            let (net, opt) = (&self.a2c.net, &mut self.a2c.opt);
-            let terms = pretrain_update(net, opt, replay, config, &mut u)?;
+            // The loss of a replayed mini-batch, a norm-clipped gradient step, new priorities.
+            let (loss, mut terms) = replay.step_loss(&self.a2c.net.net, config, u.rng, u.number)?;
+            let total = finite(u.number, "the pre-training loss", &loss)?;
+            let norm = self.a2c.opt.descend(&loss, config.a2c.max_grad_norm);
+            replay.commit_priorities()?;
+            terms.push(("total".into(), total));
+            terms.push(("grad_norm".into(), norm));
             return Ok(Step::offline(terms));
         }
         let seg = self.a2c.play(u.rng)?;

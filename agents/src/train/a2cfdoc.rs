@@ -7,7 +7,7 @@
 //! - **Line 1, inputs** (`A2cfdoc::new`, `Learner::start`): the replay `D^PER` holds the
 //!   demonstrations; the Explorer is A2CfD's learner (envs, network, optimiser, episode
 //!   window, replay), the Expert a network built from the same generator state (so equal).
-//! - **Lines 2-7, pre-training**: exactly A2CfD's (`a2cfd::pretrain_update`) on the
+//! - **Lines 2-7, pre-training**: exactly A2CfD's (`A2cfd::update`) on the
 //!   Explorer's network and optimiser. The Expert equals the trained network throughout
 //!   (line 6: each pre-training checkpoint stores it under both names) and takes its weights
 //!   when the interaction starts (§5.4: "both explorer and expert critic networks are

@@ -26,8 +26,9 @@
 //! `tch::manual_seed(seed)`, BC's dropout masks `tch::manual_seed` of a value derived from the
 //! seed and the update number (so no libtorch generator state needs saving; both hold the
 //! process-wide generator while they draw, [`torch_generator`]), action noise and replay
-//! sampling one `ChaCha8Rng`, and env seeds the seed and the segment number. Checkpoints are taken at segment ends, where every episode ends
-//! ([`LogConfig::checkpoint_every_updates`]), so `--resume` continues bit-identically.
+//! sampling one `ChaCha8Rng`, and env seeds the seed and the segment number. Checkpoints are
+//! taken at segment ends, where every episode ends ([`LogConfig::checkpoint_every_updates`]),
+//! so `--resume` continues bit-identically.
 
 pub mod a2c;
 pub mod a2cfd;
