@@ -27,34 +27,6 @@ use crate::train::replay::Replay;
 use crate::train::rollout::Segment;
 use crate::train::{Algo, Phase, TrainConfig, TrainError};
 
-/// A2CfD's loss of an interaction update (eq. 6-8): `fd.onpolicy_coef` times the on-policy
-/// loss of `seg` plus the loss of a replayed mini-batch sampled after `stored` went into the
-/// replay; with its terms (`total` checked finite, naming the loss `what`).
-pub(crate) fn a2cfd_loss(
-    net: &Net,
-    seg: &Segment,
-    stored: &[&Segment],
-    replay: &mut Replay,
-    config: &TrainConfig,
-    u: &mut Update<'_>,
-    what: &str,
-) -> Result<(Tensor, Terms), TrainError> {
-    let onpolicy = onpolicy_terms(net, seg, config)?;
-    for s in stored {
-        replay.push_segment(s)?;
-    }
-    let (replayed, replayed_terms) = replay.step_loss(&net.net, config, u.rng, u.number)?;
-    let mut terms: Terms = onpolicy
-        .values()
-        .into_iter()
-        .map(|(k, v)| (format!("onpolicy_{k}"), v))
-        .collect();
-    terms.extend(replayed_terms);
-    let total = &onpolicy.total * config.fd.onpolicy_coef + &replayed;
-    terms.push(("total".into(), finite(u.number, what, &total)?));
-    Ok((total, terms))
-}
-
 /// A fresh A2CfD or A2CfDoC run's start ([`Learner::start`]): without `fd.pretrained` the
 /// demonstrations go into the replay `replay(learner)`; with it, `learner` loads that run's
 /// finished pre-training (an A2CfD run with `env_steps = 0`, its checkpoint at update
@@ -130,6 +102,33 @@ impl<'a> A2cfd<'a> {
         let replay = Replay::new(config, a2c.envs.dim())?;
         Ok(A2cfd { a2c, demos, replay })
     }
+
+    /// The loss of an interaction update (eq. 6-8): `fd.onpolicy_coef` times the on-policy
+    /// loss of `seg` plus the loss of a replayed mini-batch sampled after `stored` went into
+    /// the replay; with its terms (`total` checked finite, naming the loss `what`).
+    pub fn loss(
+        &mut self,
+        seg: &Segment,
+        stored: &[&Segment],
+        u: &mut Update<'_>,
+        what: &str,
+    ) -> Result<(Tensor, Terms), TrainError> {
+        let (net, config, replay) = (&self.a2c.net, self.a2c.config, &mut self.replay);
+        let onpolicy = onpolicy_terms(net, seg, config)?;
+        for s in stored {
+            replay.push_segment(s)?;
+        }
+        let (replayed, replayed_terms) = replay.step_loss(&net.net, config, u.rng, u.number)?;
+        let mut terms: Terms = onpolicy
+            .values()
+            .into_iter()
+            .map(|(k, v)| (format!("onpolicy_{k}"), v))
+            .collect();
+        terms.extend(replayed_terms);
+        let total = &onpolicy.total * config.fd.onpolicy_coef + &replayed;
+        terms.push(("total".into(), finite(u.number, what, &total)?));
+        Ok((total, terms))
+    }
 }
 
 impl Learner for A2cfd<'_> {
@@ -180,9 +179,7 @@ impl Learner for A2cfd<'_> {
             return Ok(Step::offline(terms));
         }
         let seg = self.a2c.play(u.rng)?;
-        let net = &self.a2c.net;
-        let (total, mut terms) =
-            a2cfd_loss(net, &seg, &[&seg], replay, config, &mut u, "the loss")?;
+        let (total, mut terms) = self.loss(&seg, &[&seg], &mut u, "the loss")?;
         let norm = self.a2c.opt.descend(&total, config.a2c.max_grad_norm);
         self.replay.commit_priorities()?;
         terms.push(("grad_norm".into(), norm));

@@ -47,7 +47,7 @@ use std::path::{Path, PathBuf};
 use crate::dataset::Dataset;
 use crate::nets::copy_weights;
 use crate::train::a2c::rmsprop;
-use crate::train::a2cfd::{self, A2cfd, a2cfd_loss};
+use crate::train::a2cfd::{self, A2cfd};
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
 use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, row};
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
@@ -239,11 +239,8 @@ impl A2cfdoc<'_> {
     /// Lines 9-17: both agents act, the Explorer learns.
     fn interact(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment, Terms), TrainError> {
         let config = self.config;
-        let A2cfd {
-            a2c: ex, replay, ..
-        } = &mut self.explorer;
         // Lines 9-10: the Explorer acts.
-        let seg = ex.play(u.rng)?;
+        let seg = self.explorer.a2c.play(u.rng)?;
         // Lines 11-12: the Expert acts.
         let expert_seg = self.expert_envs.play(
             &self.expert.net,
@@ -259,9 +256,9 @@ impl A2cfdoc<'_> {
         } else {
             &[&seg]
         };
-        let what = "the Explorer's loss";
-        let (total, mut terms) = a2cfd_loss(&ex.net, &seg, stored, replay, config, u, what)?;
+        let (total, mut terms) = self.explorer.loss(&seg, stored, u, "the Explorer's loss")?;
         // Line 17: a gradient step with value-clipped gradients (eq. 2).
+        let ex = &mut self.explorer.a2c;
         ex.opt.zero_grad();
         total.backward();
         let norm = ex.opt.grad_norm();
@@ -270,7 +267,7 @@ impl A2cfdoc<'_> {
         terms.push(("grad_norm".into(), norm));
         terms.push(("grad_norm_clipped".into(), ex.opt.grad_norm()));
         ex.opt.step();
-        replay.commit_priorities()?;
+        self.explorer.replay.commit_priorities()?;
         Ok((seg, expert_seg, terms))
     }
 
