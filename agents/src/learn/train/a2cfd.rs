@@ -1,6 +1,6 @@
 //! A2CfD: A2C from demonstrations (§5.1, eq. 6-8).
 //!
-//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, `pretrain_update`): the replay
+//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, `A2cfd::update`): the replay
 //!    holds only the demonstrations; each update samples a prioritized mini-batch and minimises
 //!    the A2C loss on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with
 //!    RMSprop at `fd.pretrain_lr` and the gradient-norm clip.
@@ -17,66 +17,15 @@ use std::path::PathBuf;
 use tch::Tensor;
 
 use crate::dataset::Dataset;
-use crate::train::a2c::{onpolicy_terms, plan, rmsprop};
-use crate::train::checkpoint::{
-    CHECKPOINT_DIR, CONFIG_FILE, Loader, NET_FILE, Saver, State, read_state,
-};
+use crate::train::a2c::{A2c, onpolicy_terms, plan};
+use crate::train::checkpoint::{CHECKPOINT_DIR, CONFIG_FILE, Loader, Saver, State, read_state};
 use crate::train::driver::{
-    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite, row,
+    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite,
 };
-use crate::train::metrics::{EpisodeWindow, MetricsRow};
-use crate::train::optim::Optimizer;
-use crate::train::policy::obs_shape;
+use crate::train::metrics::MetricsRow;
 use crate::train::replay::Replay;
-use crate::train::rollout::{Rollouts, Segment};
+use crate::train::rollout::Segment;
 use crate::train::{Algo, Phase, TrainConfig, TrainError};
-
-/// One pre-training update of `net` (A2CfD's, and A2CfDoC's Explorer's): the loss of a
-/// replayed mini-batch, a norm-clipped gradient step, the new priorities.
-pub(crate) fn pretrain_update(
-    net: &Net,
-    opt: &mut Optimizer,
-    replay: &mut Replay,
-    config: &TrainConfig,
-    u: &mut Update<'_>,
-) -> Result<Terms, TrainError> {
-    let loss = replay.step_loss(&net.net, config, u.rng, u.number)?;
-    let total = finite(u.number, "the pre-training loss", &loss.total)?;
-    let norm = opt.descend(&loss.total, config.a2c.max_grad_norm);
-    replay.commit_priorities()?;
-    let mut terms = loss.values;
-    terms.push(("total".into(), total));
-    terms.push(("grad_norm".into(), norm));
-    Ok(terms)
-}
-
-/// A2CfD's loss of an interaction update (eq. 6-8): `fd.onpolicy_coef` times the on-policy
-/// loss of `seg` plus the loss of a replayed mini-batch sampled after `stored` went into the
-/// replay; with its terms (`total` checked finite, naming the loss `what`).
-pub(crate) fn a2cfd_loss(
-    net: &Net,
-    seg: &Segment,
-    stored: &[&Segment],
-    replay: &mut Replay,
-    config: &TrainConfig,
-    u: &mut Update<'_>,
-    what: &str,
-) -> Result<(Tensor, Terms), TrainError> {
-    let onpolicy = onpolicy_terms(net, seg, config)?;
-    for s in stored {
-        replay.push_segment(s)?;
-    }
-    let replayed = replay.step_loss(&net.net, config, u.rng, u.number)?;
-    let mut terms: Terms = onpolicy
-        .values()
-        .into_iter()
-        .map(|(k, v)| (format!("onpolicy_{k}"), v))
-        .collect();
-    terms.extend(replayed.values);
-    let total = &onpolicy.total * config.fd.onpolicy_coef + &replayed.total;
-    terms.push(("total".into(), finite(u.number, what, &total)?));
-    Ok((total, terms))
-}
 
 /// A fresh A2CfD or A2CfDoC run's start ([`Learner::start`]): without `fd.pretrained` the
 /// demonstrations go into the replay `replay(learner)`; with it, `learner` loads that run's
@@ -139,106 +88,114 @@ pub(crate) fn start<L: Learner>(
     Ok(Some((st, dir)))
 }
 
-/// A2CfD's learner.
+/// A2CfD's learner: A2C's with the replay.
 pub(crate) struct A2cfd<'a> {
-    config: &'a TrainConfig,
-    demos: &'a Dataset,
-    envs: Rollouts,
-    net: Net,
-    opt: Optimizer,
-    replay: Replay,
-    window: EpisodeWindow,
+    pub a2c: A2c<'a>,
+    pub demos: &'a Dataset,
+    pub replay: Replay,
 }
 
 impl<'a> A2cfd<'a> {
-    /// The envs, network, optimiser and (empty) replay of `config`.
+    /// A2C's envs, network and optimiser, and the (empty) replay of `config`.
     pub fn new(config: &'a TrainConfig, demos: &'a Dataset) -> Result<Self, TrainError> {
-        let envs = Rollouts::of(config)?;
-        demos.check_compatible(&crate::train::env_spec(envs.env()))?;
-        let [net] = Net::seeded(obs_shape(envs.env()), config)?;
-        let opt = rmsprop(&net, config);
-        let replay = Replay::new(config, envs.dim())?;
-        Ok(A2cfd {
-            config,
-            demos,
-            envs,
-            net,
-            opt,
-            replay,
-            window: EpisodeWindow::new(config.log.window_episodes),
-        })
+        let a2c = A2c::new(config, Some(demos))?;
+        let replay = Replay::new(config, a2c.envs.dim())?;
+        Ok(A2cfd { a2c, demos, replay })
+    }
+
+    /// The loss of an interaction update (eq. 6-8): `fd.onpolicy_coef` times the on-policy
+    /// loss of `seg` plus the loss of a replayed mini-batch sampled after `stored` went into
+    /// the replay; with its terms (`total` checked finite, naming the loss `what`).
+    pub fn loss(
+        &mut self,
+        seg: &Segment,
+        stored: &[&Segment],
+        u: &mut Update<'_>,
+        what: &str,
+    ) -> Result<(Tensor, Terms), TrainError> {
+        let (net, config, replay) = (&self.a2c.net, self.a2c.config, &mut self.replay);
+        let onpolicy = onpolicy_terms(net, seg, config)?;
+        for s in stored {
+            replay.push_segment(s)?;
+        }
+        let (replayed, replayed_terms) = replay.step_loss(&net.net, config, u.rng, u.number)?;
+        let mut terms: Terms = onpolicy
+            .values()
+            .into_iter()
+            .map(|(k, v)| (format!("onpolicy_{k}"), v))
+            .collect();
+        terms.extend(replayed_terms);
+        let total = &onpolicy.total * config.fd.onpolicy_coef + &replayed;
+        terms.push(("total".into(), finite(u.number, what, &total)?));
+        Ok((total, terms))
     }
 }
 
 impl Learner for A2cfd<'_> {
     fn plan(&self) -> Plan {
-        plan(self.config, Some(self.config.fd.pretrain_updates))
+        plan(self.a2c.config, Some(self.a2c.config.fd.pretrain_updates))
     }
 
     fn env(&self) -> &ocirl_sim::Env {
-        self.envs.env()
+        self.a2c.env()
     }
 
     fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
-        let (config, demos) = (self.config, self.demos);
+        let (config, demos) = (self.a2c.config, self.demos);
         start(self, |l| &mut l.replay, config, demos)
     }
 
     fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &mut self.net)?;
-        ck.optim(&mut self.opt)?;
-        ck.window("policy", &mut self.window);
-        self.replay = ck.replay(self.config, self.envs.dim())?;
+        self.a2c.load(ck)?;
+        self.replay = ck.replay(self.a2c.config, self.a2c.envs.dim())?;
         Ok(())
     }
 
+    /// A2C's files and the replay.
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &self.net)?;
-        ck.optim(&self.opt)?;
-        ck.replay(&self.replay)?;
-        ck.window("policy", &self.window);
-        Ok(())
+        self.a2c.save(ck)?;
+        ck.replay(&self.replay)
     }
 
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
-        self.opt.set_lr(match phase {
-            Phase::Pretrain => self.config.fd.pretrain_lr,
-            Phase::Train => self.config.a2c.lr,
-        });
-        Ok(())
+        self.a2c.begin_stage(phase)
     }
 
     fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
-        self.envs.reset(env_seed)
+        self.a2c.begin_segment(env_seed)
     }
 
     fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {
-        let config = self.config;
-        let (net, replay) = (&self.net, &mut self.replay);
+        let config = self.a2c.config;
+        let replay = &mut self.replay;
         if u.phase == Phase::Pretrain {
-            let terms = pretrain_update(net, &mut self.opt, replay, config, &mut u)?;
+            // The loss of a replayed mini-batch, a norm-clipped gradient step, new priorities.
+            let (loss, mut terms) = replay.step_loss(&self.a2c.net.net, config, u.rng, u.number)?;
+            let total = finite(u.number, "the pre-training loss", &loss)?;
+            let norm = self.a2c.opt.descend(&loss, config.a2c.max_grad_norm);
+            replay.commit_priorities()?;
+            terms.push(("total".into(), total));
+            terms.push(("grad_norm".into(), norm));
             return Ok(Step::offline(terms));
         }
-        let seg = self.envs.play(
-            &net.net,
-            u.rng,
-            config.a2c.stochastic,
-            config,
-            &mut self.window,
-        )?;
-        let (total, mut terms) =
-            a2cfd_loss(net, &seg, &[&seg], replay, config, &mut u, "the loss")?;
-        let norm = self.opt.descend(&total, config.a2c.max_grad_norm);
+        let seg = self.a2c.play(u.rng)?;
+        let (total, mut terms) = self.loss(&seg, &[&seg], &mut u, "the loss")?;
+        let norm = self.a2c.opt.descend(&total, config.a2c.max_grad_norm);
         self.replay.commit_priorities()?;
         terms.push(("grad_norm".into(), norm));
         Ok(Step::played(&seg, terms))
     }
 
-    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
-        Ok(vec![row(c, "policy", &self.window, &self.net, losses)])
+    fn rows(
+        &self,
+        c: &Counters,
+        losses: Losses,
+        eval: Eval,
+    ) -> Result<Vec<MetricsRow>, TrainError> {
+        self.a2c.rows(c, losses, eval)
     }
 
     fn evaluated(&self) -> &Net {
-        &self.net
+        &self.a2c.net
     }
 }

@@ -5,9 +5,9 @@
 //! evaluation (the Expert's) and checkpoints.
 //!
 //! - **Line 1, inputs** (`A2cfdoc::new`, `Learner::start`): the replay `D^PER` holds the
-//!   demonstrations; the Explorer is built from the generator state A2CfD's network is built
-//!   from, the Expert right after it and then set to the Explorer's weights.
-//! - **Lines 2-7, pre-training**: exactly A2CfD's (`a2cfd::pretrain_update`) on the
+//!   demonstrations; the Explorer is A2CfD's learner (envs, network, optimiser, episode
+//!   window, replay), the Expert a network built from the same generator state (so equal).
+//! - **Lines 2-7, pre-training**: exactly A2CfD's (`A2cfd::update`) on the
 //!   Explorer's network and optimiser. The Expert equals the trained network throughout
 //!   (line 6: each pre-training checkpoint stores it under both names) and takes its weights
 //!   when the interaction starts (§5.4: "both explorer and expert critic networks are
@@ -42,19 +42,16 @@
 //! the trust region's state (mid-window sums included) and every check, so `--resume`
 //! continues bit-identically.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::dataset::Dataset;
 use crate::nets::copy_weights;
-use crate::train::a2c::{plan, rmsprop};
-use crate::train::a2cfd::{self, a2cfd_loss, pretrain_update};
+use crate::train::a2c::rmsprop;
+use crate::train::a2cfd::{self, A2cfd};
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
 use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, row};
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
-use crate::train::optim::Optimizer;
 use crate::train::policy::obs_shape;
-use crate::train::replay::Replay;
 use crate::train::rollout::{Rollouts, Segment};
 use crate::train::{Phase, TrainConfig, TrainError, TrustCheckRow};
 use crate::trust::{TrustCheck, TrustDecision, TrustRegion, clip_grad_value};
@@ -62,17 +59,13 @@ use crate::trust::{TrustCheck, TrustDecision, TrustRegion, clip_grad_value};
 /// A2CfDoC's learner.
 pub(crate) struct A2cfdoc<'a> {
     config: &'a TrainConfig,
-    demos: &'a Dataset,
     /// The run directory (for `checks.csv`).
     run_dir: PathBuf,
-    explorer_envs: Rollouts,
+    /// The Explorer: A2CfD's learner (envs, network, optimiser, episode window, replay); the
+    /// Expert has no optimiser.
+    explorer: A2cfd<'a>,
     expert_envs: Rollouts,
-    explorer: Net,
     expert: Net,
-    /// The Explorer's optimiser (the Expert has none).
-    opt: Optimizer,
-    replay: Replay,
-    explorer_window: EpisodeWindow,
     expert_window: EpisodeWindow,
     trust: TrustRegion,
     checks: Vec<TrustCheckRow>,
@@ -87,28 +80,18 @@ impl<'a> A2cfdoc<'a> {
         demos: &'a Dataset,
         run_dir: PathBuf,
     ) -> Result<Self, TrainError> {
-        let explorer_envs = Rollouts::of(config)?;
+        let explorer = A2cfd::new(config, demos)?;
         let expert_envs = Rollouts::of(config)?;
-        demos.check_compatible(&crate::train::env_spec(explorer_envs.env()))?;
-        let [explorer, mut expert] = Net::seeded(obs_shape(explorer_envs.env()), config)?;
-        copy_weights(&mut expert.vs, &explorer.vs)?;
-        let opt = rmsprop(&explorer, config);
-        let replay = Replay::new(config, explorer_envs.dim())?;
-        let w = config.log.window_episodes;
+        let expert = Net::seeded(obs_shape(expert_envs.env()), config)?;
         let trust = TrustRegion::new(config.doc.trust.clone())
             .map_err(|e| TrainError::Config(format!("doc.{e}")))?;
         Ok(A2cfdoc {
             config,
-            demos,
             run_dir,
-            explorer_envs,
-            expert_envs,
             explorer,
+            expert_envs,
             expert,
-            opt,
-            replay,
-            explorer_window: EpisodeWindow::new(w),
-            expert_window: EpisodeWindow::new(w),
+            expert_window: EpisodeWindow::new(config.log.window_episodes),
             trust,
             checks: Vec::new(),
             interacting: false,
@@ -119,42 +102,35 @@ impl<'a> A2cfdoc<'a> {
 impl Learner for A2cfdoc<'_> {
     /// Line 2: `k` pre-training updates; line 8: the interaction updates of the budget.
     fn plan(&self) -> Plan {
-        plan(self.config, Some(self.config.fd.pretrain_updates))
+        self.explorer.plan()
     }
 
+    /// A2CfD's learning rates; line 8: both agents start the interaction from the pre-trained
+    /// network.
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
-        if phase == Phase::Pretrain {
-            self.opt.set_lr(self.config.fd.pretrain_lr);
-            return Ok(());
-        }
-        if !self.interacting {
-            // Line 8: both agents start from the pre-trained network.
-            copy_weights(&mut self.expert.vs, &self.explorer.vs)?;
+        self.explorer.begin_stage(phase)?;
+        if phase == Phase::Train && !self.interacting {
+            copy_weights(&mut self.expert.vs, &self.explorer.a2c.net.vs)?;
             self.interacting = true;
         }
-        self.opt.set_lr(self.config.a2c.lr);
         Ok(())
     }
 
     /// Both agents' envs start the segment's episodes from the same seeds.
     fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
-        self.explorer_envs.reset(env_seed)?;
+        self.explorer.a2c.envs.reset(env_seed)?;
         self.expert_envs.reset(env_seed)
     }
 
     fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {
         if u.phase == Phase::Pretrain {
-            // Lines 2-7.
-            let (net, replay) = (&self.explorer, &mut self.replay);
-            let terms = pretrain_update(net, &mut self.opt, replay, self.config, &mut u)?;
-            return Ok(Step::offline(terms));
+            // Lines 2-7: A2CfD's pre-training update.
+            return self.explorer.update(u);
         }
         // Lines 9-18.
         let (seg, expert_seg, mut terms) = self.interact(&mut u)?;
-        terms.push((
-            "expert_reward_per_step".into(),
-            expert_seg.reward_per_step(),
-        ));
+        let expert_reward = expert_seg.reward_per_step();
+        terms.push(("expert_reward_per_step".into(), expert_reward));
         let (accepted, rejected) = self.trust_region(&seg, &expert_seg, u.ends_segment)?;
         terms.push(("trust_accepted".into(), accepted as f64));
         terms.push(("trust_rejected".into(), rejected as f64));
@@ -163,33 +139,29 @@ impl Learner for A2cfdoc<'_> {
 
     /// In pre-training the trained network's row; then the `explorer` row (with the loss
     /// means) and the `expert` row.
-    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
+    fn rows(
+        &self,
+        c: &Counters,
+        mut losses: Losses,
+        eval: Eval,
+    ) -> Result<Vec<MetricsRow>, TrainError> {
         if !self.interacting {
-            return Ok(vec![row(
-                c,
-                "policy",
-                &self.explorer_window,
-                &self.explorer,
-                losses,
-            )]);
+            return self.explorer.rows(c, losses, eval);
         }
-        let mut explorer = row(c, "explorer", &self.explorer_window, &self.explorer, losses);
-        explorer
-            .losses
-            .insert("clip_value".into(), self.trust.clip_value());
-        let mut expert = row(
+        losses.insert("clip_value".into(), self.trust.clip_value());
+        let explorer = row(
             c,
-            "expert",
-            &self.expert_window,
-            &self.expert,
-            BTreeMap::new(),
+            "explorer",
+            &self.explorer.a2c.window,
+            &self.explorer.a2c.net,
+            losses,
         );
-        expert
-            .losses
-            .insert("trust_accepted_total".into(), self.trust.accepted() as f64);
-        expert
-            .losses
-            .insert("trust_rejected_total".into(), self.trust.rejected() as f64);
+        let (accepted, rejected) = (self.trust.accepted() as f64, self.trust.rejected() as f64);
+        let totals = Losses::from([
+            ("trust_accepted_total".into(), accepted),
+            ("trust_rejected_total".into(), rejected),
+        ]);
+        let expert = row(c, "expert", &self.expert_window, &self.expert, totals);
         Ok(vec![explorer, expert])
     }
 
@@ -197,7 +169,7 @@ impl Learner for A2cfdoc<'_> {
         if self.interacting {
             &self.expert
         } else {
-            &self.explorer
+            &self.explorer.a2c.net
         }
     }
 
@@ -210,12 +182,12 @@ impl Learner for A2cfdoc<'_> {
     }
 
     fn env(&self) -> &ocirl_sim::Env {
-        self.explorer_envs.env()
+        self.explorer.a2c.envs.env()
     }
 
     fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
-        let (config, demos) = (self.config, self.demos);
-        let start = a2cfd::start(self, |l| &mut l.replay, config, demos)?;
+        let (config, demos) = (self.config, self.explorer.demos);
+        let start = a2cfd::start(self, |l| &mut l.explorer.replay, config, demos)?;
         if start.is_none() {
             write_checks(&self.run_dir, &self.checks)?;
         }
@@ -225,43 +197,35 @@ impl Learner for A2cfdoc<'_> {
     /// Takes over a checkpoint of this run, or of A2CfD's pre-training (`fd.pretrained`: no
     /// Expert, no trust region, no checks).
     fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &mut self.explorer)?;
+        ck.net(NET_FILE, &mut self.explorer.a2c.net)?;
         if ck.has(EXPERT_FILE) {
             ck.net(EXPERT_FILE, &mut self.expert)?;
         }
-        ck.optim(&mut self.opt)?;
-        ck.window("explorer", &mut self.explorer_window);
+        ck.optim(&mut self.explorer.a2c.opt)?;
+        ck.window("explorer", &mut self.explorer.a2c.window);
         ck.window("expert", &mut self.expert_window);
         if let Some(v) = &ck.state.trust {
             self.trust = serde_json::from_value(v.clone())
                 .map_err(|e| ck.corrupt(format!("trust region state: {e}")))?;
             if self.trust.config() != &self.config.doc.trust {
-                return Err(
-                    ck.corrupt("the trust region's config is not the run's doc.trust".into())
-                );
+                let why = "the trust region's config is not the run's doc.trust";
+                return Err(ck.corrupt(why.into()));
             }
             self.interacting = true;
         }
         self.checks = ck.state.checks.clone();
-        self.replay = ck.replay(self.config, self.explorer_envs.dim())?;
+        self.explorer.replay = ck.replay(self.config, self.explorer.a2c.envs.dim())?;
         write_checks(&self.run_dir, &self.checks)
     }
 
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &self.explorer)?;
+        ck.net(NET_FILE, &self.explorer.a2c.net)?;
         // Line 6: in pre-training the Expert is the trained network.
-        ck.net(
-            EXPERT_FILE,
-            if self.interacting {
-                &self.expert
-            } else {
-                &self.explorer
-            },
-        )?;
-        ck.optim(&self.opt)?;
-        ck.replay(&self.replay)?;
+        ck.net(EXPERT_FILE, self.evaluated())?;
+        ck.optim(&self.explorer.a2c.opt)?;
+        ck.replay(&self.explorer.replay)?;
         if self.interacting {
-            ck.window("explorer", &self.explorer_window);
+            ck.window("explorer", &self.explorer.a2c.window);
             ck.window("expert", &self.expert_window);
             ck.state.trust =
                 Some(serde_json::to_value(&self.trust).expect("a trust region serialises"));
@@ -276,13 +240,7 @@ impl A2cfdoc<'_> {
     fn interact(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment, Terms), TrainError> {
         let config = self.config;
         // Lines 9-10: the Explorer acts.
-        let seg = self.explorer_envs.play(
-            &self.explorer.net,
-            u.rng,
-            config.a2c.stochastic,
-            config,
-            &mut self.explorer_window,
-        )?;
+        let seg = self.explorer.a2c.play(u.rng)?;
         // Lines 11-12: the Expert acts.
         let expert_seg = self.expert_envs.play(
             &self.expert.net,
@@ -298,26 +256,18 @@ impl A2cfdoc<'_> {
         } else {
             &[&seg]
         };
-        let what = "the Explorer's loss";
-        let (total, mut terms) = a2cfd_loss(
-            &self.explorer,
-            &seg,
-            stored,
-            &mut self.replay,
-            config,
-            u,
-            what,
-        )?;
+        let (total, mut terms) = self.explorer.loss(&seg, stored, u, "the Explorer's loss")?;
         // Line 17: a gradient step with value-clipped gradients (eq. 2).
-        self.opt.zero_grad();
+        let ex = &mut self.explorer.a2c;
+        ex.opt.zero_grad();
         total.backward();
-        let norm = self.opt.grad_norm();
-        clip_grad_value(&self.explorer.vs, self.trust.clip_value())
+        let norm = ex.opt.grad_norm();
+        clip_grad_value(&ex.net.vs, self.trust.clip_value())
             .map_err(|e| TrainError::Config(format!("doc.trust: {e}")))?;
         terms.push(("grad_norm".into(), norm));
-        terms.push(("grad_norm_clipped".into(), self.opt.grad_norm()));
-        self.opt.step();
-        self.replay.commit_priorities()?;
+        terms.push(("grad_norm_clipped".into(), ex.opt.grad_norm()));
+        ex.opt.step();
+        self.explorer.replay.commit_priorities()?;
         Ok((seg, expert_seg, terms))
     }
 
@@ -330,7 +280,6 @@ impl A2cfdoc<'_> {
         segment_ends: bool,
     ) -> Result<(u64, u64), TrainError> {
         let (mut accepted, mut rejected) = (0, 0);
-        let mut any = false;
         for t in 0..seg.t {
             let cut = segment_ends && t + 1 == seg.t;
             for b in 0..seg.b {
@@ -344,23 +293,22 @@ impl A2cfdoc<'_> {
                 match decision {
                     TrustDecision::Continue => continue,
                     TrustDecision::Accept(c) => {
-                        copy_weights(&mut self.expert.vs, &self.explorer.vs)?;
+                        copy_weights(&mut self.expert.vs, &self.explorer.a2c.net.vs)?;
                         self.checks.push(check_row(&c));
                         accepted += 1;
                     }
                     TrustDecision::Reject { check, rollback } => {
                         if rollback {
-                            copy_weights(&mut self.explorer.vs, &self.expert.vs)?;
-                            self.opt = rmsprop(&self.explorer, self.config);
+                            copy_weights(&mut self.explorer.a2c.net.vs, &self.expert.vs)?;
+                            self.explorer.a2c.opt = rmsprop(&self.explorer.a2c.net, self.config);
                         }
                         self.checks.push(check_row(&check));
                         rejected += 1;
                     }
                 }
-                any = true;
             }
         }
-        if any {
+        if accepted + rejected > 0 {
             write_checks(&self.run_dir, &self.checks)?;
         }
         Ok((accepted, rejected))

@@ -96,14 +96,10 @@ fn validation_loss(
     }
     let _g = tch::no_grad_guard();
     let mut sum = 0.0;
-    let chunk = 4096;
-    let mut start = 0;
-    while start < n {
-        let end = (start + chunk).min(n);
-        let idx: Vec<usize> = (start..end).collect();
+    for start in (0..n).step_by(4096) {
+        let idx: Vec<usize> = (start..(start + 4096).min(n)).collect();
         let (o, a) = rows.batch(&idx);
-        sum += bc_loss(net, &o, &a, loss, false)?.double_value(&[]) * (end - start) as f64;
-        start = end;
+        sum += bc_loss(net, &o, &a, loss, false)?.double_value(&[]) * idx.len() as f64;
     }
     Ok(Some(sum / n as f64))
 }
@@ -137,7 +133,7 @@ impl<'a> Bc<'a> {
         }
         let train_rows = Rows::of(&train_set, dim)?;
         let val_rows = Rows::of(&val_set, dim)?;
-        let [net] = Net::seeded(shape, config)?;
+        let net = Net::seeded(shape, config)?;
         let opt = Optimizer::new(&net.vs, OptimKind::Adam, bc.lr);
         Ok(Bc {
             config,
@@ -172,17 +168,7 @@ impl Learner for Bc<'_> {
         ck.optim(&self.opt)
     }
 
-    fn begin_stage(&mut self, _: Phase) -> Result<(), TrainError> {
-        Ok(())
-    }
-
-    /// BC plays no episodes.
-    fn begin_segment(&mut self, _: u64) -> Result<(), TrainError> {
-        Ok(())
-    }
-
-    /// One Adam step on a uniform mini-batch of training rows, in training mode (dropout
-    /// masks from the seed and the update number).
+    /// Dropout masks from the seed and the update number ([`seed_torch_for_update`]).
     fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
         let bc = &self.config.bc;
         let n = self.train_rows.len();

@@ -43,10 +43,13 @@ use crate::eval::{EpisodeObserver, EvalConfig, evaluate, evaluate_observed};
 use crate::nets::{ActorCritic, ObsShape};
 use crate::train::checkpoint::{Loader, RunDir, STATE_FORMAT, Saver, State};
 use crate::train::metrics::{EpisodeWindow, LossMeans, MetricsFiles, MetricsRow};
-use crate::train::policy::{BorrowedPolicy, POLICY_FORMAT, PolicyFile, env_spec, obs_shape};
+use crate::train::policy::{
+    BorrowedPolicy, POLICY_FILE, POLICY_FORMAT, PolicyFile, env_spec, obs_shape,
+};
 use crate::train::rollout::Segment;
 use crate::train::{
-    CurvePoint, Phase, TrainConfig, TrainError, TrainProgress, TrustCheckRow, torch_generator,
+    Phase, TrainConfig, TrainError, TrainOptions, TrainProgress, TrainSummary, TrustCheckRow,
+    torch_generator,
 };
 
 /// A network with its variable store.
@@ -56,26 +59,15 @@ pub(crate) struct Net {
 }
 
 impl Net {
-    /// Builds `N` networks of `config` for `shape`, the first from libtorch's generator seeded
-    /// with the run seed and each next one from where the previous left it, while holding the
-    /// generator ([`torch_generator`]), so that concurrent trainings initialise
-    /// deterministically.
-    pub fn seeded<const N: usize>(
-        shape: ObsShape,
-        config: &TrainConfig,
-    ) -> Result<[Self; N], TrainError> {
+    /// Builds the network of `config` for `shape` from libtorch's generator seeded with the
+    /// run seed, while holding the generator ([`torch_generator`]), so that concurrent
+    /// trainings initialise deterministically.
+    pub fn seeded(shape: ObsShape, config: &TrainConfig) -> Result<Self, TrainError> {
         let _generator = torch_generator();
         tch::manual_seed(config.seed as i64);
-        let nets = (0..N)
-            .map(|_| {
-                let vs = VarStore::new(Device::Cpu);
-                let net = ActorCritic::new(&vs.root(), shape, &config.net)?;
-                Ok(Net { vs, net })
-            })
-            .collect::<Result<Vec<_>, TrainError>>()?;
-        Ok(nets
-            .try_into()
-            .unwrap_or_else(|_| unreachable!("N networks were built")))
+        let vs = VarStore::new(Device::Cpu);
+        let net = ActorCritic::new(&vs.root(), shape, &config.net)?;
+        Ok(Net { vs, net })
     }
 
     /// The mean of the state-independent log-std (logged).
@@ -183,12 +175,16 @@ pub(crate) trait Learner {
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError>;
 
     /// A stage starts (or continues after a resume); the last stage always starts, also when
-    /// it has no updates left.
-    fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError>;
+    /// it has no updates left. By default nothing changes.
+    fn begin_stage(&mut self, _phase: Phase) -> Result<(), TrainError> {
+        Ok(())
+    }
 
     /// A training segment starts: env `i` is reset with
-    /// [`ocirl_sim::episode_seed`]`(env_seed, i, 0)`.
-    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError>;
+    /// [`ocirl_sim::episode_seed`]`(env_seed, i, 0)`. By default (BC) nothing is played.
+    fn begin_segment(&mut self, _env_seed: u64) -> Result<(), TrainError> {
+        Ok(())
+    }
 
     /// One update.
     fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError>;
@@ -235,30 +231,19 @@ pub(crate) fn row(
     }
 }
 
-/// What a run hands back to [`train`](crate::train::train).
-pub(crate) struct Outcome {
-    pub finished: bool,
-    pub curve: Vec<CurvePoint>,
-    pub trust_checks: Vec<TrustCheckRow>,
-    pub env_steps: u64,
-    pub updates: u64,
-}
-
 /// What the driver needs from [`train`](crate::train::train).
 pub(crate) struct Context<'a, 'b> {
     pub config: &'a TrainConfig,
     pub run: &'a mut RunDir,
-    pub progress: Option<&'b mut dyn FnMut(&TrainProgress)>,
-    pub stop_after: Option<u64>,
-    pub observer: Option<&'b mut dyn EpisodeObserver>,
+    pub options: TrainOptions<'b>,
 }
 
 /// Runs (or continues) `learner` in `ctx`'s run directory (see the
-/// [module documentation](self)).
+/// [module documentation](self)); the summary's `wall_s` is left to the caller.
 pub(crate) fn run(
     ctx: &mut Context<'_, '_>,
     learner: &mut impl Learner,
-) -> Result<Outcome, TrainError> {
+) -> Result<TrainSummary, TrainError> {
     let config = ctx.config;
     let plan = learner.plan();
     let mut driver = Driver {
@@ -286,12 +271,12 @@ pub(crate) fn run(
         if (driver.c.updates < end || i + 1 == plan.stages.len())
             && driver.stage(phase, start, end)?
         {
-            return Ok(driver.outcome(false));
+            return Ok(driver.summary(false));
         }
         start = end;
     }
     driver.write_policy()?;
-    Ok(driver.outcome(true))
+    Ok(driver.summary(true))
 }
 
 /// A run in progress.
@@ -344,13 +329,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
                     ends_segment,
                     rng: &mut self.rng,
                 })?;
-                losses.add(
-                    &step
-                        .terms
-                        .iter()
-                        .map(|(k, v)| (k.as_str(), *v))
-                        .collect::<Vec<_>>(),
-                );
+                losses.add(&step.terms);
                 self.c.updates += 1;
                 self.c.env_steps += step.env_steps;
                 if self.c.updates.is_multiple_of(config.log.every_updates) && !ends_segment {
@@ -371,7 +350,11 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             self.log(&mut losses, &mut rates, eval)?;
             self.checkpoint()?;
             if self.c.updates < self.totals.1
-                && self.ctx.stop_after.is_some_and(|s| self.c.updates >= s)
+                && self
+                    .ctx
+                    .options
+                    .stop_after_updates
+                    .is_some_and(|s| self.c.updates >= s)
             {
                 return Ok(true);
             }
@@ -387,11 +370,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
         eval: Eval,
     ) -> Result<(), TrainError> {
         let mut rows = self.learner.rows(&self.c, losses.take(), eval)?;
-        rates.fill(&self.c, &mut rows[0]);
-        let (env_steps_per_s, updates_per_s) = (rows[0].env_steps_per_s, rows[0].updates_per_s);
-        for r in &mut rows[1..] {
-            (r.env_steps_per_s, r.updates_per_s) = (env_steps_per_s, updates_per_s);
-        }
+        rates.fill(&self.c, &mut rows);
         let last = rows.last_mut().expect("a learner logs a row");
         if let Some((sr, ret)) = eval {
             last.eval_success_rate = Some(sr);
@@ -409,7 +388,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
         for r in rows {
             self.ctx.run.metrics.push(r)?;
         }
-        if let Some(f) = self.ctx.progress.as_mut() {
+        if let Some(f) = self.ctx.options.progress.as_mut() {
             f(&p);
         }
         Ok(())
@@ -430,7 +409,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             net: &self.learner.evaluated().net,
             spec: &self.spec,
         };
-        let report = match self.ctx.observer.as_mut() {
+        let report = match self.ctx.options.observer.as_mut() {
             None => evaluate(&eval, &mut policy)?,
             Some(inner) => {
                 let mut labelled = Labelled {
@@ -453,11 +432,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             env_steps: self.c.env_steps,
             segment: self.c.segment,
             rng: crate::train::checkpoint::RngState::of(&self.rng),
-            windows: BTreeMap::new(),
-            rows: Vec::new(),
-            trust: None,
-            checks: Vec::new(),
-            files: Vec::new(),
+            ..State::default()
         };
         let learner = &*self.learner;
         self.ctx.run.save_checkpoint(state, |ck| learner.save(ck))
@@ -478,17 +453,18 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             updates: self.c.updates,
             env_steps: self.c.env_steps,
         };
-        crate::train::policy::save_policy(&self.ctx.run.path, &self.learner.evaluated().vs, &file)?;
-        Ok(())
+        crate::train::policy::save_policy(&self.ctx.run.path, &self.learner.evaluated().vs, &file)
     }
 
-    fn outcome(&self, finished: bool) -> Outcome {
-        Outcome {
+    fn summary(&self, finished: bool) -> TrainSummary {
+        TrainSummary {
+            policy_path: self.ctx.run.path.join(POLICY_FILE),
             finished,
             curve: self.ctx.run.metrics.curve(self.learner.curve_series()),
             trust_checks: self.learner.trust_checks(),
             env_steps: self.c.env_steps,
             updates: self.c.updates,
+            wall_s: 0.0,
         }
     }
 }
@@ -531,14 +507,15 @@ impl Rates {
         }
     }
 
-    /// Fills the rate columns and restarts.
-    fn fill(&mut self, c: &Counters, row: &mut MetricsRow) {
+    /// Fills the rate columns of `rows` and restarts.
+    fn fill(&mut self, c: &Counters, rows: &mut [MetricsRow]) {
         let dt = self.at.elapsed().as_secs_f64().max(1e-9);
-        if c.env_steps > self.steps {
-            row.env_steps_per_s = Some((c.env_steps - self.steps) as f64 / dt);
-        }
-        if c.updates > self.updates {
-            row.updates_per_s = Some((c.updates - self.updates) as f64 / dt);
+        let env_steps_per_s =
+            (c.env_steps > self.steps).then(|| (c.env_steps - self.steps) as f64 / dt);
+        let updates_per_s =
+            (c.updates > self.updates).then(|| (c.updates - self.updates) as f64 / dt);
+        for r in rows {
+            (r.env_steps_per_s, r.updates_per_s) = (env_steps_per_s, updates_per_s);
         }
         *self = Rates::new(c);
     }

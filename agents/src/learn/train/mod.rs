@@ -3,12 +3,10 @@
 //!
 //! # Code
 //!
-//! [`driver`] is the one training loop (stages and segments, seeding, the logging and
-//! evaluation cadence, checkpoints, resume and stopping); each algorithm is a learner it runs:
-//! [`bc`], [`a2c`], [`a2cfd`], and [`a2cfdoc`], which reads as the paper's Algorithm 1. Their
-//! blocks: [`rollout`] (batched acting), [`replay`] (`D^PER` and its loss), [`optim`],
-//! [`metrics`], [`checkpoint`] (the run directory and every file name in it), [`policy`] (the
-//! final policy) and [`config`].
+//! [`driver`] is the one training loop; each algorithm is a learner it runs: [`bc`], [`a2c`],
+//! [`a2cfd`] and [`a2cfdoc`] (the paper's Algorithm 1). Their blocks: [`rollout`] (batched
+//! acting), [`replay`] (`D^PER` and its loss), [`optim`], [`metrics`], [`checkpoint`] (the run
+//! directory and every file name in it), [`policy`] (the final policy) and [`config`].
 //!
 //! # Run directory
 //!
@@ -27,10 +25,10 @@
 //! runs train on other threads of the process: network initialisation follows
 //! `tch::manual_seed(seed)`, BC's dropout masks `tch::manual_seed` of a value derived from the
 //! seed and the update number (so no libtorch generator state needs saving; both hold the
-//! process-wide generator while they draw, `torch_generator`),
-//! action noise and replay sampling one `ChaCha8Rng`, and env seeds the seed and the segment
-//! number. Checkpoints are taken at segment ends, where every episode ends
-//! ([`LogConfig::checkpoint_every_updates`]), so `--resume` continues bit-identically.
+//! process-wide generator while they draw, `torch_generator`), action noise and replay
+//! sampling one `ChaCha8Rng`, and env seeds the seed and the segment number. Checkpoints are
+//! taken at segment ends, where every episode ends ([`LogConfig::checkpoint_every_updates`]),
+//! so `--resume` continues bit-identically.
 
 pub mod a2c;
 pub mod a2cfd;
@@ -150,6 +148,24 @@ pub enum TrainError {
         /// Which value.
         what: String,
     },
+}
+
+impl TrainError {
+    /// [`TrainError::Io`] on `path`.
+    pub(crate) fn io(path: &Path, e: impl std::fmt::Display) -> Self {
+        TrainError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
+    }
+
+    /// [`TrainError::Checkpoint`] on `path`.
+    pub(crate) fn checkpoint(path: &Path, message: impl std::fmt::Display) -> Self {
+        TrainError::Checkpoint {
+            path: path.to_path_buf(),
+            message: message.to_string(),
+        }
+    }
 }
 
 /// Phase of a run.
@@ -294,14 +310,12 @@ pub fn train(
     let mut ctx = Context {
         config,
         run: &mut run,
-        progress: options.progress,
-        stop_after: options.stop_after_updates,
-        observer: options.observer,
+        options,
     };
     let demos = || demos.expect("checked above");
-    let outcome = match config.algo {
+    let summary = match config.algo {
         Algo::Bc => driver::run(&mut ctx, &mut Bc::new(config, demos())?)?,
-        Algo::A2c => driver::run(&mut ctx, &mut A2c::new(config)?)?,
+        Algo::A2c => driver::run(&mut ctx, &mut A2c::new(config, None)?)?,
         Algo::A2cfd => driver::run(&mut ctx, &mut A2cfd::new(config, demos())?)?,
         Algo::A2cfdoc => {
             let path = ctx.run.path.clone();
@@ -309,22 +323,15 @@ pub fn train(
         }
     };
     Ok(TrainSummary {
-        policy_path: out.join(policy::POLICY_FILE),
-        finished: outcome.finished,
-        curve: outcome.curve,
-        trust_checks: outcome.trust_checks,
-        env_steps: outcome.env_steps,
-        updates: outcome.updates,
         wall_s: started.elapsed().as_secs_f64(),
+        ..summary
     })
 }
 
-/// libtorch's generator is process-wide. What draws from it in training (network
-/// initialisation, `driver::Net::seeded`, and BC's dropout masks, [`seed_torch_for_update`])
-/// holds this lock from its `manual_seed` to its last draw, so trainings on several threads of
-/// one process stay deterministic. Nothing else does: action noise and replay sampling use the
-/// run's `ChaCha8Rng`, and A2C, A2CfD and A2CfDoC evaluate their losses in acting mode
-/// (no dropout).
+/// libtorch's generator is process-wide. What draws from it in training (`driver::Net::seeded`
+/// and BC's dropout masks, [`seed_torch_for_update`]) holds this lock from its `manual_seed` to
+/// its last draw, so concurrent trainings stay deterministic (see the module docs); nothing
+/// else draws from it.
 static TORCH_GENERATOR: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Holds libtorch's generator (see [`TORCH_GENERATOR`]).
