@@ -344,15 +344,8 @@ pub fn checks_csv(checks: &[TrustCheckRow]) -> String {
             accepted,
         }
     };
-    let blank = TrustCheckRow {
-        step: 0,
-        r_explorer: 0.0,
-        r_expert: 0.0,
-        threshold: 0.0,
-        accepted: false,
-    };
     let lines: Vec<Line> = checks.iter().map(line).collect();
-    crate::csvio::table(&line(&blank), &lines)
+    crate::csvio::table(&line(&TrustCheckRow::default()), &lines)
 }
 
 /// Rewrites `checks.csv` of `dir` atomically (checks come every tau steps: rewriting is cheap,

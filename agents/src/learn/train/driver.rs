@@ -259,8 +259,9 @@ pub(crate) fn run(
         learner,
     };
     if let Some((st, dir)) = driver.ctx.run.resume_from.take() {
-        driver.restore(&Loader::new(&dir, &st))?;
-        driver.learner.load(&Loader::new(&dir, &st))?;
+        let ck = Loader::new(&dir, &st);
+        driver.restore(&ck)?;
+        driver.learner.load(&ck)?;
     } else if let Some((st, dir)) = driver.learner.start()? {
         driver.restore(&Loader::new(&dir, &st))?;
         driver.ctx.run.metrics = MetricsFiles::create(&driver.ctx.run.path, st.rows)?;

@@ -245,7 +245,7 @@ pub struct CurvePoint {
 /// One trust-region check of A2CfDoC, as logged to `checks.csv`. A non-finite value (a
 /// window with a non-finite reward, always rejected) is written to JSON as `null` and read
 /// back as NaN, so such a check never makes a checkpoint unreadable.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrustCheckRow {
     /// Env step of the check.
     pub step: u64,
