@@ -15,7 +15,7 @@ pub mod fsio;
 pub mod overrides;
 
 pub use expert::{autopilot, collect, dataset};
-pub use learn::{losses, nets, per, returns, torch_check, train, trust};
+pub use learn::{bench, losses, nets, per, returns, torch_check, train, trust};
 
 pub use autopilot::{Autopilot, AutopilotConfig, AutopilotOutput, SteerNoise};
 pub use eval::{EvalConfig, EvalError, EvalReport, Policy, PolicyError, evaluate};

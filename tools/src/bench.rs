@@ -1,8 +1,11 @@
 //! `ocirl bench sim [--json]`: simulator speed (see `ocirl_sim::bench` for what is measured
-//! and how). Build with `--release`.
+//! and how); `ocirl bench train [--algo ...] [--json]`: each learner's training speed and
+//! where its time goes (see `ocirl_agents::bench`).
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
+use ocirl_agents::bench::{TrainBench, TrainBenchConfig, run_train_bench};
+use ocirl_agents::train::Algo;
 use ocirl_sim::EnvConfig;
 use ocirl_sim::bench::{BenchConfig, run_bench};
 
@@ -11,6 +14,9 @@ use ocirl_sim::bench::{BenchConfig, run_bench};
 pub enum BenchTarget {
     /// The simulator: Env and VecEnv steps per second.
     Sim,
+    /// The learners: env steps and updates per second at their default configs, the time
+    /// split, and the update's GFLOP/s against the machine's matrix multiply.
+    Train,
 }
 
 /// Flags of `ocirl bench`.
@@ -22,26 +28,100 @@ pub struct BenchArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Env steps of the one-env ray-sensor measurement (the raster and sub-step runs use a
-    /// fifth of it; the VecEnv runs as many env steps).
+    /// sim: env steps of the one-env ray-sensor measurement (the raster and sub-step runs use
+    /// a fifth of it; the VecEnv runs as many env steps). train: interaction env steps per
+    /// learner (the Explorer's for A2CfDoC).
     #[arg(long, default_value_t = 40_000, value_parser = clap::value_parser!(u64).range(100..=10_000_000))]
     pub steps: u64,
+    /// train: the learners (repeatable; default all four).
+    #[arg(long)]
+    pub algo: Vec<Algo>,
+    /// train: updates of the offline learners (BC, A2CfD's pre-training).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub updates: u64,
+    /// train: override a key of every learner's default config, e.g. `--set a2c.num_envs=32`
+    /// (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
     /// The town spec: town1, town2, seed:N or a layout file.
     #[arg(long, default_value = "town1")]
     pub town: String,
     /// The vehicle: sedan, van or a .urdf file.
     #[arg(long, default_value = "sedan")]
     pub vehicle: String,
-    /// Envs in the VecEnv.
+    /// sim: envs in the VecEnv.
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=4096))]
     pub envs: u64,
-    /// Threads of the parallel VecEnv run (0 = all cores).
+    /// sim: threads of the parallel VecEnv run (0 = all cores).
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
 }
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
-    let BenchTarget::Sim = args.target;
+    match args.target {
+        BenchTarget::Sim => sim(args),
+        BenchTarget::Train => train(args),
+    }
+}
+
+fn train(args: &BenchArgs) -> anyhow::Result<()> {
+    let mut config = TrainBenchConfig {
+        env_steps: args.steps,
+        offline_updates: args.updates,
+        town: args.town.clone(),
+        overrides: args.overrides.clone(),
+        ..TrainBenchConfig::default()
+    };
+    if !args.algo.is_empty() {
+        config.algos = args.algo.clone();
+    }
+    let quiet = args.json;
+    let r = run_train_bench(&config, |what| {
+        if !quiet {
+            eprintln!("ocirl bench train: {what} ...");
+        }
+    })
+    .context("running the training benchmark")?;
+    if args.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        print_train(&r);
+    }
+    Ok(())
+}
+
+fn print_train(r: &TrainBench) {
+    let m = &r.matmul;
+    println!(
+        "ocirl bench train: libtorch on {} thread(s): mm 1024^3 {:.1} GFLOP/s, mm {}x256x256 {:.1} GFLOP/s",
+        m.threads, m.square_gflops, m.update_rows, m.update_shape_gflops
+    );
+    println!(
+        "  {:<8} {:<12} {:>10} {:>10} {:>7} {:>8}   time split (% of wall)",
+        "learner", "phase", "steps/s", "updates/s", "sim %", "GFLOP/s"
+    );
+    for l in &r.learners {
+        let wall = l.split.wall_s.max(1e-9);
+        let split: Vec<String> = l
+            .split
+            .parts()
+            .iter()
+            .map(|(name, s)| format!("{name} {:.0}", 100.0 * s / wall))
+            .collect();
+        println!(
+            "  {:<8} {:<12} {:>10.0} {:>10.1} {:>7.1} {:>8.2}   {}",
+            l.algo.to_string(),
+            l.phase,
+            l.env_steps_per_s,
+            l.updates_per_s,
+            100.0 * l.sim_share,
+            l.update_gflops,
+            split.join(", ")
+        );
+    }
+}
+
+fn sim(args: &BenchArgs) -> anyhow::Result<()> {
     let config = BenchConfig {
         env: EnvConfig {
             town: args.town.clone(),

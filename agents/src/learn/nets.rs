@@ -207,7 +207,8 @@ impl TrunkConfig {
         }
     }
 
-    fn hidden(&self) -> &[i64] {
+    /// The widths of the fully connected layers.
+    pub fn hidden(&self) -> &[i64] {
         match self {
             TrunkConfig::Mlp { hidden } | TrunkConfig::Cnn { hidden, .. } => hidden,
         }

@@ -23,6 +23,7 @@ use crate::train::driver::{
 use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::obs_shape;
+use crate::train::profile::{Part, span};
 use crate::train::rollout::{Rollouts, Segment};
 use crate::train::{Phase, TrainConfig, TrainError};
 
@@ -70,6 +71,7 @@ pub(crate) fn onpolicy_terms(
         config.a2c.gamma as f32,
         config.a2c.gae_lambda as f32,
     )?;
+    let _s = span(Part::LossBackward);
     let n = (seg.t * seg.b) as i64;
     let obs = Tensor::from_slice(&seg.obs).reshape([n, seg.dim as i64]);
     let actions = Tensor::from_slice(&seg.actions).reshape([n, 2]);

@@ -21,7 +21,7 @@
 //!   only with `doc.store_expert_transitions`); one gradient step on A2CfD's loss
 //!   (`fd.onpolicy_coef` times the on-policy n-step loss plus the loss of a replayed
 //!   mini-batch, `lambda_E` on demonstrations only), its gradients **value-clipped** at
-//!   `eps = alpha / beta` (eq. 2; [`clip_grad_value`]) instead of A2C's norm clip. The Expert
+//!   `eps = alpha / beta` (eq. 2; [`Optimizer::clip_grad_value`](crate::train::optim::Optimizer::clip_grad_value)) instead of A2C's norm clip. The Expert
 //!   never learns.
 //! - **Lines 13 and 18, the trust region**: every env step of the update, in time-major order
 //!   (step `t` of env 0, env 1, ...), goes to [`TrustRegion::record`] with both agents'
@@ -54,7 +54,7 @@ use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
 use crate::train::policy::obs_shape;
 use crate::train::rollout::{Rollouts, Segment};
 use crate::train::{Phase, TrainConfig, TrainError, TrustCheckRow};
-use crate::trust::{TrustCheck, TrustDecision, TrustRegion, clip_grad_value};
+use crate::trust::{TrustCheck, TrustDecision, TrustRegion};
 
 /// A2CfDoC's learner.
 pub(crate) struct A2cfdoc<'a> {
@@ -260,10 +260,14 @@ impl A2cfdoc<'_> {
         // Line 17: a gradient step with value-clipped gradients (eq. 2).
         let ex = &mut self.explorer.a2c;
         ex.opt.zero_grad();
-        total.backward();
+        crate::train::optim::backward(&total);
         let norm = ex.opt.grad_norm();
-        clip_grad_value(&ex.net.vs, self.trust.clip_value())
-            .map_err(|e| TrainError::Config(format!("doc.trust: {e}")))?;
+        let eps = self.trust.clip_value();
+        if !(eps.is_finite() && eps > 0.0) {
+            let e = crate::trust::TrustError::ClipValue { eps };
+            return Err(TrainError::Config(format!("doc.trust: {e}")));
+        }
+        ex.opt.clip_grad_value(eps);
         terms.push(("grad_norm".into(), norm));
         terms.push(("grad_norm_clipped".into(), ex.opt.grad_norm()));
         ex.opt.step();

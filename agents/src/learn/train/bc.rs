@@ -176,13 +176,14 @@ impl Learner for Bc<'_> {
         let idx: Vec<usize> = (0..batch).map(|_| u.rng.random_range(0..n)).collect();
         let (o, a) = self.train_rows.batch(&idx);
         let loss = {
+            let _s = crate::train::profile::span(crate::train::profile::Part::LossBackward);
             let _generator = torch_generator();
             seed_torch_for_update(self.config.seed, u.number);
             bc_loss(&self.net.net, &o, &a, bc.loss, true)?
         };
         let l = finite(u.number, "the BC loss", &loss)?;
         self.opt.zero_grad();
-        loss.backward();
+        crate::train::optim::backward(&loss);
         self.opt.step();
         Ok(Step::offline(vec![("bc_loss".into(), l)]))
     }

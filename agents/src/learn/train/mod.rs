@@ -37,9 +37,11 @@ pub mod bc;
 pub mod checkpoint;
 pub mod config;
 pub mod driver;
+pub mod fused;
 pub mod metrics;
 pub mod optim;
 pub mod policy;
+pub mod profile;
 pub mod replay;
 pub mod rollout;
 

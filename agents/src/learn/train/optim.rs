@@ -5,14 +5,60 @@
 //!
 //! Variables are addressed by their `VarStore` names (sorted), so a state file fits any store
 //! built by the same constructor, and a mismatch is an error naming the tensor.
+//!
+//! # One flat buffer per quantity
+//!
+//! An update of the A2C network is a few hundred thousand numbers in 15 tensors; one chain of
+//! ~10 libtorch ops per tensor (zeroing, the norm, clipping, the moments, the step) cost more
+//! than the backward pass (`ocirl bench train`). So the optimiser lays the parameters, their
+//! gradients and both moments out in one contiguous buffer each, in name order, and makes
+//! every variable and every gradient a view into its buffer (`set_data`): `backward` then
+//! accumulates straight into the flat gradient, and each part of the update is one op over all
+//! of it. The arithmetic is elementwise and unchanged, so every number is what the per-tensor
+//! chains computed (the global norm sums the squares in another order: it may differ in the
+//! last bit of an `f64`). On the CPU the step is one pass in Rust over the buffers
+//! ([`super::fused`]): the same arithmetic but for `sqrt`, which is IEEE's there (libtorch's
+//! MKL vector sqrt is within 1 ulp of it), so a parameter may differ from the op chain's in
+//! its last bit.
+//!
+//! The views stay valid while the variables are only written in place (`copy_`, as
+//! [`crate::nets::load_weights`] and [`crate::nets::copy_weights`] do). One optimiser owns a
+//! store's variables at a time: a new one over the same store takes them over.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use tch::nn::VarStore;
-use tch::{Kind, Tensor};
+use tch::{Device, Kind, Tensor};
 
 use crate::train::TrainError;
+use crate::train::fused;
+use crate::train::profile::{Part, span};
+
+/// Adam's `(beta1, beta2, eps)`.
+const ADAM: (f64, f64, f64) = (0.9, 0.999, 1e-8);
+
+/// A flat optimiser buffer as a mutable slice.
+///
+/// # Safety
+///
+/// `t` must be a contiguous `Float` CPU tensor, and nothing else may read or write its storage
+/// while the slice lives.
+#[allow(clippy::mut_from_ref)]
+unsafe fn cpu_slice(t: &Tensor) -> &mut [f32] {
+    debug_assert!(t.is_contiguous() && t.kind() == Kind::Float && t.device() == Device::Cpu);
+    let n = t.numel();
+    if n == 0 {
+        return &mut [];
+    }
+    // SAFETY: per the contract, `n` contiguous f32 of a live tensor, unaliased for the borrow.
+    unsafe { std::slice::from_raw_parts_mut(t.data_ptr().cast::<f32>(), n) }
+}
+
+/// `loss.backward()`, profiled as [`Part::LossBackward`].
+pub fn backward(loss: &Tensor) {
+    let _s = span(Part::LossBackward);
+    loss.backward();
+}
 
 /// Which update rule.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,37 +79,81 @@ pub enum OptimKind {
 pub struct Optimizer {
     kind: OptimKind,
     lr: f64,
-    /// Trainable variables by name (shallow clones sharing storage with the store).
-    params: BTreeMap<String, Tensor>,
-    /// First moments (Adam) by name.
-    m: BTreeMap<String, Tensor>,
-    /// Second moments (RMSprop's square average, Adam's v) by name.
-    v: BTreeMap<String, Tensor>,
+    /// Trainable variable names, sorted; `offsets[i]..offsets[i + 1]` is variable `i` in every
+    /// flat buffer.
+    names: Vec<String>,
+    offsets: Vec<i64>,
+    shapes: Vec<Vec<i64>>,
+    /// Every trainable variable, flat (the variables are views into it).
+    params: Tensor,
+    /// Every gradient, flat (the variables' gradients are views into it).
+    grads: Tensor,
+    /// First moments (Adam), flat.
+    m: Tensor,
+    /// Second moments (RMSprop's square average, Adam's v), flat.
+    v: Tensor,
     /// Steps taken.
     steps: u64,
 }
 
 impl Optimizer {
-    /// An optimiser over every trainable variable of `vs`, with zeroed state.
+    /// An optimiser over every trainable variable of `vs`, with zeroed state; the variables
+    /// and their gradients become views into its flat buffers (values unchanged, gradients
+    /// zero).
     pub fn new(vs: &VarStore, kind: OptimKind, lr: f64) -> Self {
-        let params: BTreeMap<String, Tensor> = vs
+        let mut vars: Vec<(String, Tensor)> = vs
             .variables()
             .into_iter()
             .filter(|(_, t)| t.requires_grad())
             .collect();
-        let zeros = |p: &BTreeMap<String, Tensor>| {
-            p.iter()
-                .map(|(k, t)| (k.clone(), t.zeros_like().detach()))
-                .collect()
-        };
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        let mut offsets = vec![0i64];
+        for (_, t) in &vars {
+            offsets.push(offsets.last().expect("starts at 0") + t.numel() as i64);
+        }
+        let total = *offsets.last().expect("starts at 0");
+        let device = vars.first().map_or(vs.device(), |(_, t)| t.device());
+        let zeros = || Tensor::zeros([total], (Kind::Float, device));
+        let (params, grads) = (zeros(), zeros());
+        // Every gradient must exist before it can become a view: a zero-valued backward
+        // defines them (`sum * 0` has gradient 0 everywhere).
+        let undefined = vars.iter().any(|(_, t)| !t.grad().defined());
+        if undefined {
+            let sum = vars
+                .iter()
+                .map(|(_, t)| t.sum(Kind::Float))
+                .fold(Tensor::zeros([], (Kind::Float, device)), |a, b| a + b);
+            (sum * 0.0).backward();
+        }
+        let shapes: Vec<Vec<i64>> = vars.iter().map(|(_, t)| t.size()).collect();
+        tch::no_grad(|| {
+            for (i, (_, t)) in vars.iter().enumerate() {
+                let (at, n) = (offsets[i], offsets[i + 1] - offsets[i]);
+                let p_view = params.narrow(0, at, n).view(shapes[i].as_slice());
+                p_view.shallow_clone().copy_(t);
+                t.shallow_clone().set_data(&p_view);
+                let g_view = grads.narrow(0, at, n).view(shapes[i].as_slice());
+                t.grad().set_data(&g_view);
+            }
+        });
         Optimizer {
             kind,
             lr,
-            m: zeros(&params),
-            v: zeros(&params),
+            names: vars.into_iter().map(|(k, _)| k).collect(),
+            offsets,
+            shapes,
+            m: zeros(),
+            v: zeros(),
             params,
+            grads,
             steps: 0,
         }
+    }
+
+    /// Variable `i`'s view into a flat buffer.
+    fn view(&self, flat: &Tensor, i: usize) -> Tensor {
+        let (at, n) = (self.offsets[i], self.offsets[i + 1] - self.offsets[i]);
+        flat.narrow(0, at, n).view(self.shapes[i].as_slice())
     }
 
     /// Sets the learning rate.
@@ -73,24 +163,24 @@ impl Optimizer {
 
     /// Zeroes every gradient.
     pub fn zero_grad(&mut self) {
-        for p in self.params.values() {
-            let mut g = p.grad();
-            if g.defined() {
-                let _ = g.detach_().zero_();
-            }
-        }
+        let _s = span(Part::Optim);
+        let _ = tch::no_grad(|| self.grads.zero_());
     }
 
-    /// The global L2 norm of the gradients (0 where a variable has none).
+    /// The global L2 norm of the gradients.
     pub fn grad_norm(&self) -> f64 {
-        let mut sq = 0.0;
-        for p in self.params.values() {
-            let g = p.grad();
-            if g.defined() {
-                sq += g.square().sum(Kind::Double).double_value(&[]);
-            }
+        let _s = span(Part::Optim);
+        if self.grads.device() == Device::Cpu {
+            // SAFETY: the flat gradient buffer, read while no libtorch op runs.
+            return fused::sum_squares(unsafe { cpu_slice(&self.grads) }).sqrt();
         }
-        sq.sqrt()
+        tch::no_grad(|| {
+            self.grads
+                .square()
+                .sum(Kind::Double)
+                .double_value(&[])
+                .sqrt()
+        })
     }
 
     /// Scales the gradients so that their global norm is at most `max_norm` (PyTorch's
@@ -98,63 +188,76 @@ impl Optimizer {
     /// before clipping.
     pub fn clip_grad_norm(&mut self, max_norm: f64) -> f64 {
         let norm = self.grad_norm();
+        let _s = span(Part::Optim);
         let coef = max_norm / (norm + 1e-6);
         if coef < 1.0 {
-            tch::no_grad(|| {
-                for p in self.params.values() {
-                    let mut g = p.grad();
-                    if g.defined() {
-                        let _ = g.g_mul_scalar_(coef);
-                    }
-                }
-            });
+            let _ = tch::no_grad(|| self.grads.g_mul_scalar_(coef));
         }
         norm
+    }
+
+    /// Clamps every gradient elementwise to `[-eps, eps]` (value clipping, A2CfDoC's eq. 2);
+    /// `eps` must be finite and positive (checked by the caller).
+    pub fn clip_grad_value(&mut self, eps: f64) {
+        let _s = span(Part::Optim);
+        let _ = tch::no_grad(|| self.grads.clamp_(-eps, eps));
     }
 
     /// One gradient-descent step on `loss` with the gradient norm clipped at `max_norm`;
     /// returns the norm before clipping.
     pub fn descend(&mut self, loss: &Tensor, max_norm: f64) -> f64 {
         self.zero_grad();
-        loss.backward();
+        backward(loss);
         let norm = self.clip_grad_norm(max_norm);
         self.step();
         norm
     }
 
-    /// One update from the current gradients (variables without a gradient are skipped).
+    /// One update from the current gradients: on the CPU one fused pass ([`super::fused`]),
+    /// elsewhere libtorch's op chain (the same arithmetic).
     pub fn step(&mut self) {
+        let _s = span(Part::Optim);
         self.steps += 1;
         let t = self.steps as i32;
         let lr = self.lr;
-        tch::no_grad(|| {
-            for (name, p) in &self.params {
-                let g = p.grad();
-                if !g.defined() {
-                    continue;
-                }
-                let mut p = p.shallow_clone();
-                let v = self.v.get_mut(name).expect("state for every param");
-                match self.kind {
-                    OptimKind::RmsProp { alpha, eps } => {
-                        let _ = v.g_mul_scalar_(alpha);
-                        let _ = v.g_add_(&(g.square() * (1.0 - alpha)));
-                        let denom = v.sqrt() + eps;
-                        let _ = p.g_sub_(&(&g / denom * lr));
-                    }
-                    OptimKind::Adam => {
-                        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
-                        let m = self.m.get_mut(name).expect("state for every param");
-                        let _ = m.g_mul_scalar_(b1);
-                        let _ = m.g_add_(&(&g * (1.0 - b1)));
-                        let _ = v.g_mul_scalar_(b2);
-                        let _ = v.g_add_(&(g.square() * (1.0 - b2)));
-                        let bc1 = 1.0 - b1.powi(t);
-                        let bc2 = 1.0 - b2.powi(t);
-                        let denom = (&*v / bc2).sqrt() + eps;
-                        let _ = p.g_sub_(&(&*m / denom * (lr / bc1)));
-                    }
-                }
+        if self.params.device() == Device::Cpu {
+            // SAFETY: four distinct contiguous Float CPU buffers owned by this optimiser (the
+            // variables and gradients are views into the first two); no libtorch op runs
+            // while the slices live.
+            let (p, g, m, v) = unsafe {
+                (
+                    cpu_slice(&self.params),
+                    cpu_slice(&self.grads),
+                    cpu_slice(&self.m),
+                    cpu_slice(&self.v),
+                )
+            };
+            match self.kind {
+                OptimKind::RmsProp { alpha, eps } => fused::rmsprop(p, g, v, alpha, eps, lr),
+                OptimKind::Adam => fused::adam(p, g, m, v, ADAM, lr, t),
+            }
+            return;
+        }
+        let (g, v) = (&self.grads, &mut self.v);
+        let mut p = self.params.shallow_clone();
+        tch::no_grad(|| match self.kind {
+            OptimKind::RmsProp { alpha, eps } => {
+                let _ = v.g_mul_scalar_(alpha);
+                let _ = v.g_add_(&(g.square() * (1.0 - alpha)));
+                let denom = v.sqrt() + eps;
+                let _ = p.g_sub_(&(g / denom * lr));
+            }
+            OptimKind::Adam => {
+                let (b1, b2, eps) = ADAM;
+                let m = &mut self.m;
+                let _ = m.g_mul_scalar_(b1);
+                let _ = m.g_add_(&(g * (1.0 - b1)));
+                let _ = v.g_mul_scalar_(b2);
+                let _ = v.g_add_(&(g.square() * (1.0 - b2)));
+                let bc1 = 1.0 - b1.powi(t);
+                let bc2 = 1.0 - b2.powi(t);
+                let denom = (&*v / bc2).sqrt() + eps;
+                let _ = p.g_sub_(&(&*m / denom * (lr / bc1)));
             }
         });
     }
@@ -163,11 +266,10 @@ impl Optimizer {
     /// and `steps` (Int64 scalar).
     pub fn save(&self, path: &Path) -> Result<(), TrainError> {
         let mut out: Vec<(String, Tensor)> = Vec::new();
-        for (k, t) in &self.m {
-            out.push((format!("m.{k}"), t.shallow_clone()));
-        }
-        for (k, t) in &self.v {
-            out.push((format!("v.{k}"), t.shallow_clone()));
+        for (prefix, flat) in [("m", &self.m), ("v", &self.v)] {
+            for (i, k) in self.names.iter().enumerate() {
+                out.push((format!("{prefix}.{k}"), self.view(flat, i)));
+            }
         }
         let steps = Tensor::from_slice(&[self.steps as i64]).reshape([1]);
         out.push(("steps".into(), steps));
@@ -179,27 +281,26 @@ impl Optimizer {
     pub fn load(&mut self, path: &Path) -> Result<(), TrainError> {
         let corrupt = |message: String| TrainError::checkpoint(path, message);
         let tensors = Tensor::read_safetensors(path).map_err(|e| corrupt(e.to_string()))?;
-        let file: BTreeMap<String, Tensor> = tensors.into_iter().collect();
-        let expected = 2 * self.params.len() + 1;
+        let file: std::collections::BTreeMap<String, Tensor> = tensors.into_iter().collect();
+        let expected = 2 * self.names.len() + 1;
         if file.len() != expected {
             return Err(corrupt(format!(
                 "optimizer state has {} tensors, expected {expected}",
                 file.len()
             )));
         }
-        for (prefix, map) in [("m", &self.m), ("v", &self.v)] {
-            for (k, t) in map {
+        for prefix in ["m", "v"] {
+            for (i, k) in self.names.iter().enumerate() {
                 let key = format!("{prefix}.{k}");
                 let f = file
                     .get(&key)
                     .ok_or_else(|| corrupt(format!("optimizer state lacks `{key}`")))?;
-                if f.size() != t.size() || f.kind() != t.kind() {
+                if f.size() != self.shapes[i] || f.kind() != Kind::Float {
                     return Err(corrupt(format!(
-                        "optimizer state `{key}` is {:?} {:?}, expected {:?} {:?}",
+                        "optimizer state `{key}` is {:?} {:?}, expected Float {:?}",
                         f.kind(),
                         f.size(),
-                        t.kind(),
-                        t.size()
+                        self.shapes[i]
                     )));
                 }
             }
@@ -210,9 +311,9 @@ impl Optimizer {
             .ok_or_else(|| corrupt("optimizer state lacks a valid `steps`".into()))?
             .int64_value(&[0]);
         tch::no_grad(|| {
-            for (prefix, map) in [("m", &mut self.m), ("v", &mut self.v)] {
-                for (k, t) in map.iter_mut() {
-                    t.copy_(&file[&format!("{prefix}.{k}")]);
+            for (prefix, flat) in [("m", &self.m), ("v", &self.v)] {
+                for (i, k) in self.names.iter().enumerate() {
+                    self.view(flat, i).copy_(&file[&format!("{prefix}.{k}")]);
                 }
             }
         });

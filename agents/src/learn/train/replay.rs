@@ -39,6 +39,7 @@ use crate::losses::{a2c_loss, margin_imitation, nll_imitation};
 use crate::nets::{ActionGrid, ActorCritic};
 use crate::per::{PerSnapshot, PrioritizedReplay, Sample};
 use crate::returns::td_targets;
+use crate::train::profile::{Part, span};
 use crate::train::rollout::Segment;
 use crate::train::{TrainConfig, TrainError};
 
@@ -200,6 +201,7 @@ impl Replay {
 
     /// Stores every transition of a segment (time-major order).
     pub fn push_segment(&mut self, seg: &Segment) -> Result<(), TrainError> {
+        let _s = span(Part::Replay);
         let d = seg.dim;
         for t in 0..seg.t {
             for b in 0..seg.b {
@@ -226,6 +228,7 @@ impl Replay {
         rng: &mut ChaCha8Rng,
         update: u64,
     ) -> Result<(Tensor, Vec<(String, f64)>), TrainError> {
+        let sampling = span(Part::Replay);
         let beta = self.per.config().beta_at(update);
         let sample = self.per.sample(config.fd.batch_size, beta, rng)?;
         let grid = net.action_grid().cloned();
@@ -236,6 +239,8 @@ impl Replay {
             config.reward_scale,
             grid.as_ref(),
         )?;
+        drop(sampling);
+        let _s = span(Part::LossBackward);
         // Evaluation mode, like the TD target's `V(s')` below (see the module docs).
         let e = net.evaluate_actions(&b.obs, &b.actions, false)?;
         let next_v: Vec<f32> = {
@@ -288,6 +293,7 @@ impl Replay {
 
     /// Writes the priorities of the last mini-batch (after the optimiser step).
     pub fn commit_priorities(&mut self) -> Result<(), TrainError> {
+        let _s = span(Part::Replay);
         if let Some((idx, td)) = self.pending.take() {
             self.per.update_priorities(&idx, &td)?;
         }

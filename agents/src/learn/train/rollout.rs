@@ -12,6 +12,7 @@ use tch::Tensor;
 use crate::nets::ActorCritic;
 use crate::returns::Rollout;
 use crate::train::metrics::EpisodeWindow;
+use crate::train::profile::{Part, span};
 use crate::train::{TrainConfig, TrainError};
 
 /// One n-step segment of `t` steps from `b` envs, time-major (`[T, B]` at `t * B + b`).
@@ -166,11 +167,14 @@ impl Rollouts {
             ..Segment::default()
         };
         for _ in 0..t {
+            let acting = span(Part::Act);
             let x = self.tensor(&self.current);
             let out = net.act(&x, !stochastic, rng)?;
             let actions: Vec<f32> = Vec::try_from(&out.action.flatten(0, -1))?;
             let env_actions: Vec<f32> = Vec::try_from(&out.env_action.flatten(0, -1))?;
             let values: Vec<f32> = Vec::try_from(&out.value)?;
+            drop(acting);
+            let stepping = span(Part::Env);
             self.venv.step(&env_actions)?;
             s.obs.extend_from_slice(&self.current);
             s.actions.extend_from_slice(&actions);
@@ -178,9 +182,11 @@ impl Rollouts {
             s.values.extend_from_slice(&values);
             let finals = self.rows(true);
             let next = self.rows(false);
+            drop(stepping);
             let mut fin_vals = vec![0.0f32; b];
             let truncated_any = self.venv.truncated().iter().any(|&x| x);
             if truncated_any {
+                let _s = span(Part::Act);
                 let _g = tch::no_grad_guard();
                 let v = net.value(&self.tensor(&finals), false)?;
                 fin_vals = Vec::try_from(&v)?;
@@ -205,6 +211,7 @@ impl Rollouts {
             }
             self.current = next;
         }
+        let _s = span(Part::Act);
         let _g = tch::no_grad_guard();
         let v = net.value(&self.tensor(&self.current), false)?;
         s.bootstrap = Vec::try_from(&v)?;
