@@ -160,3 +160,72 @@ fn each_algorithm_trains_resumes_and_is_evaluated() {
     ]);
     assert!(e.contains("unknown policy"), "{e}");
 }
+
+/// `ocirl bench train --json` on tiny budgets: every learner gets a row whose measured parts
+/// fit inside its wall time, the interaction learners step the simulator, and a bad
+/// `--set` key is refused with its name.
+#[test]
+fn bench_train_reports_every_learner() {
+    let tiny = [
+        "--set",
+        "net.trunk.hidden=[16,16]",
+        "--set",
+        "net.actor_hidden=[16]",
+        "--set",
+        "net.critic_hidden=[16]",
+        "--set",
+        "a2c.num_envs=2",
+        "--set",
+        "fd.batch_size=8",
+        "--set",
+        "bc.batch_size=8",
+    ];
+    let mut args = vec![
+        "bench",
+        "train",
+        "--json",
+        "--steps",
+        "200",
+        "--updates",
+        "20",
+    ];
+    args.extend(tiny);
+    let out = ok(&args);
+    let r: serde_json::Value = serde_json::from_str(&out).expect("one JSON object");
+    assert_eq!(r["config"]["num_envs"], 2);
+    assert_eq!(r["config"]["width"], 16);
+    assert!(r["matmul"]["square_gflops"].as_f64().unwrap() > 0.0);
+    let rows = r["learners"].as_array().unwrap();
+    let names: Vec<String> = rows
+        .iter()
+        .map(|l| {
+            format!(
+                "{} {}",
+                l["algo"].as_str().unwrap(),
+                l["phase"].as_str().unwrap()
+            )
+        })
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "a2c interaction",
+            "a2cfd offline",
+            "a2cfd interaction",
+            "a2cfdoc interaction",
+            "bc offline"
+        ]
+    );
+    for l in rows {
+        let s = &l["split"];
+        // The measured parts fit inside the wall time: "other" is the rest, never negative.
+        assert!(s["other_s"].as_f64().unwrap() >= 0.0, "{l}");
+        assert!(s["loss_backward_s"].as_f64().unwrap() > 0.0, "{l}");
+        assert!(l["update_gflops"].as_f64().unwrap() > 0.0, "{l}");
+        let interaction = l["phase"] == "interaction";
+        assert_eq!(l["env_steps"].as_u64().unwrap() >= 200, interaction, "{l}");
+        assert_eq!(s["env_s"].as_f64().unwrap() > 0.0, interaction, "{l}");
+    }
+    let e = err(&["bench", "train", "--set", "a2c.no_such_key=1"]);
+    assert!(e.contains("no_such_key"), "{e}");
+}

@@ -580,6 +580,7 @@ impl ModuleT for Trunk {
                     None => x,
                 }
             }
+            _ if xs.dim() == 2 => xs.shallow_clone(),
             _ => xs.flatten(1, -1),
         };
         let last = self.fcs.len() - 1;
@@ -590,7 +591,13 @@ impl ModuleT for Trunk {
             {
                 x = bn.forward_t(&x, train);
             }
-            x.relu().dropout(self.dropout, train)
+            let x = x.relu();
+            // Dropout is the identity outside training (skipped: one op less per layer).
+            if train && self.dropout > 0.0 {
+                x.dropout(self.dropout, train)
+            } else {
+                x
+            }
         })
     }
 }
@@ -636,13 +643,11 @@ pub struct PolicyOutput {
 /// The result of [`ActorCritic::act`]; computed without gradient.
 #[derive(Debug)]
 pub struct ActOutput {
-    /// The sampled (or mean) action `[N, 2]`, unclipped: what `log_prob` refers to and what
-    /// A2C should store.
+    /// The sampled (or mean) action `[N, 2]`, unclipped: what `log pi` refers to and what A2C
+    /// stores (the learners evaluate `log pi` again, with gradient, when they learn).
     pub action: Tensor,
     /// `action` clipped to `[-1, 1]`, what the environment receives.
     pub env_action: Tensor,
-    /// `log pi(action|s)`, `[N]`.
-    pub log_prob: Tensor,
     /// `V(s)`, `[N]`.
     pub value: Tensor,
 }
@@ -777,12 +782,10 @@ impl ActorCritic {
                 .to_device(obs.device());
             out.dist.sample_with(&noise)
         };
-        let log_prob = out.dist.log_prob(&action);
         let env_action = action.clamp(-1.0, 1.0);
         Ok(ActOutput {
             action,
             env_action,
-            log_prob,
             value: out.value,
         })
     }
@@ -1120,9 +1123,9 @@ mod tests {
         let rows = a.env_action_rows().unwrap();
         assert_eq!(rows.len(), 6);
         assert!(rows.iter().flatten().all(|x| (-1.0..=1.0).contains(x)));
-        // log_prob refers to the unclipped action.
-        let (lp, _) = net.log_prob_entropy(&obs, &a.action, false).unwrap();
-        assert!(lp.allclose(&a.log_prob, 1e-5, 1e-5, false));
+        // The action is the unclipped sample, the env action its clip, the value V(s).
+        assert!(a.env_action.equal(&a.action.clamp(-1.0, 1.0)));
+        assert!(a.value.equal(&net.value(&obs, false).unwrap().detach()));
     }
 
     #[test]

@@ -143,7 +143,8 @@ impl Profile {
             |p: Part| Duration::from_nanos(NANOS[p.index()].load(Ordering::Relaxed)).as_secs_f64();
         let [env_s, act_s, loss_backward_s, optim_s, replay_s] = Part::ALL.map(s);
         let wall_s = wall.as_secs_f64();
-        let other_s = (wall_s - env_s - act_s - loss_backward_s - optim_s - replay_s).max(0.0);
+        // Never negative when spans nest properly (they are subtracted from their outer span).
+        let other_s = wall_s - env_s - act_s - loss_backward_s - optim_s - replay_s;
         TimeSplit {
             wall_s,
             env_s,

@@ -170,16 +170,19 @@ impl Rollouts {
             let acting = span(Part::Act);
             let x = self.tensor(&self.current);
             let out = net.act(&x, !stochastic, rng)?;
-            let actions: Vec<f32> = Vec::try_from(&out.action.flatten(0, -1))?;
-            let env_actions: Vec<f32> = Vec::try_from(&out.env_action.flatten(0, -1))?;
-            let values: Vec<f32> = Vec::try_from(&out.value)?;
+            // One copy out of libtorch: `[B, 5]` rows of action, env action, value.
+            let packed = Tensor::cat(&[&out.action, &out.env_action, &out.value.unsqueeze(1)], 1);
+            let packed: Vec<f32> = Vec::try_from(&packed.flatten(0, -1))?;
+            let env_actions: Vec<f32> = packed.chunks_exact(5).flat_map(|r| [r[2], r[3]]).collect();
             drop(acting);
             let stepping = span(Part::Env);
             self.venv.step(&env_actions)?;
             s.obs.extend_from_slice(&self.current);
-            s.actions.extend_from_slice(&actions);
             s.env_actions.extend_from_slice(&env_actions);
-            s.values.extend_from_slice(&values);
+            for row in packed.chunks_exact(5) {
+                s.actions.extend_from_slice(&row[0..2]);
+                s.values.push(row[4]);
+            }
             let finals = self.rows(true);
             let next = self.rows(false);
             drop(stepping);
