@@ -67,6 +67,30 @@ impl std::fmt::Debug for VecEnv {
     }
 }
 
+/// One env's share of a [`VecEnv::step`]: the env, its action, and its rows of every output.
+type StepRow<'a> = (
+    (
+        (
+            (
+                (
+                    (
+                        (
+                            (((&'a mut Env, &'a Action), &'a mut [f32]), &'a mut [f32]),
+                            &'a mut [f32],
+                        ),
+                        &'a mut [f32],
+                    ),
+                    &'a mut f32,
+                ),
+                &'a mut bool,
+            ),
+            &'a mut bool,
+        ),
+        &'a mut Info,
+    ),
+    &'a mut u64,
+);
+
 impl VecEnv {
     /// `n` envs of one config, sharing the town and geometry, stepped on `threads` threads
     /// (0 = rayon's default, the number of cores). Call [`VecEnv::reset`] first.
@@ -181,6 +205,47 @@ impl VecEnv {
         let truncated = &mut self.truncated;
         let infos = &mut self.infos;
         let episodes = &mut self.episodes;
+        let body = |(i, ((((((((((env, a), o), r), fo), fr), rew), term), trunc), info), ep)): (
+            usize,
+            StepRow<'_>,
+        )| {
+            let out = env.step_in_place(*a)?;
+            *rew = out.reward as f32;
+            *term = out.terminated;
+            *trunc = out.truncated;
+            *info = *env.info();
+            if out.terminated || out.truncated {
+                fo.copy_from_slice(env.obs_vector());
+                if rl > 0 {
+                    fr.copy_from_slice(env.raster());
+                }
+                *ep += 1;
+                env.try_reset_in_place(episode_seed(seed, i, *ep))?;
+            }
+            o.copy_from_slice(env.obs_vector());
+            if rl > 0 {
+                r.copy_from_slice(env.raster());
+            }
+            Ok::<(), SimError>(())
+        };
+        if self.threads == 1 {
+            // One thread: step on the caller's, without handing every step to the pool and
+            // waking it (at 8 envs the hand-off cost more than a second thread gained).
+            return envs
+                .iter_mut()
+                .zip(valid.iter())
+                .zip(obs.chunks_mut(od))
+                .zip(raster.chunks_mut(rl.max(1)))
+                .zip(final_obs.chunks_mut(od))
+                .zip(final_raster.chunks_mut(rl.max(1)))
+                .zip(rewards.iter_mut())
+                .zip(terminated.iter_mut())
+                .zip(truncated.iter_mut())
+                .zip(infos.iter_mut())
+                .zip(episodes.iter_mut())
+                .enumerate()
+                .try_for_each(body);
+        }
         pool.install(|| {
             envs.par_iter_mut()
                 .zip(valid.par_iter())
@@ -194,28 +259,7 @@ impl VecEnv {
                 .zip(infos.par_iter_mut())
                 .zip(episodes.par_iter_mut())
                 .enumerate()
-                .try_for_each(
-                    |(i, ((((((((((env, a), o), r), fo), fr), rew), term), trunc), info), ep))| {
-                        let out = env.step_in_place(*a)?;
-                        *rew = out.reward as f32;
-                        *term = out.terminated;
-                        *trunc = out.truncated;
-                        *info = *env.info();
-                        if out.terminated || out.truncated {
-                            fo.copy_from_slice(env.obs_vector());
-                            if rl > 0 {
-                                fr.copy_from_slice(env.raster());
-                            }
-                            *ep += 1;
-                            env.try_reset_in_place(episode_seed(seed, i, *ep))?;
-                        }
-                        o.copy_from_slice(env.obs_vector());
-                        if rl > 0 {
-                            r.copy_from_slice(env.raster());
-                        }
-                        Ok::<(), SimError>(())
-                    },
-                )
+                .try_for_each(body)
         })
     }
 

@@ -770,17 +770,38 @@ impl ActorCritic {
         deterministic: bool,
         rng: &mut R,
     ) -> Result<ActOutput, NetError> {
+        self.trunk.check_input(obs, false)?;
+        let rows = obs.size()[0] as usize;
+        let noise = (!deterministic).then(|| standard_normal(rng, rows * ACTION_DIM as usize));
+        self.act_with_noise(obs, noise.as_deref())
+    }
+
+    /// [`ActorCritic::act`] with the standard-normal noise given (`[N, 2]` row-major), or the
+    /// mean for `None`: for callers that draw the noise of several steps up front (A2CfDoC's
+    /// Explorer and Expert act on two threads from one generator).
+    pub fn act_with_noise(
+        &self,
+        obs: &Tensor,
+        noise: Option<&[f32]>,
+    ) -> Result<ActOutput, NetError> {
         let _guard = tch::no_grad_guard();
         let out = self.forward_t(obs, false)?;
-        let action = if deterministic {
-            out.dist.mean.shallow_clone()
-        } else {
-            let size = out.dist.mean.size();
-            let n = (size[0] * size[1]) as usize;
-            let noise = Tensor::from_slice(&standard_normal(rng, n))
-                .reshape(size)
-                .to_device(obs.device());
-            out.dist.sample_with(&noise)
+        let action = match noise {
+            None => out.dist.mean.shallow_clone(),
+            Some(noise) => {
+                let size = out.dist.mean.size();
+                if noise.len() as i64 != size[0] * size[1] {
+                    return Err(NetError::Input {
+                        name: "noise",
+                        expected: format!("{} values ({size:?})", size[0] * size[1]),
+                        got: format!("{} values", noise.len()),
+                    });
+                }
+                let noise = Tensor::from_slice(noise)
+                    .reshape(size)
+                    .to_device(obs.device());
+                out.dist.sample_with(&noise)
+            }
         };
         let env_action = action.clamp(-1.0, 1.0);
         Ok(ActOutput {

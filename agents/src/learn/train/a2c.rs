@@ -24,7 +24,7 @@ use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::obs_shape;
 use crate::train::profile::{Part, span};
-use crate::train::rollout::{Rollouts, Segment};
+use crate::train::rollout::{Rollouts, Segment, draw_noise};
 use crate::train::{Phase, TrainConfig, TrainError};
 
 /// The RMSprop of A2C.
@@ -116,12 +116,22 @@ impl<'a> A2c<'a> {
         })
     }
 
-    /// Plays a segment (sampling with `a2c.stochastic`).
+    /// Plays a segment (sampling with `a2c.stochastic`, noise from `rng`).
     pub fn play(&mut self, rng: &mut rand_chacha::ChaCha8Rng) -> Result<Segment, TrainError> {
+        let noise = self.noise(rng);
+        self.play_with(noise.as_deref())
+    }
+
+    /// The noise of a segment ([`draw_noise`]) when `a2c.stochastic`, else `None`.
+    pub fn noise(&self, rng: &mut rand_chacha::ChaCha8Rng) -> Option<Vec<f32>> {
+        let a = &self.config.a2c;
+        a.stochastic.then(|| draw_noise(rng, a.n_steps, a.num_envs))
+    }
+
+    /// Plays a segment with the given noise ([`Rollouts::play`]).
+    pub fn play_with(&mut self, noise: Option<&[f32]>) -> Result<Segment, TrainError> {
         let (net, config) = (&self.net.net, self.config);
-        let stochastic = config.a2c.stochastic;
-        self.envs
-            .play(net, rng, stochastic, config, &mut self.window)
+        self.envs.play(net, noise, config, &mut self.window)
     }
 }
 

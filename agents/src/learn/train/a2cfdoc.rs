@@ -52,7 +52,7 @@ use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver
 use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, row};
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
 use crate::train::policy::obs_shape;
-use crate::train::rollout::{Rollouts, Segment};
+use crate::train::rollout::{Rollouts, Segment, draw_noise};
 use crate::train::{Phase, TrainConfig, TrainError, TrustCheckRow};
 use crate::trust::{TrustCheck, TrustDecision, TrustRegion};
 
@@ -236,19 +236,40 @@ impl Learner for A2cfdoc<'_> {
 }
 
 impl A2cfdoc<'_> {
-    /// Lines 9-17: both agents act, the Explorer learns.
+    /// Lines 9-12: the Explorer and the Expert act, each in its own envs, at the same time on
+    /// two threads (they share nothing). Their action noise is drawn first, the Explorer's then
+    /// the Expert's, as one thread acting in turn would draw it, so the segments do not depend
+    /// on the threads.
+    fn act(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment), TrainError> {
+        let config = self.config;
+        let explorer_noise = self.explorer.a2c.noise(u.rng);
+        let (t, b) = (config.a2c.n_steps, config.a2c.num_envs);
+        let expert_noise = config
+            .doc
+            .expert_stochastic
+            .then(|| draw_noise(u.rng, t, b));
+        let explorer = &mut self.explorer.a2c;
+        let (expert, expert_envs) = (&mut self.expert, &mut self.expert_envs);
+        let expert_window = &mut self.expert_window;
+        std::thread::scope(|scope| {
+            let expert_run = scope.spawn(move || {
+                // libtorch's intra-op thread count is per thread under OpenMP: a new thread
+                // would use every core (and contend with the Explorer's thread).
+                tch::set_num_threads(config.torch_threads as i32);
+                expert_envs.play(&expert.net, expert_noise.as_deref(), config, expert_window)
+            });
+            let seg = explorer.play_with(explorer_noise.as_deref());
+            let expert_seg = expert_run
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            Ok((seg?, expert_seg?))
+        })
+    }
+
+    /// Lines 9-17: both agents act (`act`), the Explorer learns.
     fn interact(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment, Terms), TrainError> {
         let config = self.config;
-        // Lines 9-10: the Explorer acts.
-        let seg = self.explorer.a2c.play(u.rng)?;
-        // Lines 11-12: the Expert acts.
-        let expert_seg = self.expert_envs.play(
-            &self.expert.net,
-            u.rng,
-            config.doc.expert_stochastic,
-            config,
-            &mut self.expert_window,
-        )?;
+        let (seg, expert_seg) = self.act(u)?;
         // Lines 14-16: the Explorer's transitions go into the replay (the Expert's too with
         // `doc.store_expert_transitions`), a mini-batch is sampled, and the loss is A2CfD's.
         let stored: &[&Segment] = if config.doc.store_expert_transitions {

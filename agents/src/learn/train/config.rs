@@ -109,7 +109,10 @@ pub struct A2cConfig {
     /// Parallel environments of the `VecEnv` (each segment resets them with seeds derived from
     /// the run seed, the segment and the env index: `Rollouts::reset`). Default 8.
     pub num_envs: usize,
-    /// Threads stepping the envs (0 = rayon's default). Default 0.
+    /// Threads stepping the envs (0 = rayon's default, one per core). Default 1: the envs are
+    /// stepped on the training thread (A2CfDoC's Expert on its own), which at 8 envs is faster
+    /// than handing each step to a pool (`ocirl bench train`: the hand-off and wake-up cost more
+    /// than a second thread gains). Results do not depend on it.
     pub env_threads: usize,
     /// Steps per env per update (SB3 `n_steps`). Default 5 (SB3's; 20 was no better).
     pub n_steps: usize,
@@ -136,7 +139,7 @@ impl Default for A2cConfig {
     fn default() -> Self {
         A2cConfig {
             num_envs: 8,
-            env_threads: 0,
+            env_threads: 1,
             n_steps: 5,
             gamma: 0.99,
             gae_lambda: 1.0,

@@ -3,15 +3,16 @@
 //!
 //! The counters are process-wide and off by default: [`Profile::start`] switches them on and
 //! zeroes them, [`Profile::stop`] reads them. A [`span`] costs two `Instant::now` calls when on
-//! (~50 ns, against updates of a few ms) and one relaxed load when off. Spans nest: time in an
+//! (~50 ns, against updates of a few ms) and one thread-local read when off. Spans nest: time in an
 //! inner span (acting inside a rollout) is counted there and subtracted from the outer one, so
 //! the parts add up to at most the wall time and "other" is the rest.
 //!
-//! Spans are counted on the thread that trains; concurrent trainings in one process would add
-//! up, so only a benchmark that runs one training at a time turns profiling on.
+//! Spans are counted on the thread that started the profile only: the training thread. Work a
+//! learner hands to another thread (A2CfDoC's Expert acts on its own) overlaps the training
+//! thread's; the training thread's wait for it, if any, is "other".
 
 use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
@@ -47,10 +48,11 @@ impl Part {
     }
 }
 
-static ON: AtomicBool = AtomicBool::new(false);
 static NANOS: [AtomicU64; PARTS] = [const { AtomicU64::new(0) }; PARTS];
 
 thread_local! {
+    /// Whether this thread is the profiled one.
+    static ON: Cell<bool> = const { Cell::new(false) };
     /// Nanoseconds spent in spans nested inside the innermost open span of this thread.
     static INNER: Cell<u64> = const { Cell::new(0) };
 }
@@ -64,7 +66,7 @@ pub struct Span {
 /// Opens a span of `part` (a no-op unless profiling is on).
 #[inline]
 pub fn span(part: Part) -> Span {
-    if !ON.load(Ordering::Relaxed) {
+    if !ON.with(Cell::get) {
         return Span { open: None };
     }
     let outer_inner = INNER.with(|c| c.replace(0));
@@ -129,7 +131,7 @@ impl Profile {
             n.store(0, Ordering::Relaxed);
         }
         INNER.with(|c| c.set(0));
-        ON.store(true, Ordering::Relaxed);
+        ON.with(|on| on.set(true));
         Profile {
             start: Instant::now(),
         }
@@ -138,7 +140,7 @@ impl Profile {
     /// Switches profiling off and returns the split since [`Profile::start`].
     pub fn stop(self) -> TimeSplit {
         let wall = self.start.elapsed();
-        ON.store(false, Ordering::Relaxed);
+        ON.with(|on| on.set(false));
         let s =
             |p: Part| Duration::from_nanos(NANOS[p.index()].load(Ordering::Relaxed)).as_secs_f64();
         let [env_s, act_s, loss_backward_s, optim_s, replay_s] = Part::ALL.map(s);
@@ -183,10 +185,15 @@ mod tests {
         assert!((0.015..0.028).contains(&s.env_s), "{s:?}");
         assert!((0.028..0.045).contains(&s.act_s), "{s:?}");
         assert!(s.env_s + s.act_s <= s.wall_s + 1e-9, "{s:?}");
-        // Off: nothing is counted.
-        let _span = span(Part::Optim);
-        drop(_span);
-        let again = Profile::start().stop();
-        assert_eq!(again.optim_s, 0.0);
+        // Off, and on other threads: nothing is counted.
+        drop(span(Part::Optim));
+        let again = Profile::start();
+        std::thread::spawn(|| {
+            let _s = span(Part::Optim);
+            busy(Duration::from_millis(5));
+        })
+        .join()
+        .unwrap();
+        assert_eq!(again.stop().optim_s, 0.0);
     }
 }

@@ -9,11 +9,25 @@ use ocirl_sim::VecEnv;
 use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
 
-use crate::nets::ActorCritic;
+use crate::nets::{ActorCritic, standard_normal};
 use crate::returns::Rollout;
 use crate::train::metrics::EpisodeWindow;
 use crate::train::profile::{Part, span};
 use crate::train::{TrainConfig, TrainError};
+
+/// The standard-normal action noise of a segment of `steps` steps in `envs` envs, drawn from
+/// `rng` step by step exactly as [`ActorCritic::act`] would draw it (so a segment played with
+/// it is the segment `act` would sample).
+pub fn draw_noise(rng: &mut ChaCha8Rng, steps: usize, envs: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(steps * envs * ACTION_DIM);
+    for _ in 0..steps {
+        out.extend(standard_normal(rng, envs * ACTION_DIM));
+    }
+    out
+}
+
+/// Action dimensions.
+const ACTION_DIM: usize = crate::nets::ACTION_DIM as usize;
 
 /// One n-step segment of `t` steps from `b` envs, time-major (`[T, B]` at `t * B + b`).
 #[derive(Debug, Clone, Default)]
@@ -145,13 +159,13 @@ impl Rollouts {
     }
 
     /// Plays `config.a2c.n_steps` steps with `net` (one batched forward per step, in
-    /// evaluation mode, without gradient), sampling from `rng` when `stochastic`, rewards
-    /// times `config.reward_scale`. Finished episodes go into `window`.
+    /// evaluation mode, without gradient), sampling with `noise` (from [`draw_noise`]) or
+    /// taking the mean for `None`, rewards times `config.reward_scale`. Finished episodes go
+    /// into `window`.
     pub fn play(
         &mut self,
         net: &ActorCritic,
-        rng: &mut ChaCha8Rng,
-        stochastic: bool,
+        noise: Option<&[f32]>,
         config: &TrainConfig,
         window: &mut EpisodeWindow,
     ) -> Result<Segment, TrainError> {
@@ -166,10 +180,21 @@ impl Rollouts {
             next_obs: Vec::with_capacity(t * b * d),
             ..Segment::default()
         };
-        for _ in 0..t {
+        let per_step = b * ACTION_DIM;
+        if let Some(noise) = noise
+            && noise.len() != t * per_step
+        {
+            return Err(TrainError::Config(format!(
+                "a segment of {t} steps in {b} envs needs {} noise values, got {}",
+                t * per_step,
+                noise.len()
+            )));
+        }
+        for step in 0..t {
             let acting = span(Part::Act);
             let x = self.tensor(&self.current);
-            let out = net.act(&x, !stochastic, rng)?;
+            let step_noise = noise.map(|z| &z[step * per_step..(step + 1) * per_step]);
+            let out = net.act_with_noise(&x, step_noise)?;
             // One copy out of libtorch: `[B, 5]` rows of action, env action, value.
             let packed = Tensor::cat(&[&out.action, &out.env_action, &out.value.unsqueeze(1)], 1);
             let packed: Vec<f32> = Vec::try_from(&packed.flatten(0, -1))?;
