@@ -729,3 +729,39 @@ fn a_shared_pretraining_equals_pretraining_inline() {
     c.fd.pretrained = Some(full.path().join("nothing"));
     assert!(err(&c, &data).contains("config.toml"));
 }
+
+/// PER's importance-sampling exponent anneals over the interaction's env steps (not updates):
+/// `beta0` throughout pre-training, then `beta0 + (1 - beta0) * steps / beta_anneal_steps`.
+#[test]
+fn per_beta_anneals_over_interaction_env_steps() {
+    let _g = lock();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = tiny(Algo::A2cfd);
+    c.set("per.beta0=0.5").unwrap();
+    c.set("per.beta_anneal_steps=400").unwrap();
+    train(&c, Some(&demos(2, 0)), dir.path(), TrainOptions::default()).unwrap();
+    let rows: Vec<serde_json::Value> = read(dir.path(), "metrics.jsonl")
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let per_update = (c.a2c.num_envs * c.a2c.n_steps) as f64;
+    let mut interaction = 0;
+    for r in &rows {
+        let beta = r["losses"]["per_beta"].as_f64().unwrap();
+        if r["phase"] == "pretrain" {
+            assert_eq!(beta, 0.5, "{r}");
+            continue;
+        }
+        interaction += 1;
+        // The logged value is the mean over the rows' updates, each at the steps before it.
+        let steps = r["env_steps"].as_f64().unwrap();
+        let every = c.log.every_updates as f64;
+        let mean_steps = steps - per_update * (every + 1.0) / 2.0;
+        let want = 0.5 + 0.5 * (mean_steps / 400.0).min(1.0);
+        assert!(
+            (beta - want).abs() < 0.05,
+            "beta {beta}, want ~{want} at {steps}: {r}"
+        );
+    }
+    assert!(interaction >= 2, "{rows:?}");
+}

@@ -69,8 +69,10 @@ pub struct PerConfig {
     pub alpha: f64,
     /// Importance-sampling exponent at step 0, annealed linearly to 1. Default 0.6 (DQfD).
     pub beta0: f64,
-    /// Number of steps over which `beta` goes from `beta0` to 1. Default 450,000 (the paper's
-    /// CARLA training steps, §5.4), so it reaches 1 at the end of training.
+    /// Env steps over which `beta` goes from `beta0` to 1 (the learners count the interaction
+    /// phase's env steps: pre-training samples at `beta0`). Default 450,000 (the paper's CARLA
+    /// training steps, §5.4), so it reaches 1 at the end of training. (It used to be counted in
+    /// updates, 40 env steps each: `beta` ended near 0.63 in the full profile.)
     pub beta_anneal_steps: u64,
     /// Priority bonus of self-generated transitions, `eps_a`. Default 1e-3 (DQfD).
     pub eps_agent: f64,

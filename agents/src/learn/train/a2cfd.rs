@@ -118,7 +118,7 @@ impl<'a> A2cfd<'a> {
         for s in stored {
             replay.push_segment(s)?;
         }
-        let (replayed, replayed_terms) = replay.step_loss(&net.net, config, u.rng, u.number)?;
+        let (replayed, replayed_terms) = replay.step_loss(&net.net, config, u.rng, u.env_steps)?;
         let mut terms: Terms = onpolicy
             .values()
             .into_iter()
@@ -170,7 +170,8 @@ impl Learner for A2cfd<'_> {
         let replay = &mut self.replay;
         if u.phase == Phase::Pretrain {
             // The loss of a replayed mini-batch, a norm-clipped gradient step, new priorities.
-            let (loss, mut terms) = replay.step_loss(&self.a2c.net.net, config, u.rng, u.number)?;
+            let (loss, mut terms) =
+                replay.step_loss(&self.a2c.net.net, config, u.rng, u.env_steps)?;
             let total = finite(u.number, "the pre-training loss", &loss)?;
             let norm = self.a2c.opt.descend(&loss, config.a2c.max_grad_norm);
             replay.commit_priorities()?;

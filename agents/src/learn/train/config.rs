@@ -109,10 +109,11 @@ pub struct A2cConfig {
     /// Parallel environments of the `VecEnv` (each segment resets them with seeds derived from
     /// the run seed, the segment and the env index: `Rollouts::reset`). Default 8.
     pub num_envs: usize,
-    /// Threads stepping the envs (0 = rayon's default, one per core). Default 1: the envs are
-    /// stepped on the training thread (A2CfDoC's Expert on its own), which at 8 envs is faster
-    /// than handing each step to a pool (`ocirl bench train`: the hand-off and wake-up cost more
-    /// than a second thread gains). Results do not depend on it.
+    /// Threads stepping the envs; 0 (default) = automatic: one below
+    /// [`AUTO_PARALLEL_ENVS`] envs, else one per core. On one thread the envs are stepped on the
+    /// training thread itself (A2CfDoC's Expert on its own), which at 8 envs is faster than
+    /// handing each step to a pool: the hand-off and wake-up cost more than a second thread
+    /// gains (`ocirl bench train`); at 32 envs two threads win. Results do not depend on it.
     pub env_threads: usize,
     /// Steps per env per update (SB3 `n_steps`). Default 5 (SB3's; 20 was no better).
     pub n_steps: usize,
@@ -135,11 +136,24 @@ pub struct A2cConfig {
     pub stochastic: bool,
 }
 
+/// From this many envs, `a2c.env_threads = 0` steps them on one thread per core.
+pub const AUTO_PARALLEL_ENVS: usize = 16;
+
+impl A2cConfig {
+    /// The env-stepping threads `env_threads` stands for (see there); 0 = one per core.
+    pub fn env_stepping_threads(&self) -> usize {
+        match self.env_threads {
+            0 if self.num_envs < AUTO_PARALLEL_ENVS => 1,
+            n => n,
+        }
+    }
+}
+
 impl Default for A2cConfig {
     fn default() -> Self {
         A2cConfig {
             num_envs: 8,
-            env_threads: 1,
+            env_threads: 0,
             n_steps: 5,
             gamma: 0.99,
             gae_lambda: 1.0,

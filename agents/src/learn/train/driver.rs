@@ -122,6 +122,8 @@ pub(crate) struct Update<'r> {
     pub phase: Phase,
     /// Its number, counted from 0 over the run.
     pub number: u64,
+    /// Env steps of the run before it (the interaction's; pre-training takes none).
+    pub env_steps: u64,
     /// Whether it is its segment's last.
     pub ends_segment: bool,
     /// The run's generator.
@@ -327,6 +329,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
                 let step = self.learner.update(Update {
                     phase,
                     number: self.c.updates,
+                    env_steps: self.c.env_steps,
                     ends_segment,
                     rng: &mut self.rng,
                 })?;

@@ -220,16 +220,18 @@ impl Replay {
     }
 
     /// Samples a mini-batch and computes its loss (with gradient) and every term of it for
-    /// logging; remembers the new priorities.
+    /// logging; remembers the new priorities. The importance-sampling exponent is
+    /// [`PerConfig::beta_at`](crate::per::PerConfig::beta_at) the run's interaction env steps
+    /// so far (`beta0` through pre-training, 1 at `per.beta_anneal_steps`).
     pub fn step_loss(
         &mut self,
         net: &ActorCritic,
         config: &TrainConfig,
         rng: &mut ChaCha8Rng,
-        update: u64,
+        env_steps: u64,
     ) -> Result<(Tensor, Vec<(String, f64)>), TrainError> {
         let sampling = span(Part::Replay);
-        let beta = self.per.config().beta_at(update);
+        let beta = self.per.config().beta_at(env_steps);
         let sample = self.per.sample(config.fd.batch_size, beta, rng)?;
         let grid = net.action_grid().cloned();
         let b = assemble(
@@ -279,6 +281,7 @@ impl Replay {
             total += &m.weighted;
             values.push(("margin_loss".into(), m.loss.double_value(&[])));
         }
+        values.push(("per_beta".into(), beta));
         values.push((
             "demo_fraction".into(),
             b.is_demo

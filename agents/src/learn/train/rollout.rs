@@ -106,10 +106,10 @@ pub struct Rollouts {
 
 impl Rollouts {
     /// The training envs of `config`: `a2c.num_envs` envs of its env config on
-    /// `a2c.env_threads` threads (0 = rayon's default).
+    /// the threads of `a2c.env_threads` ([`A2cConfig::env_stepping_threads`](crate::train::A2cConfig::env_stepping_threads)).
     pub fn of(config: &TrainConfig) -> Result<Self, TrainError> {
         let n = config.a2c.num_envs;
-        let venv = VecEnv::new(config.env_config(), n, config.a2c.env_threads)?;
+        let venv = VecEnv::new(config.env_config(), n, config.a2c.env_stepping_threads())?;
         let dim = venv.obs_dim() + venv.raster_len();
         Ok(Rollouts {
             venv,
