@@ -112,6 +112,14 @@ pub trait Policy {
 
     /// The action for observation `obs` of `env`.
     fn act(&mut self, obs: &Obs, env: &Env) -> Result<Action, PolicyError>;
+
+    /// Facts about this policy in `env` that do not stop it from driving there but belong in
+    /// a report (a trained policy: the reward it was trained under, when not `env`'s). Default:
+    /// none.
+    fn notes(&self, env: &Env) -> Vec<String> {
+        let _ = env;
+        Vec::new()
+    }
 }
 
 /// The reset seed of evaluation episode `episode` of evaluation seed `seed`:
@@ -302,6 +310,10 @@ pub struct EvalReport {
     pub by_task: Vec<TaskSummary>,
     /// Per episode.
     pub rows: Vec<EpisodeRow>,
+    /// What a reader should know about the policy in this env ([`Policy::notes`]), e.g. that
+    /// it was trained under another reward (its returns are in this env's reward).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
 }
 
 /// Watches episodes as they are driven: a recorder (Rerun, in `ocirl-tools`), a live view,
@@ -373,6 +385,7 @@ pub fn evaluate_observed(
     config.env.validate()?;
     let town = Arc::new(Town::from_spec(&config.env.town)?);
     let mut envs = TaskEnvs::new(&config.env, &config.tasks, &town)?;
+    let notes = policy.notes(envs.get(config.tasks[0]));
     let mut rows = Vec::with_capacity(config.episodes);
     for i in 0..config.episodes {
         let kind = config.tasks[i % config.tasks.len()];
@@ -382,13 +395,15 @@ pub fn evaluate_observed(
         on_episode(&row);
         rows.push(row);
     }
-    Ok(EvalReport::from_rows(
+    let mut report = EvalReport::from_rows(
         policy.name(),
         config.env.town.clone(),
         town.fingerprint(),
         config.seed,
         rows,
-    ))
+    );
+    report.notes = notes;
+    Ok(report)
 }
 
 /// One env per distinct task, all on one town (the town and its geometry are built once).
@@ -598,6 +613,7 @@ impl EvalReport {
             mean_speed_kmh: ratio(distance, time) * 3.6,
             by_task,
             rows,
+            notes: Vec::new(),
         }
     }
 
@@ -671,6 +687,9 @@ impl fmt::Display for EvalReport {
                 pct(t.success_ci95[1]),
                 pct(t.route_completion)
             )?;
+        }
+        for note in &self.notes {
+            writeln!(f, "  note: {note}")?;
         }
         Ok(())
     }

@@ -407,7 +407,7 @@ fn run_dir_config_and_checkpoint_errors_are_clear() {
 }
 
 #[test]
-fn a_policy_refuses_a_mismatched_env() {
+fn a_policy_refuses_an_env_it_cannot_drive_and_notes_another_reward() {
     let _torch = lock();
     let dir = tempfile::tempdir().unwrap();
     let mut c = tiny(Algo::A2c);
@@ -418,6 +418,27 @@ fn a_policy_refuses_a_mismatched_env() {
     eval.env.sensors.lane.count = 8;
     let e = evaluate(&eval, &mut policy).unwrap_err().to_string();
     assert!(e.contains("observation layout"), "{e}");
+    let mut eval = EvalConfig::new("town1", 1, 0);
+    eval.env.vehicle = "van".into();
+    let e = evaluate(&eval, &mut policy).unwrap_err().to_string();
+    assert!(e.contains("vehicle"), "{e}");
+    // Another reward does not change how the policy acts: it drives, and the report says so.
+    let mut eval = EvalConfig::new("town1", 1, 0);
+    let same = evaluate(&eval, &mut policy).unwrap();
+    assert!(same.notes.is_empty(), "{:?}", same.notes);
+    eval.env.reward.carla.alpha_collision *= 2.0;
+    let other = evaluate(&eval, &mut policy).unwrap();
+    assert_eq!(other.rows[0].distance_m, same.rows[0].distance_m);
+    assert_eq!(other.notes.len(), 1, "{:?}", other.notes);
+    assert!(
+        other.notes[0].contains("trained with reward"),
+        "{:?}",
+        other.notes
+    );
+    assert!(
+        other.to_string().contains("note: trained with reward"),
+        "{other}"
+    );
     let e = load_policy(&dir.path().join("absent"))
         .unwrap_err()
         .to_string();

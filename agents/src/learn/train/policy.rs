@@ -157,18 +157,19 @@ impl NetPolicy {
         &self.net
     }
 
-    /// Refuses an env whose spec differs from the one the policy was trained on.
+    /// Refuses an env the policy cannot drive: another observation layout, raster or vehicle
+    /// (another reward is fine: [`check_spec`]).
     pub fn check_env(&self, env: &Env) -> Result<(), PolicyError> {
         check_spec(&self.file.env_spec, env)
     }
 }
 
-/// Compares a policy's spec with an env's; the error lists every difference.
+/// Compares a policy's spec with an env's: what decides how it acts (the observation layout,
+/// the raster, the vehicle) must be the same, and the error lists every difference. The
+/// reward does not change how a policy acts, so a policy trained under another reward drives
+/// (its returns are then in the env's reward: [`spec_notes`] says so).
 pub(crate) fn check_spec(trained: &EnvSpec, env: &Env) -> Result<(), PolicyError> {
     let here = env_spec(env);
-    if &here == trained {
-        return Ok(());
-    }
     let mut diffs = Vec::new();
     if trained.obs_layout != here.obs_layout {
         diffs.push(format!(
@@ -191,16 +192,28 @@ pub(crate) fn check_spec(trained: &EnvSpec, env: &Env) -> Result<(), PolicyError
             trained.vehicle, here.vehicle
         ));
     }
-    if trained.reward != here.reward {
-        diffs.push(format!(
-            "reward: trained with `{}`, this env has `{}`",
-            trained.reward.kind, here.reward.kind
-        ));
+    if diffs.is_empty() {
+        return Ok(());
     }
     Err(PolicyError::Config(format!(
         "the policy does not fit this environment: {}",
         diffs.join("; ")
     )))
+}
+
+/// What a report of a policy trained under `trained` should say about `env`: a different
+/// reward (kind or parameters).
+pub(crate) fn spec_notes(trained: &EnvSpec, env: &Env) -> Vec<String> {
+    let here = env_spec(env);
+    if trained.reward == here.reward {
+        return Vec::new();
+    }
+    let show = |r: &crate::dataset::RewardSpec| format!("`{}`", r.kind);
+    vec![format!(
+        "trained with reward {}, evaluated with {}: returns are in the evaluation's reward",
+        show(&trained.reward),
+        show(&here.reward)
+    )]
 }
 
 /// The mean action of `net` for one observation.
@@ -226,6 +239,10 @@ impl Policy for NetPolicy {
 
     fn act(&mut self, obs: &Obs, _env: &Env) -> Result<Action, PolicyError> {
         mean_action(&self.net, obs)
+    }
+
+    fn notes(&self, env: &Env) -> Vec<String> {
+        spec_notes(&self.file.env_spec, env)
     }
 }
 
