@@ -21,8 +21,10 @@
 //!   only with `doc.store_expert_transitions`); one gradient step on A2CfD's loss
 //!   (`fd.onpolicy_coef` times the on-policy n-step loss plus the loss of a replayed
 //!   mini-batch, `lambda_E` on demonstrations only), its gradients **value-clipped** at
-//!   `eps = alpha / beta` (eq. 2; [`Optimizer::clip_grad_value`](crate::train::optim::Optimizer::clip_grad_value)) instead of A2C's norm clip. The Expert
-//!   never learns.
+//!   `eps = alpha / beta` (eq. 2; [`clip_grad_value`](crate::train::optim::Optimizer::clip_grad_value))
+//!   instead of A2C's norm clip
+//!   (the fraction of components it changed is logged as `clip_fraction`). The Expert never
+//!   learns.
 //! - **Lines 13 and 18, the trust region**: every env step of the update, in time-major order
 //!   (step `t` of env 0, env 1, ...), goes to [`TrustRegion::record`] with both agents'
 //!   per-step rewards (env units) and whether each one's episode ended; a segment's last step
@@ -288,9 +290,11 @@ impl A2cfdoc<'_> {
             let e = crate::trust::TrustError::ClipValue { eps };
             return Err(TrainError::Config(format!("doc.trust: {e}")));
         }
-        ex.opt.clip_grad_value(eps);
+        let clipped = ex.opt.clip_grad_value(eps);
         terms.push(("grad_norm".into(), norm));
         terms.push(("grad_norm_clipped".into(), ex.opt.grad_norm()));
+        // How often eq. 2's clip binds: the fraction of gradient components it changed.
+        terms.push(("clip_fraction".into(), clipped));
         ex.opt.step();
         self.explorer.replay.commit_priorities()?;
         Ok((seg, expert_seg, terms))

@@ -48,6 +48,18 @@ pub fn adam(
     }
 }
 
+/// Clamps every element to `[-eps, eps]` (libtorch's `clamp_`; exact); returns how many it
+/// changed.
+pub fn clamp(g: &mut [f32], eps: f32) -> usize {
+    let mut changed = 0;
+    for x in g.iter_mut() {
+        let c = x.clamp(-eps, eps);
+        changed += usize::from(c != *x);
+        *x = c;
+    }
+    changed
+}
+
 /// `sum g^2`: each square rounded to `f32` (as libtorch's `square()`), summed in `f64` in a
 /// fixed order (eight interleaved partial sums, then their sum), so that the result is a
 /// function of `g` alone.
@@ -164,6 +176,16 @@ mod tests {
         assert_same("m", &m, &tm);
         assert_same("v", &v, &tv);
         assert_within_an_ulp("p", &p, &tp);
+    }
+
+    #[test]
+    fn clamp_is_libtorchs_and_counts_what_it_changed() {
+        let g = data(1001, 7);
+        let mut ours = g.clone();
+        let changed = clamp(&mut ours, 0.5);
+        let theirs = Tensor::from_slice(&g).clamp(-0.5, 0.5);
+        assert_same("clamp", &ours, &theirs);
+        assert_eq!(changed, g.iter().filter(|x| x.abs() > 0.5).count());
     }
 
     #[test]

@@ -197,10 +197,20 @@ impl Optimizer {
     }
 
     /// Clamps every gradient elementwise to `[-eps, eps]` (value clipping, A2CfDoC's eq. 2);
-    /// `eps` must be finite and positive (checked by the caller).
-    pub fn clip_grad_value(&mut self, eps: f64) {
+    /// `eps` must be finite and positive (checked by the caller). Returns the fraction of the
+    /// gradient's components the clip changed (how often it binds).
+    pub fn clip_grad_value(&mut self, eps: f64) -> f64 {
         let _s = span(Part::Optim);
-        let _ = tch::no_grad(|| self.grads.clamp_(-eps, eps));
+        if self.grads.device() == Device::Cpu {
+            // SAFETY: the flat gradient buffer, written while no libtorch op runs.
+            let g = unsafe { cpu_slice(&self.grads) };
+            return fused::clamp(g, eps as f32) as f64 / g.len().max(1) as f64;
+        }
+        tch::no_grad(|| {
+            let bound = self.grads.abs().gt(eps).sum(Kind::Float).double_value(&[]);
+            let _ = self.grads.clamp_(-eps, eps);
+            bound / self.grads.numel().max(1) as f64
+        })
     }
 
     /// One gradient-descent step on `loss` with the gradient norm clipped at `max_norm`;
