@@ -11,6 +11,7 @@ pub mod expert;
 pub mod learn;
 
 pub mod csvio;
+pub mod dirlock;
 pub mod fsio;
 pub mod overrides;
 

@@ -229,3 +229,57 @@ fn bench_train_reports_every_learner() {
     let e = err(&["bench", "train", "--set", "a2c.no_such_key=1"]);
     assert!(e.contains("no_such_key"), "{e}");
 }
+
+/// One writer per run directory: while `ocirl train` runs, a second `--resume` on its
+/// directory refuses and names the first process; once the first is killed (SIGKILL, so
+/// nothing of it cleans up), the directory resumes at once.
+#[test]
+fn a_second_writer_is_refused_and_a_killed_run_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let out_s = out.to_str().unwrap();
+    let mut args: Vec<&str> = vec!["train", "--algo", "a2c", "--town", "town1", "--out", out_s];
+    args.extend(TINY);
+    args.extend(["--set", "env_steps=400000", "--set", "log.eval_episodes=0"]);
+    let mut first = Command::new(env!("CARGO_BIN_EXE_ocirl"))
+        .args(&args)
+        .spawn()
+        .expect("ocirl runs");
+    let started = std::time::Instant::now();
+    while !out.join("metrics.csv").exists() {
+        assert!(
+            started.elapsed().as_secs() < 60,
+            "the first run did not start"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let mut again = args.clone();
+    again.push("--resume");
+    let e = err(&again);
+    assert!(
+        e.contains("being written by another process")
+            && e.contains(&format!("pid {}", first.id())),
+        "{e}"
+    );
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let mut resumed = args.clone();
+    resumed.extend(["--resume", "--set", "env_steps=400"]);
+    // The budget differs, so the config check (not the lock) is what answers now.
+    let e = err(&resumed);
+    assert!(e.contains("different config"), "{e}");
+    let mut same = args.clone();
+    same.push("--resume");
+    let mut second = Command::new(env!("CARGO_BIN_EXE_ocirl"))
+        .args(&same)
+        .spawn()
+        .expect("ocirl runs");
+    // It got the lock (it is running, not refused): stop it.
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    assert!(
+        second.try_wait().unwrap().is_none(),
+        "the resumed run exited early"
+    );
+    second.kill().unwrap();
+    second.wait().unwrap();
+}

@@ -92,6 +92,8 @@ pub struct Stage<'s> {
 /// The runner of one reproduction folder.
 pub struct Runner {
     dir: PathBuf,
+    /// One reproduction writes a folder at a time (`ocirl_agents::dirlock`).
+    _lock: ocirl_agents::dirlock::DirLock,
     state: Mutex<State>,
     session: usize,
     started: Instant,
@@ -101,9 +103,11 @@ pub struct Runner {
 impl Runner {
     /// Opens `dir` for a reproduction made with the profile `fingerprint`. A folder with a
     /// `state.json` is continued only with `resume` and the same fingerprint; without
-    /// `resume` it is an error, so finished work is never overwritten by accident.
+    /// `resume` it is an error, so finished work is never overwritten by accident. The folder
+    /// is locked while the runner lives: a second reproduction started on it refuses.
     pub fn open(dir: &Path, fingerprint: &str, resume: bool, quiet: bool) -> Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let lock = ocirl_agents::dirlock::DirLock::acquire(dir)?;
         let path = dir.join("state.json");
         let mut state = if path.exists() {
             let text = std::fs::read_to_string(&path)
@@ -149,6 +153,7 @@ impl Runner {
         let session = state.sessions.len() - 1;
         let runner = Self {
             dir: dir.to_path_buf(),
+            _lock: lock,
             state: Mutex::new(state),
             session,
             started: Instant::now(),

@@ -22,6 +22,7 @@ use std::path::{Path, PathBuf};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::dirlock::DirLock;
 use crate::nets::{load_weights, save_weights};
 use crate::train::driver::Net;
 use crate::train::metrics::{EpisodeWindow, MetricsFiles, MetricsRow, write_atomic};
@@ -228,18 +229,25 @@ pub struct RunDir {
     pub metrics: MetricsFiles,
     /// The checkpoint to resume from, if any.
     pub resume_from: Option<(State, PathBuf)>,
+    /// This process's lock on the directory (one writer at a time: [`crate::dirlock`]).
+    _lock: Option<DirLock>,
 }
 
 impl RunDir {
     /// Opens `out` for a new run (it must be absent or empty) or, with `resume`, for
     /// continuing: `config.toml` must hold `config`, and the latest checkpoint is read (a run
-    /// killed before its first checkpoint starts over).
+    /// killed before its first checkpoint starts over). The directory is locked for this
+    /// process while the `RunDir` lives: another process writing it is an error naming it.
     pub fn open(out: &Path, config: &TrainConfig, resume: bool) -> Result<Self, TrainError> {
         let err = |message: String| TrainError::RunDir {
             path: out.to_path_buf(),
             message,
         };
-        let exists_nonempty = std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
+        // The lock file alone (a run killed before it wrote anything) counts as empty.
+        let exists_nonempty = std::fs::read_dir(out).is_ok_and(|d| {
+            d.flatten()
+                .any(|e| e.file_name() != std::ffi::OsStr::new(crate::dirlock::LOCK_FILE))
+        });
         if !resume {
             if exists_nonempty {
                 return Err(err(
@@ -249,13 +257,17 @@ impl RunDir {
                 ));
             }
             std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
+            let lock = DirLock::acquire(out)?;
             write_atomic(&out.join(CONFIG_FILE), config.to_toml().as_bytes())?;
             return Ok(RunDir {
                 path: out.to_path_buf(),
                 metrics: MetricsFiles::create(out, Vec::new())?,
                 resume_from: None,
+                _lock: Some(lock),
             });
         }
+        // A missing directory has no config: the read below names it.
+        let lock = out.is_dir().then(|| DirLock::acquire(out)).transpose()?;
         let cfg_path = out.join(CONFIG_FILE);
         let text = std::fs::read_to_string(&cfg_path).map_err(|e| {
             err(format!(
@@ -285,6 +297,7 @@ impl RunDir {
             path: out.to_path_buf(),
             metrics: MetricsFiles::create(out, rows)?,
             resume_from,
+            _lock: lock,
         })
     }
 

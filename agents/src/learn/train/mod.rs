@@ -115,6 +115,9 @@ pub enum TrainError {
         /// What is wrong.
         message: String,
     },
+    /// Another process is writing the run directory.
+    #[error(transparent)]
+    Locked(#[from] crate::dirlock::LockError),
     /// Demonstrations missing, unusable or incompatible.
     #[error("demonstrations: {0}")]
     Demos(String),
