@@ -17,9 +17,12 @@ use crate::{RewardConfig, SimError};
 #[serde(deny_unknown_fields, default)]
 pub struct SensorConfig {
     /// Lane sensor: rays against lane boundaries and road edges (default 16 rays over 180°,
-    /// 20 m).
+    /// 20 m). A partial `[sensors.lane]` table keeps this default for the keys it omits.
+    #[serde(deserialize_with = "lane_fan")]
     pub lane: RayFan,
     /// Obstacle sensor: rays against curbs and props (default 16 rays around the car, 40 m).
+    /// A partial `[sensors.obstacle]` table keeps this default for the keys it omits.
+    #[serde(deserialize_with = "obstacle_fan")]
     pub obstacle: RayFan,
     /// The bird's-eye raster; absent (default) = off. `[sensors.raster]` in TOML enables it.
     pub raster: Option<RasterConfig>,
@@ -45,6 +48,34 @@ impl Default for SensorConfig {
             footprint_samples: [5, 3],
         }
     }
+}
+
+/// A `[sensors.lane]` or `[sensors.obstacle]` table: the keys it gives, over that sensor's
+/// default (the two fans have different defaults, so `RayFan` itself has none).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RayFanTable {
+    count: Option<usize>,
+    fov_deg: Option<f64>,
+    range: Option<f64>,
+}
+
+impl RayFanTable {
+    fn over(self, default: RayFan) -> RayFan {
+        RayFan {
+            count: self.count.unwrap_or(default.count),
+            fov_deg: self.fov_deg.unwrap_or(default.fov_deg),
+            range: self.range.unwrap_or(default.range),
+        }
+    }
+}
+
+fn lane_fan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<RayFan, D::Error> {
+    Ok(RayFanTable::deserialize(d)?.over(SensorConfig::default().lane))
+}
+
+fn obstacle_fan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<RayFan, D::Error> {
+    Ok(RayFanTable::deserialize(d)?.over(SensorConfig::default().obstacle))
 }
 
 /// How an episode is specified.

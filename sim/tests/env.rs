@@ -297,6 +297,22 @@ fn config_round_trips_through_toml_and_rejects_unknown_keys() {
     assert!(e.contains("episode.blocking_impulse"), "{e}");
     let raster = EnvConfig::from_toml_str("[sensors.raster]\nsize = 32\n", "r.toml").unwrap();
     assert_eq!(raster.sensors.raster.unwrap().size, 32);
+    // A partial table keeps its section's defaults for the keys it omits (each fan its own),
+    // and still refuses an unknown key.
+    let lane = EnvConfig::from_toml_str("[sensors.lane]\ncount = 8\n", "l.toml").unwrap();
+    let d = ocirl_sim::SensorConfig::default();
+    assert_eq!(lane.sensors.lane.count, 8);
+    assert_eq!(lane.sensors.lane.fov_deg, d.lane.fov_deg);
+    assert_eq!(lane.sensors.lane.range, d.lane.range);
+    assert_eq!(lane.sensors.obstacle, d.obstacle);
+    let obstacle =
+        EnvConfig::from_toml_str("[sensors.obstacle]\nrange = 10.0\n", "o.toml").unwrap();
+    assert_eq!(obstacle.sensors.obstacle.range, 10.0);
+    assert_eq!(obstacle.sensors.obstacle.fov_deg, d.obstacle.fov_deg);
+    let e = EnvConfig::from_toml_str("[sensors.lane]\ncuont = 8\n", "typo.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("typo.toml:") && e.contains("cuont"), "{e}");
     let e = Env::new(EnvConfig {
         vehicle: "tank".into(),
         ..EnvConfig::default()
