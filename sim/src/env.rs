@@ -248,6 +248,8 @@ pub struct Env {
     pub(crate) route_s: f64,
     pub(crate) time_limit: f64,
     started: bool,
+    /// The physics diverged this episode ([`SimError::Diverged`]): only a reset continues.
+    diverged: bool,
     pub(crate) ended: Option<EndReason>,
     /// Time spent off the drivable area so far, s.
     pub(crate) off_road_time: f64,
@@ -322,6 +324,7 @@ impl Env {
             route_s: 0.0,
             time_limit: 0.0,
             started: false,
+            diverged: false,
             ended: None,
             off_road_time: 0.0,
             stuck_time: 0.0,
@@ -379,6 +382,7 @@ impl Env {
         // Hinted at s = 0: a route that later passes near its start must not snap there.
         self.route_s = self.route.project([start.x, start.y], Some(0.0)).s;
         self.started = true;
+        self.diverged = false;
         self.ended = None;
         self.off_road_time = 0.0;
         self.stuck_time = 0.0;
@@ -387,10 +391,28 @@ impl Env {
             seed,
             ..Info::default()
         };
+        self.check_diverged()?;
         self.measure(ContactReport::default(), Action::default(), 0.0);
         self.info.terms = reward(&self.info.measurements, &self.config.reward);
         self.write_obs();
         Ok(())
+    }
+
+    /// [`SimError::Diverged`] if the physics state has blown up; the episode then needs a
+    /// reset (stepping it again is an error).
+    fn check_diverged(&mut self) -> Result<(), SimError> {
+        match self.world.divergence() {
+            None => Ok(()),
+            Some((quantity, value)) => {
+                self.diverged = true;
+                Err(SimError::Diverged {
+                    step: self.info.steps,
+                    body: "chassis",
+                    quantity,
+                    value,
+                })
+            }
+        }
     }
 
     /// Advances one control step with `action` (clipped to [-1, 1]²). A NaN or infinite
@@ -448,6 +470,9 @@ impl Env {
         if let Some(end) = self.ended {
             return Err(SimError::EpisodeOver(end.name().to_owned()));
         }
+        if self.diverged {
+            return Err(SimError::EpisodeOver("the simulation diverged".to_owned()));
+        }
         let t0 = self.profile.map(|_| Instant::now());
         let contact = self
             .world
@@ -455,6 +480,7 @@ impl Env {
         let t1 = self.profile.map(|_| Instant::now());
         let dt = self.config.world.control_dt;
         self.info.steps += 1;
+        self.check_diverged()?;
         self.info.time = f64::from(self.info.steps) * dt;
         self.measure(contact, a, dt);
         let t2 = self.profile.map(|_| Instant::now());
@@ -611,6 +637,13 @@ impl Env {
     /// The current episode's route.
     pub fn route(&self) -> &Route {
         &self.route
+    }
+
+    /// Mutable access to the physics world, for tests that need a state no action reaches
+    /// (a diverged one). Changing it mid-episode breaks the episode's measurements.
+    #[doc(hidden)]
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
     }
 
     /// The physics world, read only (the car's pose, velocity, wheels, contacts).

@@ -15,6 +15,23 @@ pub enum SimError {
         /// The offending value.
         value: f32,
     },
+    /// The physics blew up: the chassis's state is non-finite or beyond any car's (see
+    /// `World::divergence`). Not the action's fault: a bad vehicle file (a NaN or absurd
+    /// number) or a physics setting is the usual cause. Reset the env before stepping again.
+    #[error(
+        "the simulation diverged at step {step}: the {body}'s {quantity} is {value:.3e}; \
+         check the vehicle file and the physics settings"
+    )]
+    Diverged {
+        /// The env step (0 = at the reset).
+        step: u32,
+        /// The body (`chassis`).
+        body: &'static str,
+        /// What went out of bounds.
+        quantity: &'static str,
+        /// Its value.
+        value: f64,
+    },
     /// An action slice of the wrong length.
     #[error("an action has 2 components [steer, throttle_brake], got {0}")]
     ActionLength(usize),

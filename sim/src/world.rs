@@ -21,6 +21,13 @@ const TAG_CURB: u128 = 2;
 /// Marks a collider as a prop (building, pole, wall).
 const TAG_PROP: u128 = 3;
 
+/// The chassis's distance from the origin beyond which the simulation has diverged, m.
+pub const DIVERGED_POSITION_M: f64 = 1.0e6;
+/// The chassis speed beyond which the simulation has diverged, m/s.
+pub const DIVERGED_SPEED_MS: f64 = 1.0e3;
+/// The chassis spin beyond which the simulation has diverged, rad/s.
+pub const DIVERGED_SPIN_RADS: f64 = 1.0e3;
+
 /// Physics settings of a world.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -387,6 +394,51 @@ impl World {
             y: f64::from(pose.translation.y),
             yaw: f64::from(fwd.y).atan2(f64::from(fwd.x)),
         }
+    }
+
+    /// The first sign that the simulation has diverged, as `(quantity, value)`: a non-finite
+    /// or exploding chassis position (beyond [`DIVERGED_POSITION_M`]), orientation, linear
+    /// velocity (beyond [`DIVERGED_SPEED_MS`]) or angular velocity (beyond
+    /// [`DIVERGED_SPIN_RADS`]). `None` for a sane state. The bounds are far beyond anything a
+    /// car reaches (a town is a few km, a car < 100 m/s), so they catch only blow-ups.
+    pub fn divergence(&self) -> Option<(&'static str, f64)> {
+        let body = self.chassis();
+        let p = body.position();
+        let t = p.translation;
+        let q = p.rotation;
+        let (v, w) = (body.linvel(), body.angvel());
+        let norm = |x: f32, y: f32, z: f32| {
+            (f64::from(x).powi(2) + f64::from(y).powi(2) + f64::from(z).powi(2)).sqrt()
+        };
+        let checks = [
+            ("position, m", norm(t.x, t.y, t.z), DIVERGED_POSITION_M),
+            (
+                "orientation (quaternion norm)",
+                norm(q.x, q.y, q.z).hypot(f64::from(q.w)),
+                2.0,
+            ),
+            (
+                "linear velocity, m/s",
+                norm(v.x, v.y, v.z),
+                DIVERGED_SPEED_MS,
+            ),
+            (
+                "angular velocity, rad/s",
+                norm(w.x, w.y, w.z),
+                DIVERGED_SPIN_RADS,
+            ),
+        ];
+        checks
+            .into_iter()
+            .find(|&(_, value, bound)| !(value.is_finite() && value <= bound))
+            .map(|(what, value, _)| (what, value))
+    }
+
+    /// Sets the chassis's position (tests: a diverged state on demand).
+    #[doc(hidden)]
+    pub fn set_chassis_translation(&mut self, p: [f32; 3]) {
+        let chassis = self.vehicle.chassis();
+        self.physics.bodies[chassis].set_translation(Vector::new(p[0], p[1], p[2]), true);
     }
 
     /// The full 3D pose of the chassis frame.

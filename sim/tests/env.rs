@@ -489,3 +489,72 @@ fn try_reset_succeeds_like_reset() {
     assert_eq!(a.try_reset(17).unwrap().vector, b.reset(17).vector);
     assert_eq!(a.info().seed, 17);
 }
+
+/// A blown-up physics state is named as such (`SimError::Diverged`), at the step it happens
+/// and never as a bad action; the episode then needs a reset, after which it drives again.
+#[test]
+fn a_diverged_simulation_is_named_and_needs_a_reset() {
+    let mut env = Env::new(config("town1")).unwrap();
+    env.reset(3);
+    env.step(Action::new(0.0, 0.5)).unwrap();
+    env.world_mut()
+        .set_chassis_translation([f32::NAN, 0.0, 0.5]);
+    let e = env.step(Action::new(0.0, 0.5)).unwrap_err();
+    match &e {
+        SimError::Diverged {
+            step,
+            body,
+            quantity,
+            ..
+        } => {
+            assert_eq!((*step, *body), (2, "chassis"), "{e}");
+            assert!(quantity.contains("position"), "{e}");
+        }
+        other => panic!("expected Diverged, got {other}"),
+    }
+    assert!(e.to_string().contains("diverged at step 2"), "{e}");
+    let again = env.step(Action::new(0.0, 0.5)).unwrap_err().to_string();
+    assert!(
+        again.contains("diverged") && again.contains("reset"),
+        "{again}"
+    );
+    env.reset(3);
+    for _ in 0..20 {
+        env.step(Action::new(0.0, 0.5)).unwrap();
+    }
+    // Exploding, though finite, is divergence too.
+    env.world_mut().set_chassis_translation([2.0e6, 0.0, 0.5]);
+    assert!(matches!(
+        env.step(Action::new(0.0, 0.0)),
+        Err(SimError::Diverged { .. })
+    ));
+}
+
+/// A vehicle file with a NaN joint origin never gets as far as blaming an action: the first
+/// step or reset reports the divergence (or the vehicle loader the bad number).
+#[test]
+fn a_nan_vehicle_is_not_reported_as_a_bad_action() {
+    let dir = tempfile::tempdir().unwrap();
+    let assets = concat!(env!("CARGO_MANIFEST_DIR"), "/../vehicles/assets");
+    let urdf = std::fs::read_to_string(format!("{assets}/sedan.urdf")).unwrap();
+    let bad = urdf.replacen("1.45 0.78 -0.42", "NaN 0.78 -0.42", 1);
+    assert_ne!(bad, urdf);
+    std::fs::write(dir.path().join("nan.urdf"), bad).unwrap();
+    std::fs::copy(format!("{assets}/sedan.toml"), dir.path().join("nan.toml")).unwrap();
+    let cfg = EnvConfig {
+        vehicle: dir.path().join("nan.urdf").display().to_string(),
+        ..config("town1")
+    };
+    let result = Env::new(cfg).and_then(|mut env| {
+        env.try_reset(3)?;
+        for _ in 0..50 {
+            env.step(Action::new(0.2, 1.0))?;
+        }
+        Ok(())
+    });
+    match result {
+        Err(SimError::Diverged { .. } | SimError::Vehicle(_)) => {}
+        Err(e) => panic!("the NaN vehicle was blamed on something else: {e}"),
+        Ok(()) => panic!("a NaN joint origin drove 50 steps"),
+    }
+}
