@@ -272,7 +272,10 @@ fn generate(a: &GenerateArgs) -> Result<()> {
     }
     let town = Town::generate(&params, a.seed)
         .with_context(|| format!("cannot generate a town with seed {}", a.seed))?;
-    let text = town.layout().to_toml();
+    let text = town
+        .layout()
+        .context("a generated town always has a layout")?
+        .to_toml();
     ocirl_agents::fsio::write_atomic(&a.output, text.as_bytes())?;
     println!("wrote {}: {}", a.output.display(), summary(&town));
     Ok(())

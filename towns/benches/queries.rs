@@ -72,7 +72,7 @@ fn bench(c: &mut Criterion) {
         })
     });
     c.bench_function("town1/build from layout", |b| {
-        let layout = town.layout().clone();
+        let layout = town.layout().unwrap().clone();
         b.iter(|| black_box(Town::from_layout(&layout).expect("valid")))
     });
 }

@@ -443,7 +443,7 @@ struct Network {
 }
 
 /// Appends the segments of the polyline `pts` to `v`.
-fn push_line(v: &mut Vec<Segment>, pts: &[Vec2]) {
+pub(crate) fn push_line(v: &mut Vec<Segment>, pts: &[Vec2]) {
     for w in pts.windows(2) {
         v.push(Segment { a: w[0], b: w[1] });
     }
@@ -763,41 +763,76 @@ impl Network {
 
     /// The town, with its spatial indexes (lane segments, area cells) and no props yet.
     fn into_town(self, layout: &Layout, drivable_length: f64) -> Town {
-        let mut segs = Vec::new();
-        for l in &self.lanes {
-            let pts = l.centerline.points();
-            for (k, w) in pts.windows(2).enumerate() {
-                segs.push(LaneSeg {
-                    idx: segs.len() as u32,
-                    lane: l.id.0,
-                    seg: k as u32,
-                    heading: heading_of(sub(w[1], w[0])),
-                    a: w[0],
-                    b: w[1],
-                });
-            }
-        }
-        let lane_index = RTree::bulk_load(segs.clone());
-        let area_index = RTree::bulk_load(self.cells);
-        Town {
+        assemble(Parts {
             name: layout.name.clone(),
-            layout: layout.clone(),
+            layout: Some(layout.clone()),
             junctions: self.junctions,
             roads: self.roads,
             lanes: self.lanes,
             road_edges: self.road_edges,
             lane_boundaries: self.lane_boundaries,
             sidewalk_edges: self.sidewalk_edges,
-            props: Vec::new(),
-            bounds: ([0.0, 0.0], [0.0, 0.0]),
+            cells: self.cells,
             drivable_length,
-            fingerprint: String::new(),
-            lane_segs: segs,
-            lane_index,
-            lane_grid: std::sync::OnceLock::new(),
-            area_index,
+        })
+    }
+}
+
+/// What a town is made of before its indexes: from a layout ([`build`]) or an OpenDRIVE
+/// file ([`crate::odr`]).
+pub(crate) struct Parts {
+    pub(crate) name: String,
+    pub(crate) layout: Option<Layout>,
+    pub(crate) junctions: Vec<Junction>,
+    pub(crate) roads: Vec<Road>,
+    pub(crate) lanes: Vec<Lane>,
+    pub(crate) road_edges: Vec<Segment>,
+    pub(crate) lane_boundaries: Vec<Segment>,
+    pub(crate) sidewalk_edges: Vec<Segment>,
+    pub(crate) cells: Vec<Cell>,
+    pub(crate) drivable_length: f64,
+}
+
+/// The town from its parts, with its spatial indexes (lane segments, area cells), bounds
+/// and fingerprint, and no props (those come from [`place_props`], which recomputes both).
+pub(crate) fn assemble(p: Parts) -> Town {
+    let mut segs = Vec::new();
+    for l in &p.lanes {
+        let pts = l.centerline.points();
+        for (k, w) in pts.windows(2).enumerate() {
+            segs.push(LaneSeg {
+                idx: segs.len() as u32,
+                lane: l.id.0,
+                seg: k as u32,
+                heading: heading_of(sub(w[1], w[0])),
+                a: w[0],
+                b: w[1],
+            });
         }
     }
+    let lane_index = RTree::bulk_load(segs.clone());
+    let area_index = RTree::bulk_load(p.cells);
+    let mut town = Town {
+        name: p.name,
+        layout: p.layout,
+        junctions: p.junctions,
+        roads: p.roads,
+        lanes: p.lanes,
+        road_edges: p.road_edges,
+        lane_boundaries: p.lane_boundaries,
+        sidewalk_edges: p.sidewalk_edges,
+        props: Vec::new(),
+        bounds: ([0.0, 0.0], [0.0, 0.0]),
+        drivable_length: p.drivable_length,
+        fingerprint: String::new(),
+        lane_segs: segs,
+        lane_index,
+        lane_grid: std::sync::OnceLock::new(),
+        area_index,
+    };
+    town.bounds = compute_bounds(&town);
+    town.fingerprint = fingerprint(&town);
+    town
 }
 
 /// Props: the automatic scenery, then the hand-placed ones (checked: none on the road); then

@@ -193,6 +193,10 @@ pub enum ErrorKind {
     /// The layout has no roads.
     #[error("the layout has no roads")]
     Empty,
+    /// A malformed or unsupported OpenDRIVE file (XML syntax, a missing or bad attribute, a
+    /// link to an unknown road, a network ocirl cannot represent).
+    #[error("{0}")]
+    OpenDrive(String),
 }
 
 /// One problem in a layout, with where it is.
@@ -264,7 +268,7 @@ pub enum TownError {
         reason: String,
     },
     /// A layout file could not be read.
-    #[error("cannot read layout file {}", path.display())]
+    #[error("cannot read town file {}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
@@ -275,6 +279,9 @@ pub enum TownError {
     /// A malformed or invalid layout.
     #[error("invalid layout:\n{0}")]
     Layout(#[from] LayoutError),
+    /// A malformed OpenDRIVE file, or one ocirl cannot represent.
+    #[error("invalid OpenDRIVE file:\n{0}")]
+    OpenDrive(LayoutError),
     /// Generator parameters out of range.
     #[error("invalid generator parameters: {0}")]
     BadParams(String),

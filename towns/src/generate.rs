@@ -517,7 +517,11 @@ fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
 
 /// The layout of a generated town: deterministic in `(params, seed)`.
 pub fn generate_layout(params: &GenParams, seed: u64) -> Result<Layout, TownError> {
-    Ok(generate(params, seed)?.layout().clone())
+    let town = generate(params, seed)?;
+    Ok(town
+        .layout
+        .clone()
+        .unwrap_or_else(|| Layout::new(&town.name)))
 }
 
 /// Generates a valid town. Retries a few plans (from seeds derived from `seed`) if one is

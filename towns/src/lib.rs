@@ -27,6 +27,7 @@ pub mod generate;
 pub mod geom;
 mod grid;
 pub mod layout;
+pub mod odr;
 pub mod presets;
 pub mod route;
 pub(crate) mod scenery;

@@ -331,7 +331,7 @@ impl PointDistance for Cell {
 #[derive(Debug)]
 pub struct Town {
     pub(crate) name: String,
-    pub(crate) layout: Layout,
+    pub(crate) layout: Option<Layout>,
     pub(crate) junctions: Vec<Junction>,
     pub(crate) roads: Vec<Road>,
     pub(crate) lanes: Vec<Lane>,
@@ -349,10 +349,14 @@ pub struct Town {
 }
 
 impl Town {
-    /// "town1" | "town2" | "figure8" (a preset) | "seed:N" (generated, default params) | a
-    /// path to a layout file.
+    /// "town1" | "town2" | "figure8" (a preset) | "carla:Town01" | "carla:Town02" (CARLA's
+    /// maps, imported from OpenDRIVE) | "seed:N" (generated, default params) | a path to a
+    /// layout file (`.toml`) or an OpenDRIVE file (`.xodr`).
     pub fn from_spec(spec: &str) -> Result<Town, TownError> {
         let spec_t = spec.trim();
+        if spec_t.starts_with("carla:") {
+            return crate::odr::carla(spec_t);
+        }
         if let Some(seed) = spec_t.strip_prefix("seed:") {
             let seed: u64 = seed.trim().parse().map_err(|_| TownError::BadSpec {
                 spec: spec.to_string(),
@@ -370,8 +374,9 @@ impl Town {
         Err(TownError::BadSpec {
             spec: spec.to_string(),
             reason: format!(
-                "not a preset ({}), not `seed:N`, and no such file",
-                crate::presets::NAMES.join(", ")
+                "not a preset ({}, {}), not `seed:N`, and no such file",
+                crate::presets::NAMES.join(", "),
+                crate::odr::CARLA_PRESETS.join(", ")
             ),
         })
     }
@@ -387,8 +392,15 @@ impl Town {
         crate::generate::generate(params, seed)
     }
 
-    /// Reads, validates and builds a layout file.
+    /// Reads, validates and builds a layout file, or imports an OpenDRIVE file (by its
+    /// `.xodr` extension).
     pub fn from_file(path: &Path) -> Result<Town, TownError> {
+        let xodr = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("xodr"));
+        if xodr {
+            return crate::odr::load(path);
+        }
         Town::from_layout(&layout::load(path)?)
     }
 
@@ -403,9 +415,10 @@ impl Town {
         &self.name
     }
 
-    /// The layout it was built from ([`Layout::to_toml`] writes it as a file).
-    pub fn layout(&self) -> &Layout {
-        &self.layout
+    /// The layout it was built from ([`Layout::to_toml`] writes it as a file); `None` for a
+    /// town imported from OpenDRIVE.
+    pub fn layout(&self) -> Option<&Layout> {
+        self.layout.as_ref()
     }
 
     /// A short hex digest of the geometry (lanes, connections, curbs, lines, sidewalks,

@@ -288,15 +288,15 @@ fn every_problem_is_reported() {
 fn round_trip_generate_save_load() {
     for seed in [0u64, 1, 17, 123_456_789] {
         let town = Town::generate(&GenParams::default(), seed).unwrap();
-        let text = town.layout().to_toml();
+        let text = town.layout().unwrap().to_toml();
         let back = layout::parse(&text, "generated.toml").unwrap();
-        assert_eq!(&back, town.layout());
+        assert_eq!(Some(&back), town.layout());
         let again = Town::from_layout(&back).unwrap();
         assert_eq!(again.fingerprint(), town.fingerprint(), "seed {seed}");
     }
     for name in ocirl_towns::presets::NAMES {
         let town = Town::preset(name).unwrap();
-        let text = town.layout().to_toml();
+        let text = town.layout().unwrap().to_toml();
         let again = Town::from_layout(&layout::parse(&text, "x.toml").unwrap()).unwrap();
         assert_eq!(again.fingerprint(), town.fingerprint(), "{name}");
     }

@@ -312,7 +312,7 @@ fn generated_junction_geometry_varies_within_and_across_towns() {
 #[test]
 fn a_generated_layout_round_trips_through_toml_with_its_corner_radii() {
     let t = Town::from_spec("seed:2003").unwrap();
-    let text = t.layout().to_toml();
+    let text = t.layout().unwrap().to_toml();
     assert!(text.contains("corner_radius"), "{text}");
     let back =
         Town::from_layout(&ocirl_towns::layout::parse(&text, "seed-2003.toml").unwrap()).unwrap();
