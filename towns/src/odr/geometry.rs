@@ -255,8 +255,8 @@ mod tests {
             )
         }]);
         let e = p.pose(20.0);
-        // Exact arc length of y = x^2/100 from 0 to u equals 20 at u ~ 19.49.
-        assert!((e.p[0] - 19.49).abs() < 0.02, "{:?}", e.p);
+        // The arc length of y = x^2/100 from 0 to u is 20 at u = 19.51526 (closed form).
+        assert!((e.p[0] - 19.51526).abs() < 1e-3, "{:?}", e.p);
         assert!((e.p[1] - e.p[0] * e.p[0] / 100.0).abs() < 1e-6);
     }
 }

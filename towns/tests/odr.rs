@@ -1,0 +1,317 @@
+//! OpenDRIVE import: CARLA's towns against their published figures, errors with positions,
+//! and mangled files that must give errors, never panics.
+
+use ocirl_towns::{ErrorKind, JunctionKind, Town, TownError};
+
+const RING: &str = include_str!("data/ring.xodr");
+
+fn import(text: &str) -> Result<Town, TownError> {
+    ocirl_towns::odr::parse(text, "test.xodr", "test")
+}
+
+/// The error lines of an import that must fail.
+fn errors(text: &str) -> Vec<String> {
+    match import(text) {
+        Ok(_) => panic!("import succeeded"),
+        Err(TownError::OpenDrive(e)) => e.diagnostics.iter().map(|d| d.to_string()).collect(),
+        Err(e) => panic!("not an OpenDRIVE error: {e}"),
+    }
+}
+
+#[test]
+fn carla_towns_match_their_published_figures() {
+    // CARLA's documentation: Town01 2.9 km of road, Town02 1.4 km; the .xodr files hold 12
+    // and 8 junctions, all T-junctions.
+    for (spec, km, junctions, road_lanes) in
+        [("carla:Town01", 2.9, 12, 36), ("carla:Town02", 1.4, 8, 24)]
+    {
+        let t0 = std::time::Instant::now();
+        let town = Town::from_spec(spec).unwrap();
+        let took = t0.elapsed().as_secs_f64();
+        assert!(took < 1.0, "{spec}: import took {took:.2} s");
+        assert!(town.is_strongly_connected(), "{spec}");
+        let d = town.drivable_length() / 1000.0;
+        assert!((d - km).abs() / km < 0.10, "{spec}: {d:.3} km vs {km} km");
+        assert_eq!(town.junctions().len(), junctions, "{spec}");
+        assert_eq!(town.junction_count(JunctionKind::T), junctions, "{spec}");
+        let roads = town.lanes().iter().filter(|l| !l.is_connection()).count();
+        assert_eq!(roads, road_lanes, "{spec}");
+        // Every T-junction: 6 movements, one lane each.
+        for j in town.junctions() {
+            assert_eq!(j.connections.len(), 6, "{spec} junction {}", j.name);
+            assert!(j.boundary.len() >= 6, "{spec} junction {}", j.name);
+        }
+        assert!(town.layout().is_none());
+        // Lanes are about CARLA's 4 m wide; sidewalks, curbs and lines exist.
+        for l in town.lanes() {
+            assert!(
+                (l.width - 4.0).abs() < 0.5,
+                "{spec}: lane width {}",
+                l.width
+            );
+        }
+        assert!(!town.road_edges().is_empty() && !town.sidewalk_edges().is_empty());
+        assert!(!town.lane_boundaries().is_empty());
+        // Deterministic.
+        assert_eq!(
+            Town::from_spec(spec).unwrap().fingerprint(),
+            town.fingerprint()
+        );
+    }
+}
+
+#[test]
+fn carla_town_areas_and_routes() {
+    let town = Town::from_spec("carla:Town01").unwrap();
+    // Lane centres are on their lane, junction connection midpoints in their junction.
+    for l in town.lanes() {
+        let mid = l.centerline.point_at(l.length() / 2.0);
+        match l.kind {
+            ocirl_towns::LaneKind::Road { .. } => match town.area(mid) {
+                ocirl_towns::Area::Lane { lane, heading } => {
+                    assert_eq!(lane, l.id);
+                    let h = l.centerline.heading_at(l.length() / 2.0);
+                    assert!(ocirl_towns::geom::wrap_angle(heading - h).abs() < 0.2);
+                }
+                other => panic!("lane {} centre is {other:?}", l.id.0),
+            },
+            ocirl_towns::LaneKind::Connection { junction, .. } => {
+                assert_eq!(town.area(mid), ocirl_towns::Area::Junction(junction));
+            }
+        }
+    }
+    for kind in [
+        ocirl_towns::RouteKind::Straight,
+        ocirl_towns::RouteKind::OneTurn,
+        ocirl_towns::RouteKind::Navigation,
+    ] {
+        for seed in 0..5 {
+            let r = town.sample_route(kind, 200.0, seed).unwrap();
+            assert!(r.length() >= 200.0);
+        }
+    }
+}
+
+#[test]
+fn a_file_imports_through_from_spec_and_from_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ring.xodr");
+    std::fs::write(&path, RING).unwrap();
+    let a = Town::from_spec(path.to_str().unwrap()).unwrap();
+    let b = Town::from_file(&path).unwrap();
+    assert_eq!(a.fingerprint(), b.fingerprint());
+    assert_eq!(a.name(), "ring");
+    assert_eq!(a.junctions().len(), 1);
+    assert_eq!(a.lanes().len(), 2);
+    assert!(a.is_strongly_connected());
+    // The ring of radius 50 m: the road plus its junction, about 2 pi 50 m.
+    assert!(
+        (a.drivable_length() - 314.16).abs() < 10.0,
+        "{}",
+        a.drivable_length()
+    );
+}
+
+#[test]
+fn malformed_files_name_file_line_and_column() {
+    let cases: Vec<(String, &str, &str)> = vec![
+        (
+            "<OpenDRIVE><road".to_string(),
+            "test.xodr:1:",
+            "not well-formed XML",
+        ),
+        ("just text".to_string(), "test.xodr:1:", "XML"),
+        (
+            "<OpenDRIVE></OpenDRIVE>".to_string(),
+            "test.xodr:1:1:",
+            "no <road>",
+        ),
+        ("<Other/>".to_string(), "test.xodr:1:1:", "not <OpenDRIVE>"),
+        (
+            RING.replace(" length=\"100\">", ">"),
+            "test.xodr:12:13:",
+            "<geometry> has no `length` attribute",
+        ),
+        (
+            RING.replace(
+                "curvature=\"0.02\"/>\n            </geometry>\n            <geometry s=\"100\"",
+                "curvature=\"NaN\"/>\n            </geometry>\n            <geometry s=\"100\"",
+            ),
+            "test.xodr:13:22:",
+            "`curvature` = NaN is not a finite number",
+        ),
+        (
+            RING.replace("hdg=\"0\" length=\"100\"", "hdg=\"0\" length=\"0\""),
+            "test.xodr:12:13:",
+            "zero length",
+        ),
+        (
+            RING.replace(
+                "elementId=\"1\" contactPoint=\"end\"",
+                "elementId=\"7\" contactPoint=\"end\"",
+            ),
+            "test.xodr:39:13:",
+            "links to unknown road `7`",
+        ),
+        (
+            RING.replace("x=\"0\" y=\"0\"", "x=\"1e300\" y=\"0\""),
+            "test.xodr:12:29:",
+            "out of range",
+        ),
+        (
+            RING.replace(
+                "<predecessor elementType=\"junction\" elementId=\"100\"/>",
+                "",
+            ),
+            "test.xodr:6:5:",
+            "leads to no junction",
+        ),
+        (
+            RING.replace("<successor id=\"-1\"/>", ""),
+            "test.xodr:37:5:",
+            "needs exactly one incoming and one outgoing lane",
+        ),
+    ];
+    for (text, at, what) in cases {
+        let errs = errors(&text);
+        assert!(
+            errs.iter().any(|e| e.starts_with(at) && e.contains(what)),
+            "wanted `{at} ... {what}`, got {errs:#?}"
+        );
+    }
+    // A missing file names the path.
+    let err = Town::from_spec("/nonexistent/dir/map.xodr").unwrap_err();
+    assert!(matches!(err, TownError::BadSpec { .. }), "{err}");
+    let err = Town::from_file(std::path::Path::new("/nonexistent/map.xodr")).unwrap_err();
+    assert!(err.to_string().contains("/nonexistent/map.xodr"), "{err}");
+}
+
+/// A deterministic stream of numbers for the mangler.
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self, n: usize) -> usize {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 33) as usize) % n.max(1)
+    }
+}
+
+/// Byte ranges of every attribute value (between the quotes) in `text`.
+fn value_spans(text: &str) -> Vec<(usize, usize)> {
+    let b = text.as_bytes();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i + 1 < b.len() {
+        if b[i] == b'=' && b[i + 1] == b'"' {
+            if let Some(end) = text[i + 2..].find('"') {
+                out.push((i + 2, i + 2 + end));
+                i += 2 + end;
+            }
+        }
+        i += 1;
+    }
+    out
+}
+
+/// Byte ranges of every whole attribute (` key="value"`).
+fn attr_spans(text: &str) -> Vec<(usize, usize)> {
+    value_spans(text)
+        .into_iter()
+        .filter_map(|(s, e)| {
+            let key_start = text[..s - 2].rfind(' ')?;
+            Some((key_start, e + 1))
+        })
+        .collect()
+}
+
+fn mangles(base: &str, seed: u64, n_each: usize) -> Vec<(String, String)> {
+    let mut rng = Lcg(seed);
+    let mut out = Vec::new();
+    let len = base.len();
+    for k in 0..n_each {
+        let mut cut =
+            (len as u128 * (k as u128 * 7919 % n_each as u128 + 1) / (n_each as u128 + 1)) as usize;
+        while !base.is_char_boundary(cut) {
+            cut -= 1;
+        }
+        out.push((format!("truncated at byte {cut}"), base[..cut].to_string()));
+    }
+    let attrs = attr_spans(base);
+    for _ in 0..n_each {
+        let (s, e) = attrs[rng.next(attrs.len())];
+        out.push((
+            format!("attribute `{}` removed", &base[s..e].trim()),
+            format!("{}{}", &base[..s], &base[e..]),
+        ));
+    }
+    let values = value_spans(base);
+    let bad = [
+        "NaN",
+        "inf",
+        "-inf",
+        "1e308",
+        "-1e308",
+        "1e30",
+        "-1e30",
+        "0",
+        "-0",
+        "-1",
+        "abc",
+        "",
+        "99999",
+        "3.4e38",
+        "1e-320",
+        "-2147483649",
+        "2147483648",
+        "0x10",
+        "1,5",
+        "+",
+        "nan(1)",
+    ];
+    for _ in 0..n_each {
+        let (s, e) = values[rng.next(values.len())];
+        let v = bad[rng.next(bad.len())];
+        out.push((
+            format!("value `{}` at byte {s} set to `{v}`", &base[s..e]),
+            format!("{}{v}{}", &base[..s], &base[e..]),
+        ));
+    }
+    // Whole lines dropped (elements lost, tags unbalanced or links gone).
+    let lines: Vec<&str> = base.lines().collect();
+    for _ in 0..n_each / 2 {
+        let k = rng.next(lines.len());
+        let mut v = lines.clone();
+        v.remove(k);
+        out.push((format!("line {} removed", k + 1), v.join("\n")));
+    }
+    out
+}
+
+#[test]
+fn mangled_files_give_errors_with_positions_never_panics() {
+    let town2 = ocirl_towns::odr::carla_text("carla:Town02").unwrap();
+    let mut cases = mangles(RING, 1, 80);
+    cases.extend(mangles(town2, 2, 30));
+    assert!(cases.len() >= 300, "{}", cases.len());
+    let mut failed = 0;
+    for (what, text) in &cases {
+        let result = std::panic::catch_unwind(|| import(text));
+        match result {
+            Err(_) => panic!("panic on a mangled file: {what}"),
+            Ok(Ok(_)) => {}
+            Ok(Err(TownError::OpenDrive(e))) => {
+                failed += 1;
+                for d in &e.diagnostics {
+                    assert!(d.loc.is_some(), "{what}: no position in `{d}`");
+                    assert!(matches!(d.kind, ErrorKind::OpenDrive(_)), "{what}: {d}");
+                }
+            }
+            Ok(Err(e)) => panic!("{what}: unexpected error kind {e}"),
+        }
+    }
+    // Most mangles break the file; the rest (a removed optional attribute) still import.
+    assert!(failed * 2 > cases.len(), "{failed} of {}", cases.len());
+}
