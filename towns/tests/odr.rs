@@ -205,11 +205,12 @@ fn value_spans(text: &str) -> Vec<(usize, usize)> {
     let mut out = Vec::new();
     let mut i = 0;
     while i + 1 < b.len() {
-        if b[i] == b'=' && b[i + 1] == b'"' {
-            if let Some(end) = text[i + 2..].find('"') {
-                out.push((i + 2, i + 2 + end));
-                i += 2 + end;
-            }
+        if b[i] == b'='
+            && b[i + 1] == b'"'
+            && let Some(end) = text[i + 2..].find('"')
+        {
+            out.push((i + 2, i + 2 + end));
+            i += 2 + end;
         }
         i += 1;
     }
