@@ -42,6 +42,27 @@ fn carla_towns_match_their_published_figures() {
             assert!(j.boundary.len() >= 6, "{spec} junction {}", j.name);
         }
         assert!(town.layout().is_none());
+        // CARLA's roads: one lane each way, from one junction to another.
+        for r in town.roads() {
+            assert_eq!(
+                (r.forward_lanes.len(), r.backward_lanes.len()),
+                (1, 1),
+                "{}",
+                r.name
+            );
+            assert_eq!(r.lanes_per_direction, 1);
+            let f = town.lane(r.forward_lanes[0]);
+            let start = f.centerline.points()[0];
+            let from = town.junctions()[r.from.0 as usize].center;
+            let to = town.junctions()[r.to.0 as usize].center;
+            let end = *f.centerline.points().last().unwrap();
+            assert!(
+                ocirl_towns::geom::dist(start, from) < ocirl_towns::geom::dist(start, to)
+                    || ocirl_towns::geom::dist(end, to) < ocirl_towns::geom::dist(end, from),
+                "{}: forward lanes drive from `from` to `to`",
+                r.name
+            );
+        }
         // Lanes are about CARLA's 4 m wide; sidewalks, curbs and lines exist.
         for l in town.lanes() {
             assert!(
@@ -315,4 +336,48 @@ fn mangled_files_give_errors_with_positions_never_panics() {
     }
     // Most mangles break the file; the rest (a removed optional attribute) still import.
     assert!(failed * 2 > cases.len(), "{failed} of {}", cases.len());
+}
+
+#[test]
+fn export_then_import_keeps_the_topology() {
+    let mut specs: Vec<String> = ["town1", "town2", "figure8", "carla:Town01", "carla:Town02"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    specs.extend((0..20).map(|s| format!("seed:{s}")));
+    for spec in &specs {
+        let a = Town::from_spec(spec).unwrap();
+        let text = ocirl_towns::odr::to_xodr(&a);
+        let b = match ocirl_towns::odr::parse(&text, "export.xodr", "back") {
+            Ok(b) => b,
+            Err(e) => panic!("{spec}: the export does not import:\n{e}"),
+        };
+        assert_eq!(a.junctions().len(), b.junctions().len(), "{spec}");
+        for k in [
+            JunctionKind::Two,
+            JunctionKind::T,
+            JunctionKind::X,
+            JunctionKind::Multi,
+        ] {
+            assert_eq!(a.junction_count(k), b.junction_count(k), "{spec} {k:?}");
+        }
+        let road_lanes = |t: &Town| t.lanes().iter().filter(|l| !l.is_connection()).count();
+        assert_eq!(road_lanes(&a), road_lanes(&b), "{spec}");
+        assert_eq!(a.lanes().len(), b.lanes().len(), "{spec}");
+        let (da, db) = (a.drivable_length(), b.drivable_length());
+        assert!(
+            (da - db).abs() / da < 0.01,
+            "{spec}: {da:.1} m -> {db:.1} m"
+        );
+        assert!(b.is_strongly_connected(), "{spec}");
+        // Exporting the import again changes nothing that counts.
+        let c = ocirl_towns::odr::parse(&ocirl_towns::odr::to_xodr(&b), "again.xodr", "c").unwrap();
+        assert_eq!(b.lanes().len(), c.lanes().len(), "{spec}");
+        let dc = c.drivable_length();
+        assert!((db - dc).abs() < 1e-6 * db, "{spec}: {db} m -> {dc} m");
+        eprintln!(
+            "{spec}: {da:.1} m -> {db:.1} m ({:+.3}%)",
+            100.0 * (db - da) / da
+        );
+    }
 }

@@ -320,8 +320,10 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         seq.dedup();
         let mut rev = seq.clone();
         rev.reverse();
-        let forward = seq <= rev;
-        let key = if forward { seq } else { rev };
+        // Forward drives the lower of the two orders of the roads; over one road (or a
+        // palindrome), forward drives the first road along its `s` (its right lanes).
+        let forward = seq < rev || (seq == rev && pieces[ch.pieces[0]].plus());
+        let key = if seq <= rev { seq } else { rev };
         let g = groups.entry(key.clone()).or_insert_with(|| Group {
             seq: key,
             forward: Vec::new(),

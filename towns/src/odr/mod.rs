@@ -1,4 +1,4 @@
-//! OpenDRIVE (`.xodr`) import and export.
+//! OpenDRIVE (`.xodr`) import and export ([`to_xodr`]).
 //!
 //! Import reads OpenDRIVE 1.4-1.6 files (CARLA's towns among them) into a [`Town`]: the
 //! plan view geometry (line, arc, spiral, poly3, paramPoly3) sampled into polylines, lane
@@ -11,12 +11,15 @@
 //! `file:line:column: message` ([`crate::LayoutError`]), never a panic.
 
 mod build;
+mod export;
 mod geometry;
 mod model;
 mod xml;
 
 use crate::error::{Diagnostic, ErrorKind, LayoutError, Loc};
 use crate::{Town, TownError};
+
+pub use export::to_xodr;
 
 /// Where errors are collected while reading a file.
 pub(crate) struct Ctx<'a> {
