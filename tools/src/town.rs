@@ -1,4 +1,5 @@
-//! `ocirl town ...`: statistics, PNG maps, generated layout files, layout validation.
+//! `ocirl town ...`: statistics, PNG maps, generated layout files, layout validation,
+//! OpenDRIVE export.
 
 use std::path::PathBuf;
 
@@ -26,14 +27,30 @@ pub enum TownCommand {
     Render(RenderArgs),
     /// Write a generated town as a layout file.
     Generate(GenerateArgs),
-    /// Check a layout file: exit 0 with a one-line summary, or non-zero with every error.
+    /// Check a layout or OpenDRIVE file: exit 0 with a one-line summary, or non-zero with
+    /// every error.
     Validate(ValidateArgs),
+    /// Write any town as an OpenDRIVE 1.4 file (.xodr).
+    Export(ExportArgs),
+}
+
+/// Flags of `ocirl town export`.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// A preset (town1, town2, figure8, carla:Town01, carla:Town02), `seed:N`, or a layout or
+    /// OpenDRIVE file.
+    #[arg(long)]
+    pub town: String,
+    /// The .xodr file to write (written to a temporary file, then renamed).
+    #[arg(short, long)]
+    pub output: PathBuf,
 }
 
 /// Flags of `ocirl town stats`.
 #[derive(Debug, Args)]
 pub struct StatsArgs {
-    /// A preset (town1, town2, figure8), `seed:N` for a generated town, or a layout file.
+    /// A preset (town1, town2, figure8, carla:Town01, carla:Town02), `seed:N` for a generated
+    /// town, or a layout or OpenDRIVE (.xodr) file.
     #[arg(long)]
     pub town: String,
     /// Print one JSON object.
@@ -65,7 +82,8 @@ impl From<RouteKindArg> for RouteKind {
 /// Flags of `ocirl town render`.
 #[derive(Debug, Args)]
 pub struct RenderArgs {
-    /// A preset (town1, town2, figure8), `seed:N` for a generated town, or a layout file.
+    /// A preset (town1, town2, figure8, carla:Town01, carla:Town02), `seed:N` for a generated
+    /// town, or a layout or OpenDRIVE (.xodr) file.
     #[arg(long)]
     pub town: String,
     /// The PNG to write.
@@ -105,7 +123,7 @@ pub struct GenerateArgs {
 /// Flags of `ocirl town validate`.
 #[derive(Debug, Args)]
 pub struct ValidateArgs {
-    /// The layout file.
+    /// The layout file (`.toml`) or OpenDRIVE file (`.xodr`).
     pub file: PathBuf,
 }
 
@@ -116,6 +134,7 @@ pub fn run(args: &TownArgs) -> Result<()> {
         TownCommand::Render(a) => render(a),
         TownCommand::Generate(a) => generate(a),
         TownCommand::Validate(a) => validate(a),
+        TownCommand::Export(a) => export(a),
     }
 }
 
@@ -281,17 +300,48 @@ fn generate(a: &GenerateArgs) -> Result<()> {
     Ok(())
 }
 
+fn export(a: &ExportArgs) -> Result<()> {
+    let town = load(&a.town)?;
+    let text = ocirl_towns::odr::to_xodr(&town);
+    ocirl_agents::fsio::write_atomic(&a.output, text.as_bytes())?;
+    println!(
+        "wrote {} (OpenDRIVE 1.4): {}",
+        a.output.display(),
+        summary(&town)
+    );
+    Ok(())
+}
+
 fn validate(a: &ValidateArgs) -> Result<()> {
     let text = std::fs::read_to_string(&a.file)
         .with_context(|| format!("cannot read layout file {}", a.file.display()))?;
     let name = a.file.display().to_string();
-    let result = layout::parse(&text, &name)
-        .map_err(TownError::from)
-        .and_then(|l| Town::from_layout(&l));
+    let xodr = a
+        .file
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("xodr"));
+    let result = if xodr {
+        let stem = a.file.file_stem().map_or_else(
+            || "opendrive".to_string(),
+            |s| s.to_string_lossy().into_owned(),
+        );
+        ocirl_towns::odr::parse(&text, &name, &stem)
+    } else {
+        layout::parse(&text, &name)
+            .map_err(TownError::from)
+            .and_then(|l| Town::from_layout(&l))
+    };
     match result {
         Ok(town) => {
             println!("{name}: ok, {}", summary(&town));
             Ok(())
+        }
+        Err(TownError::OpenDrive(e)) => {
+            anyhow::bail!(
+                "{name} is not a valid OpenDRIVE file for ocirl ({} problem{}):\n{e}",
+                e.diagnostics.len(),
+                if e.diagnostics.len() == 1 { "" } else { "s" }
+            )
         }
         Err(TownError::Layout(e)) => {
             anyhow::bail!(

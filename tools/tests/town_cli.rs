@@ -163,3 +163,64 @@ fn validate_reports_errors_with_positions() {
         text(&o).1
     );
 }
+
+#[test]
+fn carla_presets_have_the_published_shape() {
+    for (town, km, junctions) in [("carla:Town01", 2.9, 12), ("carla:Town02", 1.4, 8)] {
+        let o = ocirl(&["town", "stats", "--town", town, "--json"]);
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "{town}: {err}");
+        let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
+        assert_eq!(
+            v["strongly_connected"],
+            serde_json::Value::Bool(true),
+            "{town}"
+        );
+        let d = v["drivable_km"].as_f64().unwrap();
+        assert!((d - km).abs() / km < 0.10, "{town}: {d} km");
+        assert_eq!(v["junctions"], junctions, "{town}");
+        assert_eq!(v["junctions_by_kind"]["T"], junctions, "{town}");
+    }
+}
+
+#[test]
+fn export_writes_opendrive_that_validates_and_reimports() {
+    let dir = tempfile::tempdir().unwrap();
+    for town in ["town2", "seed:4", "carla:Town02"] {
+        let path = dir.path().join(format!("{}.xodr", town.replace(':', "_")));
+        let p = path.to_str().unwrap();
+        let o = ocirl(&["town", "export", "--town", town, "-o", p]);
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "{town}: {err}");
+        assert!(out.contains("OpenDRIVE 1.4"), "{out}");
+        let xml = std::fs::read_to_string(&path).unwrap();
+        assert!(xml.contains("<header revMajor=\"1\" revMinor=\"4\""));
+        let o = ocirl(&["town", "validate", p]);
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "{town}: {err}");
+        assert!(out.contains(": ok, town"), "{out}");
+        let a = ocirl(&["town", "stats", "--town", town, "--json"]);
+        let b = ocirl(&["town", "stats", "--town", p, "--json"]);
+        let a: serde_json::Value = serde_json::from_slice(&a.stdout).unwrap();
+        let b: serde_json::Value = serde_json::from_slice(&b.stdout).unwrap();
+        for key in ["junctions", "road_lanes", "connections", "roads"] {
+            assert_eq!(a[key], b[key], "{town}: {key}");
+        }
+    }
+    // A broken OpenDRIVE file: every problem with file:line:column, exit status non-zero.
+    let bad = dir.path().join("bad.xodr");
+    std::fs::write(
+        &bad,
+        "<OpenDRIVE>\n  <road id=\"1\" length=\"NaN\" junction=\"-1\"/>\n</OpenDRIVE>\n",
+    )
+    .unwrap();
+    let b = bad.to_str().unwrap();
+    let o = ocirl(&["town", "validate", b]);
+    let (_, err) = text(&o);
+    assert!(!o.status.success());
+    assert!(err.contains(&format!("{b}:2:")), "{err}");
+    assert!(err.contains("not a finite number"), "{err}");
+    let o = ocirl(&["town", "stats", "--town", b]);
+    assert!(!o.status.success());
+    assert!(text(&o).1.contains("not a finite number"));
+}

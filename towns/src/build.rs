@@ -835,6 +835,16 @@ pub(crate) fn assemble(p: Parts) -> Town {
     town
 }
 
+/// `town` with the automatic scenery `sc` placed (buildings, poles, walls), its bounds and
+/// fingerprint recomputed: the props of an imported town, which has no layout.
+pub(crate) fn with_scenery(mut town: Town, sc: &crate::layout::Scenery) -> Town {
+    town.props = crate::scenery::place(&town, sc);
+    town.bounds = compute_bounds(&town);
+    town.lane_grid = std::sync::OnceLock::new();
+    town.fingerprint = fingerprint(&town);
+    town
+}
+
 /// Props: the automatic scenery, then the hand-placed ones (checked: none on the road); then
 /// the town's bounds and fingerprint.
 fn place_props(layout: &Layout, mut town: Town) -> Result<Town, LayoutError> {

@@ -73,6 +73,17 @@ fn carla_towns_match_their_published_figures() {
         }
         assert!(!town.road_edges().is_empty() && !town.sidewalk_edges().is_empty());
         assert!(!town.lane_boundaries().is_empty());
+        // The automatic scenery: buildings, poles and walls, none on the drivable surface.
+        assert!(
+            town.props().len() > 50,
+            "{spec}: {} props",
+            town.props().len()
+        );
+        for p in town.props() {
+            for c in p.corners().iter().chain([&p.center]) {
+                assert!(!town.area(*c).is_drivable(), "{spec}: {p:?} on the road");
+            }
+        }
         // Deterministic.
         assert_eq!(
             Town::from_spec(spec).unwrap().fingerprint(),

@@ -820,7 +820,9 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         .iter()
         .sum();
     let _ = ends;
-    Some(crate::build::assemble(Parts {
+    // OpenDRIVE objects are not read: the scenery is placed as for a layout with a default
+    // `[scenery]` table (seed 0), so that imported towns have buildings, poles and a wall.
+    let town = crate::build::assemble(Parts {
         name: m.name.clone(),
         layout: None,
         junctions,
@@ -831,7 +833,11 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         sidewalk_edges,
         cells,
         drivable_length,
-    }))
+    });
+    Some(crate::build::with_scenery(
+        town,
+        &crate::layout::Scenery::default(),
+    ))
 }
 
 /// The next (`ahead`) or previous piece in driving direction, through lane sections and
