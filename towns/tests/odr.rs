@@ -92,6 +92,18 @@ fn carla_towns_match_their_published_figures() {
     }
 }
 
+/// CARLA's towns as imported may never change silently (trained agents and results depend
+/// on them): a change here must be deliberate.
+#[test]
+fn carla_fingerprints_are_pinned() {
+    for (spec, fp) in [
+        ("carla:Town01", "f9c2ac1212f36f08"),
+        ("carla:Town02", "804336b1feb32f84"),
+    ] {
+        assert_eq!(Town::from_spec(spec).unwrap().fingerprint(), fp, "{spec}");
+    }
+}
+
 #[test]
 fn carla_town_areas_and_routes() {
     let town = Town::from_spec("carla:Town01").unwrap();
