@@ -339,6 +339,7 @@ fn mangles(base: &str, seed: u64, n_each: usize) -> Vec<(String, String)> {
 fn mangled_files_give_errors_with_positions_never_panics() {
     let town2 = ocirl_towns::odr::carla_text("carla:Town02").unwrap();
     let mut cases = mangles(RING, 1, 80);
+    cases.extend(mangles(include_str!("data/ring_features.xodr"), 3, 40));
     cases.extend(mangles(town2, 2, 30));
     assert!(cases.len() >= 300, "{}", cases.len());
     let mut failed = 0;
@@ -403,4 +404,65 @@ fn export_then_import_keeps_the_topology() {
             100.0 * (db - da) / da
         );
     }
+}
+
+#[test]
+fn road_links_lane_sections_poly3_and_param_poly3_import() {
+    let town = import(include_str!("data/ring_features.xodr")).unwrap();
+    assert_eq!(town.name(), "ring-features");
+    // Roads 1 and 3, linked road to road, are one ocirl road; its lane runs through both
+    // and both of road 1's lane sections.
+    assert_eq!(town.roads().len(), 1);
+    assert_eq!(town.roads()[0].name, "1+3");
+    assert_eq!(town.lanes().len(), 2);
+    assert!(town.is_strongly_connected());
+    let road_lane = &town.lanes()[0];
+    let conn = &town.lanes()[1];
+    assert!(!road_lane.is_connection() && conn.is_connection());
+    for l in [road_lane, conn] {
+        let pts = l.centerline.points();
+        for w in pts.windows(2) {
+            let d = ocirl_towns::geom::dist(w[0], w[1]);
+            assert!(d < 2.1, "lane {}: a {d:.2} m gap at {:?}", l.id.0, w[0]);
+        }
+    }
+    // The paramPoly3 and the poly3 follow the radius-50 circle they approximate; the right
+    // lane's centre is outside it by half its width (1.75 to 1.9 m) less the lane offset.
+    for l in [road_lane, conn] {
+        for p in l.centerline.points() {
+            let r = ocirl_towns::geom::dist(*p, [0.0, 50.0]);
+            assert!(
+                (r - 51.8).abs() < 0.4,
+                "lane {}: radius {r:.2} at {p:?}",
+                l.id.0
+            );
+        }
+    }
+    // The connection ends where the road lane begins and begins where it ends.
+    let gap_in = ocirl_towns::geom::dist(
+        *road_lane.centerline.points().last().unwrap(),
+        conn.centerline.points()[0],
+    );
+    let gap_out = ocirl_towns::geom::dist(
+        *conn.centerline.points().last().unwrap(),
+        road_lane.centerline.points()[0],
+    );
+    assert!(gap_in < 0.3 && gap_out < 0.3, "{gap_in} {gap_out}");
+    // The lane widens in road 1's second section (3.5 -> 3.8 m) and is 3.8 m on road 3.
+    assert!(
+        road_lane.width > 3.55 && road_lane.width < 3.8,
+        "{}",
+        road_lane.width
+    );
+    // Road 1's first section (s < 60 m) has a shoulder (off-road, radius 53.5 to 54 m) and a
+    // sidewalk (54 to 56 m) outside its lane; its second section has neither.
+    let at = |s: f64, r: f64| {
+        let th = s / 50.0;
+        town.area([r * th.sin(), 50.0 - r * th.cos()])
+    };
+    assert_eq!(at(30.0, 55.0), ocirl_towns::Area::Sidewalk);
+    assert_eq!(at(30.0, 53.75), ocirl_towns::Area::Offroad);
+    assert_eq!(at(90.0, 55.0), ocirl_towns::Area::Offroad);
+    assert!(matches!(at(90.0, 51.8), ocirl_towns::Area::Lane { .. }));
+    assert!(matches!(at(30.0, 51.75), ocirl_towns::Area::Lane { .. }));
 }
