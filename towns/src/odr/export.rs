@@ -6,9 +6,10 @@
 //! Every junction becomes a `<junction>`, and each of its lane connections a connecting road
 //! of one right lane whose reference line is the connection's centerline (a lane offset of
 //! half the lane width puts the lane's centre on it), linked to the incoming and outgoing
-//! road lanes. Reference lines are written as `<line>` records, one per polyline segment
-//! (collinear segments merged): ocirl keeps polylines, not the arcs they were sampled from
-//! (bends are sampled every 2 degrees, so headings jump by at most that much between lines).
+//! road lanes. Reference lines are rebuilt from the polylines ocirl keeps: runs of equal
+//! chords turning by equal angles (how bends are sampled) become `<arc>` records through the
+//! chords' ends, the rest `<line>` records (collinear segments merged); where a run meets a
+//! line the heading may step by half a sampling angle (at most about 1.5 degrees).
 
 use std::fmt::Write;
 
@@ -169,21 +170,25 @@ fn road_xml(
     links: &str,
     lanes: &str,
 ) {
-    let lines = merged_lines(pts);
-    let length: f64 = lines.iter().map(|(_, _, l)| l).sum();
+    let records = plan_view(pts);
+    let length: f64 = records.iter().map(|r| r.length).sum();
     let _ = writeln!(
         out,
         "    <road name=\"{}\" length=\"{length}\" id=\"{id}\" junction=\"{junction}\">\n        <link>\n{links}        </link>\n        <planView>",
         escape(name)
     );
     let mut s = 0.0;
-    for (p, hdg, len) in &lines {
+    for r in &records {
+        let shape = match r.curvature {
+            Some(k) => format!("<arc curvature=\"{k}\"/>"),
+            None => "<line/>".to_string(),
+        };
         let _ = writeln!(
             out,
-            "            <geometry s=\"{s}\" x=\"{}\" y=\"{}\" hdg=\"{hdg}\" length=\"{len}\">\n                <line/>\n            </geometry>",
-            p[0], p[1]
+            "            <geometry s=\"{s}\" x=\"{}\" y=\"{}\" hdg=\"{}\" length=\"{}\">\n                {shape}\n            </geometry>",
+            r.start[0], r.start[1], r.hdg, r.length
         );
-        s += len;
+        s += r.length;
     }
     let _ = writeln!(
         out,
@@ -220,23 +225,71 @@ fn lane_xml(
     );
 }
 
-/// A polyline as straight records (start, heading, length), collinear segments merged and
-/// segments shorter than a millimetre dropped.
-fn merged_lines(pts: &[Vec2]) -> Vec<(Vec2, f64, f64)> {
-    let mut out: Vec<(Vec2, f64, f64)> = Vec::new();
+/// One plan view record: a line, or an arc of `curvature`.
+struct Record {
+    start: Vec2,
+    hdg: f64,
+    length: f64,
+    curvature: Option<f64>,
+}
+
+/// A polyline as plan view records. Runs of at least two equal chords turning by the same
+/// angle at every inner vertex (how ocirl samples a circular bend) become one arc through
+/// the chords' ends; the other segments become lines, collinear ones merged; segments
+/// shorter than a millimetre are dropped.
+fn plan_view(pts: &[Vec2]) -> Vec<Record> {
+    let mut segs: Vec<(Vec2, Vec2)> = Vec::new();
     for w in pts.windows(2) {
-        let len = dist(w[0], w[1]);
-        if len < 1e-3 {
+        if dist(w[0], w[1]) >= 1e-3 {
+            segs.push((w[0], w[1]));
+        }
+    }
+    let n = segs.len();
+    let heading = |i: usize| heading_of(sub(segs[i].1, segs[i].0));
+    let length = |i: usize| dist(segs[i].0, segs[i].1);
+    // Turn between segment i - 1 and segment i.
+    let turn = |i: usize| wrap_angle(heading(i) - heading(i - 1));
+    let same = |a: f64, b: f64| (a - b).abs() <= 1e-6 + 1e-4 * a.abs().max(b.abs());
+    let mut out: Vec<Record> = Vec::new();
+    let mut i = 0;
+    while i < n {
+        // The longest run of chords from i with equal lengths and equal, non-zero turns.
+        let mut j = i + 1;
+        if i + 1 < n {
+            let t = turn(i + 1);
+            if t.abs() > 1e-7 && t.abs() < 0.5 && same(length(i), length(i + 1)) {
+                j = i + 2;
+                while j < n && same(turn(j), t) && same(length(j), length(i)) {
+                    j += 1;
+                }
+            }
+        }
+        if j - i >= 2 {
+            let t = turn(i + 1);
+            let chord = length(i);
+            let k = 2.0 * (t / 2.0).sin() / chord;
+            out.push(Record {
+                start: segs[i].0,
+                hdg: heading(i) - t / 2.0,
+                length: (j - i) as f64 * t / k,
+                curvature: Some(k),
+            });
+            i = j;
             continue;
         }
-        let h = heading_of(sub(w[1], w[0]));
-        if let Some(last) = out.last_mut()
-            && wrap_angle(last.1 - h).abs() < 1e-9
-        {
-            last.2 = dist(last.0, w[1]);
-            continue;
+        let h = heading(i);
+        match out.last_mut() {
+            Some(last) if last.curvature.is_none() && wrap_angle(last.hdg - h).abs() < 1e-9 => {
+                last.length = dist(last.start, segs[i].1);
+            }
+            _ => out.push(Record {
+                start: segs[i].0,
+                hdg: h,
+                length: length(i),
+                curvature: None,
+            }),
         }
-        out.push((w[0], h, len));
+        i += 1;
     }
     out
 }
@@ -255,4 +308,35 @@ fn escape(s: &str) -> String {
         }
     }
     o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sampled_bends_become_arcs() {
+        // A 10 m line, a 90-degree bend of radius 20 sampled every 2 degrees, a 10 m line.
+        let mut pts = vec![[-10.0, 0.0], [0.0, 0.0]];
+        for i in 1..=45 {
+            let a = (2.0 * i as f64).to_radians();
+            pts.push([20.0 * a.sin(), 20.0 - 20.0 * a.cos()]);
+        }
+        pts.push([20.0, 30.0]);
+        let r = plan_view(&pts);
+        assert_eq!(r.len(), 3, "{:?}", r.iter().map(|x| x.curvature).collect::<Vec<_>>());
+        assert!(r[0].curvature.is_none() && r[2].curvature.is_none());
+        let k = r[1].curvature.unwrap();
+        assert!((k - 0.05).abs() < 1e-9, "{k}");
+        assert!(r[1].hdg.abs() < 1e-9);
+        assert!((r[1].length - 10.0 * std::f64::consts::PI).abs() < 1e-9);
+        assert!((r[2].hdg - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn exported_towns_use_arcs() {
+        let text = to_xodr(&Town::preset("town1").unwrap());
+        assert!(text.matches("<arc ").count() > 50);
+        assert!(text.starts_with("<?xml"));
+    }
 }
