@@ -129,8 +129,8 @@ impl Default for EpisodeConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
-    /// The town: "town1" | "town2" | "seed:N" | a layout file path (`Town::from_spec`;
-    /// default "town1").
+    /// The town: "town1" | "town2" | "carla:Town01" | "carla:Town02" | "seed:N" | a layout
+    /// (`.toml`) or OpenDRIVE (`.xodr`) file path (`Town::from_spec`; default "town1").
     pub town: String,
     /// The vehicle: "sedan" | "van" | a `.urdf` path (default "sedan").
     pub vehicle: String,

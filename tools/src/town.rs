@@ -313,13 +313,14 @@ fn export(a: &ExportArgs) -> Result<()> {
 }
 
 fn validate(a: &ValidateArgs) -> Result<()> {
-    let text = std::fs::read_to_string(&a.file)
-        .with_context(|| format!("cannot read layout file {}", a.file.display()))?;
-    let name = a.file.display().to_string();
     let xodr = a
         .file
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("xodr"));
+    let what = if xodr { "OpenDRIVE" } else { "layout" };
+    let text = std::fs::read_to_string(&a.file)
+        .with_context(|| format!("cannot read {what} file {}", a.file.display()))?;
+    let name = a.file.display().to_string();
     let result = if xodr {
         let stem = a.file.file_stem().map_or_else(
             || "opendrive".to_string(),
