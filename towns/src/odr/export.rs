@@ -324,7 +324,12 @@ mod tests {
         }
         pts.push([20.0, 30.0]);
         let r = plan_view(&pts);
-        assert_eq!(r.len(), 3, "{:?}", r.iter().map(|x| x.curvature).collect::<Vec<_>>());
+        assert_eq!(
+            r.len(),
+            3,
+            "{:?}",
+            r.iter().map(|x| x.curvature).collect::<Vec<_>>()
+        );
         assert!(r[0].curvature.is_none() && r[2].curvature.is_none());
         let k = r[1].curvature.unwrap();
         assert!((k - 0.05).abs() < 1e-9, "{k}");
