@@ -257,7 +257,11 @@ impl std::error::Error for LayoutError {}
 #[non_exhaustive]
 pub enum TownError {
     /// A preset name that does not exist.
-    #[error("unknown preset `{0}` (presets: {presets})", presets = crate::presets::NAMES.join(", "))]
+    #[error(
+        "unknown preset `{0}` (presets: {presets}, {carla})",
+        presets = crate::presets::NAMES.join(", "),
+        carla = crate::odr::CARLA_PRESETS.join(", ")
+    )]
     UnknownPreset(String),
     /// A `--town` spec that is neither a preset, `seed:N`, nor a readable file.
     #[error("bad town spec `{spec}`: {reason}")]

@@ -223,6 +223,12 @@ fn malformed_files_name_file_line_and_column() {
             "wanted `{at} ... {what}`, got {errs:#?}"
         );
     }
+    // An unknown CARLA town names the ones there are.
+    let err = Town::from_spec("carla:Town03").unwrap_err().to_string();
+    assert!(
+        err.contains("carla:Town03") && err.contains("carla:Town01"),
+        "{err}"
+    );
     // A missing file names the path.
     let err = Town::from_spec("/nonexistent/dir/map.xodr").unwrap_err();
     assert!(matches!(err, TownError::BadSpec { .. }), "{err}");
