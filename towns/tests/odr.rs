@@ -223,6 +223,16 @@ fn malformed_files_name_file_line_and_column() {
             "wanted `{at} ... {what}`, got {errs:#?}"
         );
     }
+    // A connecting lane without its lane link back to the incoming road is fed by the
+    // junction's <connection> lane link; without both it has no incoming lane.
+    let no_pred = RING.replace("<predecessor id=\"-1\"/>", "");
+    assert!(import(&no_pred).is_ok());
+    let neither = no_pred.replace("<laneLink from=\"-1\" to=\"-1\"/>", "");
+    let errs = errors(&neither);
+    assert!(
+        errs.iter().any(|e| e.contains("found 0 and 1")),
+        "{errs:#?}"
+    );
     // An unknown CARLA town names the ones there are.
     let err = Town::from_spec("carla:Town03").unwrap_err().to_string();
     assert!(

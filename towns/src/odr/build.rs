@@ -871,7 +871,19 @@ fn neighbour(
     let Target::Road { id, at_start } = &link.target else {
         return None;
     };
-    let id2 = link_id?;
+    // A connecting road's lane without a lane link back to its incoming road: the junction's
+    // `<connection>` lane links say which incoming lane feeds it.
+    let id2 = match link_id {
+        Some(id2) => id2,
+        None => {
+            let j = r.junction.as_ref()?;
+            let jd = m.junctions.iter().find(|jd| &jd.id == j)?;
+            let c = jd.connections.iter().find(|c| {
+                c.connecting == r.id && &c.incoming == id && c.at_start == !towards_end
+            })?;
+            c.lane_links.iter().find(|(_, to)| *to == p.id)?.0
+        }
+    };
     let &r2 = road_idx.get(id.as_str())?;
     let road2 = &m.roads[r2];
     let k2 = if *at_start {

@@ -146,11 +146,14 @@ pub(crate) struct Road {
     pub(crate) pos: usize,
 }
 
-/// One `<connection>` of a junction (kept for its position and the roads it names).
+/// One `<connection>` of a junction: the roads it names, which end of the connecting road
+/// touches the incoming road, and its lane links (incoming lane -> connecting lane).
 #[derive(Clone, Debug)]
 pub(crate) struct Connection {
     pub(crate) incoming: String,
     pub(crate) connecting: String,
+    pub(crate) at_start: bool,
+    pub(crate) lane_links: Vec<(i32, i32)>,
     pub(crate) pos: usize,
 }
 
@@ -597,10 +600,32 @@ impl Ctx<'_> {
         for c in j.all("connection") {
             let incoming = self.req_str(c, "incomingRoad");
             let connecting = self.req_str(c, "connectingRoad");
+            let at_start = match c.attr("contactPoint").map(|a| a.value.as_str()) {
+                None | Some("start") => true,
+                Some("end") => false,
+                Some(other) => {
+                    let pos = c.attr("contactPoint").map_or(c.pos, |a| a.pos);
+                    self.err(
+                        pos,
+                        format!("<connection> contactPoint `{other}` is not `start` or `end`"),
+                    );
+                    continue;
+                }
+            };
+            let mut lane_links = Vec::new();
+            for l in c.all("laneLink") {
+                let from = self.int(l, "from");
+                let to = self.int(l, "to");
+                if let (Some(f), Some(t)) = (from, to) {
+                    lane_links.push((f, t));
+                }
+            }
             if let (Some(i), Some(k)) = (incoming, connecting) {
                 connections.push(Connection {
                     incoming: i.to_string(),
                     connecting: k.to_string(),
+                    at_start,
+                    lane_links,
                     pos: c.pos,
                 });
             }
