@@ -878,9 +878,10 @@ fn neighbour(
         None => {
             let j = r.junction.as_ref()?;
             let jd = m.junctions.iter().find(|jd| &jd.id == j)?;
-            let c = jd.connections.iter().find(|c| {
-                c.connecting == r.id && &c.incoming == id && c.at_start == !towards_end
-            })?;
+            let c = jd
+                .connections
+                .iter()
+                .find(|c| c.connecting == r.id && &c.incoming == id && c.at_start != towards_end)?;
             c.lane_links.iter().find(|(_, to)| *to == p.id)?.0
         }
     };
