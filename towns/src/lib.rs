@@ -1,7 +1,8 @@
-//! Road networks, the procedural town generator, the Town1/Town2 presets, layout files and routes.
+//! Road networks, the procedural town generator, the Town1/Town2 presets, layout files,
+//! OpenDRIVE import and export ([`odr`], with CARLA's Town01 and Town02) and routes.
 //!
 //! A [`Town`] is built from a [`layout::Layout`] (a preset, a generated plan or a layout
-//! file) and is immutable afterwards. It holds the road network (junctions, two-way roads,
+//! file) or imported from an OpenDRIVE file, and is immutable afterwards. It holds the road network (junctions, two-way roads,
 //! directed lanes with centerlines and successors, junction lane connections), the curbs,
 //! sidewalks and painted lines as segments, static props, and spatial indexes for the queries
 //! a simulator makes every step ([`Town::nearest_lane`], [`Town::area`]). Routes are planned
