@@ -148,6 +148,7 @@ fn collection_rotates_the_tasks_and_records_every_observed_step() {
     // Without noise the recorded action is the applied one.
     let recorded: Vec<[f32; 2]> = data.actions().chunks(2).map(|a| [a[0], a[1]]).collect();
     assert_eq!(recorded, seen.actions);
+    assert_eq!(data.applied_actions(), data.actions());
 
     // One task only.
     let mut one = short_collect(2, 11);
@@ -170,6 +171,7 @@ fn collection_is_deterministic_and_noise_records_the_experts_action() {
     let b = collect_demos(&config, |_| {}, None).unwrap();
     assert_eq!(a.obs(), b.obs());
     assert_eq!(a.actions(), b.actions());
+    assert_eq!(a.applied_actions(), b.applied_actions());
     assert_eq!(a.rewards(), b.rewards());
 
     let mut noisy = short_collect(2, 5);
@@ -194,6 +196,13 @@ fn collection_is_deterministic_and_noise_records_the_experts_action() {
             .all(|(r, s)| r[1] == s[1]),
         "noise is on the steering only"
     );
+    // The applied action, the one the env stepped with, is recorded beside the expert's.
+    let applied: Vec<[f32; 2]> = data
+        .applied_actions()
+        .chunks(2)
+        .map(|a| [a[0], a[1]])
+        .collect();
+    assert_eq!(applied, seen.actions);
 }
 
 #[test]

@@ -29,7 +29,8 @@ fn lock() -> std::sync::MutexGuard<'static, ()> {
 }
 
 /// Autopilot demonstrations on town1, alternating straight and one-turn routes; every other
-/// episode with steering noise (the recorded action stays the expert's).
+/// episode with steering noise (the recorded action stays the expert's, the applied one is
+/// recorded beside it).
 fn demos(episodes: u64, seed: u64) -> Dataset {
     let mut datasets = Vec::new();
     for kind in [RouteKind::Straight, RouteKind::OneTurn] {
@@ -58,6 +59,7 @@ fn demos(episodes: u64, seed: u64) -> Dataset {
                 data.push(TransitionRef {
                     obs: &obs.vector,
                     action: out.expert.to_array(),
+                    applied_action: out.applied.to_array(),
                     reward: step.reward as f32,
                     reward_terms: &terms,
                     next_obs: &step.obs.vector,

@@ -1,12 +1,15 @@
 //! Demonstration collection: the [`Autopilot`] drives N episodes and every step is recorded
 //! into a [`Dataset`]. `ocirl collect` and `ocirl reproduce` both call [`collect_demos`].
 //!
-//! **What is recorded.** Per step: the observation, the *expert's* action, the reward and its
-//! named terms ([`reward_spec`]), the next observation, terminated, truncated, the episode
-//! number and, when the env config enables it, the raster as bytes `round(255 · v)` (the
-//! sim's raster is 0/1 masks). With [`CollectConfig::noise`] the car is driven by the
-//! *applied* (noisy) steering while the recorded action is the expert's correction (CARLA
-//! style), so a learner sees how to recover from a perturbed state.
+//! **What is recorded.** Per step: the observation, the *expert's* action (`action`), the
+//! *applied* action the env was stepped with (`applied_action`), the reward and its named terms
+//! ([`reward_spec`]), the next observation, terminated, truncated, the episode number and, when
+//! the env config enables it, the raster as bytes `round(255 · v)` (the sim's raster is 0/1
+//! masks). With [`CollectConfig::noise`] the car is driven by the applied (noisy) steering
+//! while `action` is the expert's correction (CARLA style), so a cloned policy sees how to
+//! recover from a perturbed state; the reward and next observation are the outcome of the
+//! applied action, which is why it is recorded too (the replay of A2CfD/A2CfDoC learns from
+//! it). Without noise the two are equal.
 //!
 //! **Tasks.** Episode `i` is of task `tasks[i % tasks.len()]` (default straight, one turn,
 //! navigation, as in evaluation): the env's `episode.route_kind` is replaced by it and
@@ -301,6 +304,7 @@ pub fn collect_demos(
             data.push(TransitionRef {
                 obs: &obs.vector,
                 action: out.expert.to_array(),
+                applied_action: out.applied.to_array(),
                 reward: step.reward as f32,
                 reward_terms: &terms,
                 next_obs: &step.obs.vector,

@@ -11,7 +11,7 @@ use sha2::{Digest, Sha256};
 
 use super::{
     ACTION_DIM, DATA_FILE, Dataset, DatasetError, EnvSpec, FORMAT, FORMAT_VERSION, MANIFEST_FILE,
-    ObsLayout, RasterShape, RewardSpec, Source,
+    OLDEST_FORMAT_VERSION, ObsLayout, RasterShape, RewardSpec, Source,
 };
 
 /// Temporary name of the data file while it is written and synced.
@@ -35,7 +35,8 @@ pub struct SaveOptions {
 pub struct Manifest {
     /// Always [`FORMAT`], `"ocirl-dataset"`.
     pub format: String,
-    /// [`FORMAT_VERSION`] of the writer.
+    /// Format version of the writer: [`FORMAT_VERSION`] when written by this build, or an
+    /// older one it reads (from [`OLDEST_FORMAT_VERSION`]).
     pub format_version: u32,
     /// Version of the ocirl crates that wrote it (informational, not checked on load).
     pub ocirl_version: String,
@@ -146,10 +147,11 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
         None => return Err(unsupported(format!("no `format: \"{FORMAT}\"` field"))),
     }
     match object.get("format_version").and_then(|v| v.as_u64()) {
-        Some(v) if v == u64::from(FORMAT_VERSION) => {}
+        Some(v) if (u64::from(OLDEST_FORMAT_VERSION)..=u64::from(FORMAT_VERSION)).contains(&v) => {}
         Some(v) => {
             return Err(unsupported(format!(
-                "format version {v}, this build of ocirl {} reads version {FORMAT_VERSION}",
+                "format version {v}, this build of ocirl {} reads versions \
+                 {OLDEST_FORMAT_VERSION} to {FORMAT_VERSION}",
                 env!("CARGO_PKG_VERSION")
             )));
         }
@@ -250,15 +252,28 @@ pub(super) fn term_tensor(term: &str) -> String {
     format!("reward_terms.{term}")
 }
 
-/// Every tensor a dataset with `spec` and `n` transitions has, with dtype and shape, in a fixed
-/// order (the order checks report in).
-fn expected_tensors(spec: &EnvSpec, n: usize) -> Vec<(String, Dtype, Vec<usize>)> {
+/// Whether datasets of format `version` store `applied_actions` (from version 2; version 1
+/// stored only the expert's action).
+fn has_applied_actions(version: u32) -> bool {
+    version >= 2
+}
+
+/// Every tensor a dataset of format `version` with `spec` and `n` transitions has, with dtype
+/// and shape, in a fixed order (the order checks report in).
+fn expected_tensors(spec: &EnvSpec, n: usize, version: u32) -> Vec<(String, Dtype, Vec<usize>)> {
     let d = spec.obs_layout.dim();
     let mut out = vec![
         ("obs".to_string(), Dtype::F32, vec![n, d]),
         ("actions".to_string(), Dtype::F32, vec![n, ACTION_DIM]),
-        ("rewards".to_string(), Dtype::F32, vec![n]),
     ];
+    if has_applied_actions(version) {
+        out.push((
+            "applied_actions".to_string(),
+            Dtype::F32,
+            vec![n, ACTION_DIM],
+        ));
+    }
+    out.push(("rewards".to_string(), Dtype::F32, vec![n]));
     for t in &spec.reward.terms {
         out.push((term_tensor(t), Dtype::F32, vec![n]));
     }
@@ -354,6 +369,10 @@ impl Dataset {
             (
                 "actions".to_string(),
                 column(vec![n, ACTION_DIM], Elements::F32(&self.actions)),
+            ),
+            (
+                "applied_actions".to_string(),
+                column(vec![n, ACTION_DIM], Elements::F32(&self.applied_actions)),
             ),
             (
                 "rewards".to_string(),
@@ -498,7 +517,8 @@ impl Decoder<'_> {
                 detail: format!("{} transitions is too many", self.manifest.transitions),
             }
         })?;
-        let expected = expected_tensors(&spec, n);
+        let version = self.manifest.format_version;
+        let expected = expected_tensors(&spec, n, version);
         self.check_tensor_set(&expected)?;
         let d = spec.obs_layout.dim();
         for (name, dtype, shape) in &expected {
@@ -534,7 +554,14 @@ impl Decoder<'_> {
         }
 
         let obs = self.f32s("obs", d)?;
-        let actions = self.f32s("actions", ACTION_DIM)?;
+        let actions = self.actions("actions")?;
+        // Version 1 stored only the expert's action, which is what was applied when those
+        // datasets were collected (without steering noise).
+        let applied_actions = if has_applied_actions(version) {
+            self.actions("applied_actions")?
+        } else {
+            actions.clone()
+        };
         let rewards = self.f32s("rewards", 1)?;
         let n_terms = spec.reward.terms.len();
         let mut reward_terms = vec![0.0f32; n * n_terms];
@@ -563,6 +590,7 @@ impl Decoder<'_> {
             episodes,
             obs,
             actions,
+            applied_actions,
             rewards,
             reward_terms,
             next_obs,
@@ -623,6 +651,20 @@ impl Decoder<'_> {
                 tensor: name.to_string(),
                 row: i / width.max(1),
                 value: values[i],
+            });
+        }
+        Ok(values)
+    }
+
+    /// An action tensor `[N, 2]`, checked finite and in `[-1, 1]`.
+    fn actions(&self, name: &str) -> Result<Vec<f32>, DatasetError> {
+        let values = self.f32s(name, ACTION_DIM)?;
+        if let Some(i) = values.iter().position(|x| !(-1.0..=1.0).contains(x)) {
+            return Err(DatasetError::BadValue {
+                path: self.path.clone(),
+                tensor: name.to_string(),
+                row: i / ACTION_DIM,
+                detail: format!("{} is outside [-1, 1]", values[i]),
             });
         }
         Ok(values)

@@ -5,7 +5,9 @@
 //! # In memory
 //!
 //! A [`Dataset`] holds `N` transitions as row-major columns: `obs [N, D]`, `actions [N, 2]`
-//! (steer, throttle_brake: the expert's recorded, corrective action), `rewards [N]`, the
+//! (steer, throttle_brake: the expert's recorded, corrective action, the label behaviour
+//! cloning imitates), `applied_actions [N, 2]` (the action the env was stepped with, from which
+//! the reward and `next_obs` came), `rewards [N]`, the
 //! reward's named terms `[N, T]`, `next_obs [N, D]`, `terminated [N]`, `truncated [N]`,
 //! `episode [N]` and, when the environment renders one, `raster` and `next_raster`
 //! `[N, C, H, W]` of `u8`. `D` is the width of the [`ObsLayout`] and the term names and their
@@ -20,7 +22,13 @@
 //! Episodes are numbered `0..E` in the order they first appear; the rows of one episode are in
 //! time order, and rows of different episodes may interleave (a vectorised collector).
 //!
-//! # On disk (format version 1)
+//! **Why two actions.** With steering noise (CARLA/CoIL's protocol) the car is driven by the
+//! expert's action plus noise while the expert's own, noise-free correction is the label: a
+//! cloned policy learns to recover from perturbed states. The reward and next state, however,
+//! are outcomes of the applied action, so anything that learns from `(s, a, r, s')` (the
+//! replay of A2CfD and A2CfDoC) must take `applied_actions`. Without noise the two are equal.
+//!
+//! # On disk (format version 2)
 //!
 //! A dataset is a directory holding exactly two files:
 //!
@@ -30,7 +38,8 @@
 //!   | name                   | dtype | shape          |
 //!   |------------------------|-------|----------------|
 //!   | `obs`                  | F32   | `[N, D]`       |
-//!   | `actions`              | F32   | `[N, 2]`       |
+//!   | `actions`              | F32   | `[N, 2]`, the expert's label, in `[-1, 1]` |
+//!   | `applied_actions`      | F32   | `[N, 2]`, the action the env stepped with, in `[-1, 1]` |
 //!   | `rewards`              | F32   | `[N]`          |
 //!   | `reward_terms.<term>`  | F32   | `[N]`, one per term |
 //!   | `next_obs`             | F32   | `[N, D]`       |
@@ -41,11 +50,17 @@
 //!
 //!   No `__metadata__`: everything else is in the manifest.
 //! - `manifest.json` (see [`MANIFEST_FILE`] and [`Manifest`]): `format` (`"ocirl-dataset"`),
-//!   `format_version` (1), `ocirl_version`, `vehicle`, `obs_layout` (`version` and `fields`,
+//!   `format_version` (2), `ocirl_version`, `vehicle`, `obs_layout` (`version` and `fields`,
 //!   each `name`, `offset`, `len`), `reward` (`kind`, `terms`), `raster` (`channels`, `height`,
 //!   `width`, or `null`), `sources` (one per collection merged in: `town`, `env_config` as an
 //!   opaque JSON value, `seeds`), `episodes`, `transitions`, `data_file`, `data_bytes` and
 //!   `data_sha256` (lowercase hex of the data file).
+//!
+//! **Version 1** (read, never written) is the same without `applied_actions`: it stored only
+//! the expert's action, which is what was applied when such datasets were collected without
+//! steering noise, so a version-1 dataset loads with `applied_actions` equal to `actions`. A
+//! version-1 dataset collected *with* noise cannot be told apart and carries the old mismatch
+//! between action and outcome; collect it again.
 //!
 //! Nothing in either file depends on the clock or on hash-map order, so the same transitions
 //! and spec always give byte-identical files (with the same ocirl version, which the manifest
@@ -63,7 +78,7 @@
 //! wrong, never panicking: the manifest (JSON syntax with line and column, unknown fields,
 //! format and version, a valid layout and term names), the data file's size and SHA-256, the
 //! safetensors header, the set of tensors, their dtypes and shapes against the manifest,
-//! non-finite floats (naming the tensor and the first bad row), flags that are not 0 or 1 and
+//! non-finite floats (naming the tensor and the first bad row), actions outside `[-1, 1]`, flags that are not 0 or 1 and
 //! episode numbers outside `0..E` or skipping one. Loading reads the whole data file into memory
 //! and then copies it into columns, so it needs about twice the file's size at its peak.
 
@@ -84,7 +99,10 @@ pub use io::{Manifest, SaveOptions, read_manifest};
 /// The `format` string of every manifest.
 pub const FORMAT: &str = "ocirl-dataset";
 /// The manifest format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
+/// The oldest manifest format version this build reads: version 1, which has no
+/// `applied_actions` (the module docs say how it is read).
+pub const OLDEST_FORMAT_VERSION: u32 = 1;
 /// File name of the manifest inside a dataset directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
 /// File name of the tensors inside a dataset directory.
@@ -246,8 +264,8 @@ pub enum DatasetError {
         /// That value.
         value: f32,
     },
-    /// An out-of-range value in an integer tensor (a flag that is not 0 or 1, an episode number
-    /// outside `0..E`).
+    /// An out-of-range value in a tensor (a flag that is not 0 or 1, an episode number outside
+    /// `0..E`, an action outside `[-1, 1]`).
     #[error("{path}: tensor `{tensor}` at row {row}: {detail}", path = path.display())]
     BadValue {
         /// The data file.
@@ -517,8 +535,13 @@ pub struct Source {
 pub struct TransitionRef<'a> {
     /// Observation `s_t`, `D` values laid out as the spec's [`ObsLayout`].
     pub obs: &'a [f32],
-    /// The expert's action `[steer, throttle_brake]`, each in `[-1, 1]`.
+    /// The expert's action `[steer, throttle_brake]`, each in `[-1, 1]`: the label (what
+    /// behaviour cloning imitates), the noise-free correction when the collector injected noise.
     pub action: [f32; ACTION_DIM],
+    /// The action the env was stepped with, each in `[-1, 1]`: `action` plus the collector's
+    /// noise, equal to `action` without noise. `reward`, `reward_terms` and `next_obs` are its
+    /// outcome, so learners of `(s, a, r, s')` take this one.
+    pub applied_action: [f32; ACTION_DIM],
     /// Reward `r_t`.
     pub reward: f32,
     /// The reward's terms, in the order of [`RewardSpec::terms`].
@@ -549,6 +572,7 @@ pub struct Dataset {
     episodes: u32,
     obs: Vec<f32>,
     actions: Vec<f32>,
+    applied_actions: Vec<f32>,
     rewards: Vec<f32>,
     /// `[N, T]` row-major.
     reward_terms: Vec<f32>,
@@ -568,6 +592,7 @@ impl PartialEq for Dataset {
             && self.episodes == other.episodes
             && self.obs == other.obs
             && self.actions == other.actions
+            && self.applied_actions == other.applied_actions
             && self.rewards == other.rewards
             && self.reward_terms == other.reward_terms
             && self.next_obs == other.next_obs
@@ -595,6 +620,7 @@ impl Dataset {
             episodes: 0,
             obs: Vec::new(),
             actions: Vec::new(),
+            applied_actions: Vec::new(),
             rewards: Vec::new(),
             reward_terms: Vec::new(),
             next_obs: Vec::new(),
@@ -612,6 +638,7 @@ impl Dataset {
         let t = self.spec.reward.terms.len();
         self.obs.reserve(additional * d);
         self.actions.reserve(additional * ACTION_DIM);
+        self.applied_actions.reserve(additional * ACTION_DIM);
         self.rewards.reserve(additional);
         self.reward_terms.reserve(additional * t);
         self.next_obs.reserve(additional * d);
@@ -630,8 +657,8 @@ impl Dataset {
 
     /// Appends one transition after checking it against the spec: `obs` and `next_obs` of
     /// length `D`, one value per reward term, rasters present with `C * H * W` bytes exactly
-    /// when the spec has a raster, every float finite, and `episode` an existing episode or the
-    /// next new one. On error the dataset is unchanged.
+    /// when the spec has a raster, every float finite, both actions in `[-1, 1]`, and `episode`
+    /// an existing episode or the next new one. On error the dataset is unchanged.
     pub fn push(&mut self, t: TransitionRef<'_>) -> Result<(), DatasetError> {
         let row = self.len();
         let bad = |detail: String| DatasetError::BadTransition { row, detail };
@@ -652,9 +679,10 @@ impl Dataset {
                 self.spec.reward.terms.join(", ")
             )));
         }
-        let floats: [(&str, &[f32]); 5] = [
+        let floats: [(&str, &[f32]); 6] = [
             ("obs", t.obs),
             ("action", &t.action),
+            ("applied_action", &t.applied_action),
             ("reward", std::slice::from_ref(&t.reward)),
             ("reward_terms", t.reward_terms),
             ("next_obs", t.next_obs),
@@ -662,6 +690,14 @@ impl Dataset {
         for (name, v) in floats {
             if let Some(i) = v.iter().position(|x| !x.is_finite()) {
                 return Err(bad(format!("`{name}` holds {} at index {i}", v[i])));
+            }
+        }
+        for (name, v) in [("action", &t.action), ("applied_action", &t.applied_action)] {
+            if let Some(i) = v.iter().position(|x| !(-1.0..=1.0).contains(x)) {
+                return Err(bad(format!(
+                    "`{name}` holds {} at index {i}, outside [-1, 1]",
+                    v[i]
+                )));
             }
         }
         match (self.spec.raster, t.raster, t.next_raster) {
@@ -700,6 +736,7 @@ impl Dataset {
         }
         self.obs.extend_from_slice(t.obs);
         self.actions.extend_from_slice(&t.action);
+        self.applied_actions.extend_from_slice(&t.applied_action);
         self.rewards.push(t.reward);
         self.reward_terms.extend_from_slice(t.reward_terms);
         self.next_obs.extend_from_slice(t.next_obs);
@@ -726,6 +763,7 @@ impl Dataset {
         Some(TransitionRef {
             obs: &self.obs[i * d..(i + 1) * d],
             action: [self.actions[2 * i], self.actions[2 * i + 1]],
+            applied_action: [self.applied_actions[2 * i], self.applied_actions[2 * i + 1]],
             reward: self.rewards[i],
             reward_terms: &self.reward_terms[i * t..(i + 1) * t],
             next_obs: &self.next_obs[i * d..(i + 1) * d],
@@ -780,9 +818,16 @@ impl Dataset {
         &self.obs
     }
 
-    /// Actions `[steer, throttle_brake]`, `[N, 2]` row-major.
+    /// The expert's actions `[steer, throttle_brake]` (the labels), `[N, 2]` row-major.
     pub fn actions(&self) -> &[f32] {
         &self.actions
+    }
+
+    /// The actions the env was stepped with (the expert's plus the collector's noise; equal to
+    /// [`Dataset::actions`] without noise), `[N, 2]` row-major: the reward and next
+    /// observation of each row are their outcome.
+    pub fn applied_actions(&self) -> &[f32] {
+        &self.applied_actions
     }
 
     /// Rewards, `[N]`.

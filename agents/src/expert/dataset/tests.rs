@@ -71,6 +71,8 @@ fn sample(spec: &EnvSpec, lengths: &[usize], town: &str) -> Dataset {
             ds.push(TransitionRef {
                 obs: &obs,
                 action: [(r * 0.01).sin(), (r * 0.02).cos()],
+                // Differs from `action` on the steering, as with the collector's noise.
+                applied_action: [(r * 0.01).sin() * 0.5 + 0.25, (r * 0.02).cos()],
                 reward: terms.iter().sum(),
                 reward_terms: &terms,
                 next_obs: &next_obs,
@@ -180,9 +182,16 @@ fn round_trip_is_identical() {
         assert_eq!(back.obs(), ds.obs());
         assert_eq!(back.raster().is_some(), raster);
         assert_eq!(back.raster().map(<[u8]>::len), raster.then_some(12 * 24));
+        assert_eq!(back.applied_actions(), ds.applied_actions());
         let t = back.get(5).unwrap();
         assert_eq!(t, ds.get(5).unwrap());
         assert_eq!(t.episode, 1);
+        let r = 5.0f32;
+        assert_eq!(
+            t.applied_action,
+            [(r * 0.01).sin() * 0.5 + 0.25, (r * 0.02).cos()]
+        );
+        assert_ne!(t.applied_action, t.action);
         assert!(back.get(12).is_none());
         let collision = back.reward_term("collision").unwrap();
         let expected: Vec<f32> = (0..12).map(|r| r as f32 * 0.1 - 3.0).collect();
@@ -248,6 +257,7 @@ fn safetensors_header_is_pinned() {
     let mut expected: Vec<(String, &str, Vec<usize>)> = vec![
         ("obs".into(), "F32", vec![3, 8]),
         ("actions".into(), "F32", vec![3, 2]),
+        ("applied_actions".into(), "F32", vec![3, 2]),
         ("rewards".into(), "F32", vec![3]),
         ("next_obs".into(), "F32", vec![3, 8]),
         ("terminated".into(), "U8", vec![3]),
@@ -287,6 +297,12 @@ fn safetensors_header_is_pinned() {
     assert_eq!(span("obs"), obs_le.as_slice());
     let ep_le: Vec<u8> = ds.episode().iter().flat_map(|x| x.to_le_bytes()).collect();
     assert_eq!(span("episode"), ep_le.as_slice());
+    let applied_le: Vec<u8> = ds
+        .applied_actions()
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    assert_eq!(span("applied_actions"), applied_le.as_slice());
     assert_eq!(span("raster"), ds.raster().unwrap());
     let steer_le: Vec<u8> = ds
         .reward_term("steer")
@@ -328,7 +344,7 @@ fn manifest_is_pinned() {
     let m = read_json(&dir.path().join(MANIFEST_FILE));
     assert_eq!(m.as_object().unwrap().len(), keys.len());
     assert_eq!(m["format"], "ocirl-dataset");
-    assert_eq!(m["format_version"], 1);
+    assert_eq!(m["format_version"], 2);
     assert_eq!(m["ocirl_version"], env!("CARGO_PKG_VERSION"));
     assert_eq!(m["raster"], serde_json::Value::Null);
     assert_eq!(m["episodes"], 2);
@@ -381,6 +397,7 @@ n, dim = m["transitions"], m["obs_layout"]["fields"][-1]["offset"] + m["obs_layo
 assert t["obs"].dtype == np.float32 and t["obs"].shape == (n, dim)
 assert t["episode"].dtype == np.uint32 and t["terminated"].dtype == np.uint8
 assert t["raster"].shape == (n, 2, 3, 4)
+assert t["applied_actions"].dtype == np.float32 and t["applied_actions"].shape == (n, 2)
 print(json.dumps({
     "obs": float(t["obs"].astype(np.float64).sum()),
     "steer": t["reward_terms.steer"].tobytes().hex(),
@@ -524,7 +541,7 @@ fn manifest_json_errors_give_line_and_column() {
 fn unsupported_format_is_refused() {
     let dir = saved(&sample(&spec(false), &[2], "town1"));
     edit_manifest(dir.path(), |m| {
-        m["format_version"] = json!(2);
+        m["format_version"] = json!(3);
         m["a_field_from_the_future"] = json!(true);
     });
     let (err, msg) = load_err(dir.path());
@@ -533,7 +550,13 @@ fn unsupported_format_is_refused() {
         "{msg}"
     );
     assert!(
-        msg.contains("format version 2") && msg.contains("reads version 1"),
+        msg.contains("format version 3") && msg.contains("reads versions 1 to 2"),
+        "{msg}"
+    );
+    edit_manifest(dir.path(), |m| m["format_version"] = json!(0));
+    let (err, msg) = load_err(dir.path());
+    assert!(
+        matches!(err, DatasetError::UnsupportedFormat { .. }) && msg.contains("format version 0"),
         "{msg}"
     );
 
@@ -709,9 +732,15 @@ fn inconsistent_shapes_are_named() {
 
 #[test]
 fn non_finite_values_name_tensor_and_row() {
-    let cases: [(&str, usize, f32, &str); 4] = [
+    let cases: [(&str, usize, f32, &str); 5] = [
         ("obs", 8 * 2 + 5, f32::NAN, "`obs` holds NaN at row 2"),
         ("actions", 3, f32::INFINITY, "`actions` holds inf at row 1"),
+        (
+            "applied_actions",
+            4,
+            f32::NAN,
+            "`applied_actions` holds NaN at row 2",
+        ),
         (
             "rewards",
             2,
@@ -763,6 +792,100 @@ fn out_of_range_integers_are_refused() {
     let (_, msg) = load_err(dir.path());
     assert!(
         msg.contains("only 2 episodes present, the manifest records 3"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn actions_outside_the_unit_box_are_refused() {
+    for (name, index, value, needle) in [
+        (
+            "actions",
+            1,
+            1.5,
+            "`actions` at row 0: 1.5 is outside [-1, 1]",
+        ),
+        (
+            "applied_actions",
+            4,
+            -1.01,
+            "`applied_actions` at row 2: -1.01 is outside [-1, 1]",
+        ),
+    ] {
+        let dir = saved(&sample(&spec(false), &[3], "town1"));
+        rewrite_tensors(dir.path(), |t| {
+            set_f32(&mut tensor_mut(t, name).3, index, value)
+        });
+        let (err, msg) = load_err(dir.path());
+        assert!(matches!(err, DatasetError::BadValue { .. }), "{msg}");
+        assert!(
+            msg.contains(needle) && msg.contains(DATA_FILE),
+            "{needle}: {msg}"
+        );
+    }
+}
+
+/// Rewrites a saved (version 2) dataset as version 1 wrote it: no `applied_actions` column,
+/// `format_version` 1.
+fn as_version_1(dir: &Path) {
+    rewrite_tensors(dir, |t| t.retain(|t| t.0 != "applied_actions"));
+    edit_manifest(dir, |m| m["format_version"] = json!(1));
+}
+
+#[test]
+fn version_1_loads_with_the_recorded_action_as_the_applied_one() {
+    for raster in [false, true] {
+        let ds = sample(&spec(raster), &[3, 2], "town1");
+        assert_ne!(
+            ds.applied_actions(),
+            ds.actions(),
+            "the sample tells them apart"
+        );
+        let dir = saved(&ds);
+        as_version_1(dir.path());
+        let back = Dataset::load(dir.path()).unwrap();
+        assert_eq!(back.applied_actions(), ds.actions());
+        assert_eq!(back.actions(), ds.actions());
+        assert_eq!(back.obs(), ds.obs());
+        assert_eq!(back.rewards(), ds.rewards());
+        assert_eq!(back.raster(), ds.raster());
+        let t = back.get(3).unwrap();
+        assert_eq!(t.applied_action, t.action);
+        // Saving it again writes version 2, with the column.
+        let again = saved(&back);
+        assert_eq!(read_manifest(again.path()).unwrap().format_version, 2);
+        assert_eq!(Dataset::load(again.path()).unwrap(), back);
+    }
+
+    // A version-1 file that has the column contradicts its version.
+    let dir = saved(&sample(&spec(false), &[3], "town1"));
+    edit_manifest(dir.path(), |m| m["format_version"] = json!(1));
+    let (err, msg) = load_err(dir.path());
+    assert!(matches!(err, DatasetError::TensorSet { .. }), "{msg}");
+    assert!(msg.contains("unexpected `applied_actions`"), "{msg}");
+}
+
+#[test]
+fn version_2_without_applied_actions_is_refused() {
+    let dir = saved(&sample(&spec(false), &[3], "town1"));
+    rewrite_tensors(dir.path(), |t| t.retain(|t| t.0 != "applied_actions"));
+    let (err, msg) = load_err(dir.path());
+    assert!(matches!(err, DatasetError::TensorSet { .. }), "{msg}");
+    assert!(
+        msg.contains("missing `applied_actions`") && msg.contains(DATA_FILE),
+        "{msg}"
+    );
+
+    // The wrong width is named too.
+    let dir = saved(&sample(&spec(false), &[3], "town1"));
+    rewrite_tensors(dir.path(), |t| {
+        let a = tensor_mut(t, "applied_actions");
+        a.2 = vec![6, 1];
+    });
+    let (err, msg) = load_err(dir.path());
+    assert!(matches!(err, DatasetError::WrongShape { .. }), "{msg}");
+    assert!(
+        msg.contains("`applied_actions` has shape [6, 1], expected [3, 2]"),
         "{msg}"
     );
 }
@@ -849,6 +972,27 @@ fn push_checks_each_transition_and_leaves_the_dataset_unchanged_on_error() {
                 ..good
             },
             "`reward` holds inf",
+        ),
+        (
+            TransitionRef {
+                applied_action: [f32::NAN, 0.0],
+                ..good
+            },
+            "`applied_action` holds NaN at index 0",
+        ),
+        (
+            TransitionRef {
+                applied_action: [0.0, 1.5],
+                ..good
+            },
+            "`applied_action` holds 1.5 at index 1, outside [-1, 1]",
+        ),
+        (
+            TransitionRef {
+                action: [-2.0, 0.0],
+                ..good
+            },
+            "`action` holds -2 at index 0, outside [-1, 1]",
         ),
         (
             TransitionRef {
