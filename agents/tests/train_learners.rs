@@ -5,11 +5,11 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig, SteerNoise};
-use ocirl_agents::collect::reward_term_values;
+use ocirl_agents::collect::{CollectConfig, collect_demos, reward_term_values};
 use ocirl_agents::dataset::{Dataset, Source, TransitionRef};
 use ocirl_agents::eval::{EvalConfig, evaluate};
 use ocirl_agents::per::{PerConfig, PrioritizedReplay};
-use ocirl_agents::train::replay::{Transition, assemble};
+use ocirl_agents::train::replay::{Replay, Transition, assemble};
 use ocirl_agents::train::{
     Algo, TrainConfig, TrainError, TrainOptions, env_spec, load_policy, train,
 };
@@ -185,6 +185,48 @@ fn replay_batches_hold_the_sampled_transitions() {
     assert!(zeros >= 4, "{:?}", s.indices);
     // A wrong input width is an error, not a panic.
     assert!(assemble(&per, &s, 4, 0.01, None).is_err());
+}
+
+/// Demonstrations collected with steering noise record the expert's label and the applied
+/// action apart, and the replay of A2CfD/A2CfDoC holds the applied one: the action whose
+/// reward and next state the transition stores (issue 13, cause 5).
+#[test]
+fn noisy_demonstrations_enter_the_replay_with_their_applied_actions() {
+    let mut config = CollectConfig::new("town1", 3, 21);
+    config.env.episode.min_route_length = 60.0;
+    config.noise = Some(SteerNoise {
+        rate_hz: 2.0,
+        ..SteerNoise::default()
+    });
+    let data = collect_demos(&config, |_| {}, None).unwrap();
+    let rows = |v: &[f32]| -> Vec<[f32; 2]> { v.chunks(2).map(|a| [a[0], a[1]]).collect() };
+    let (expert, applied) = (rows(data.actions()), rows(data.applied_actions()));
+    let noisy = expert
+        .iter()
+        .zip(&applied)
+        .filter(|(e, a)| e[0] != a[0])
+        .count();
+    assert!(
+        noisy > 10,
+        "{noisy} of {} steps carry steering noise",
+        data.len()
+    );
+    assert!(
+        expert.iter().zip(&applied).all(|(e, a)| e[1] == a[1]),
+        "noise is on the steering only"
+    );
+
+    let mut replay = Replay::new(&tiny(Algo::A2cfd), data.obs_dim()).unwrap();
+    replay.push_demos(&data, 0.99).unwrap();
+    let per = replay.per();
+    assert_eq!(per.len(), data.len());
+    for (i, a) in applied.iter().enumerate() {
+        let t = per.get(i).unwrap();
+        assert!(per.is_demo(i), "slot {i} is a demonstration");
+        assert_eq!(&t.action, a, "slot {i} holds the applied action");
+        let row = data.get(i).unwrap();
+        assert_eq!((t.reward, t.obs.as_slice()), (row.reward, row.obs));
+    }
 }
 
 /// The bar is measured over 40 episodes: at 10 it was on the edge of the policy's spread (the

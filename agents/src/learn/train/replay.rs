@@ -16,8 +16,15 @@
 //!   episode is treated as ending there) with `V(s)`;
 //! - plus, when the network has a discrete head (`net.action_grid`), DQfD's large margin on its
 //!   scores with margin `fd.imitation.margin` (0.8) against the grid action nearest the
-//!   expert's. The margin alone would train only the discrete head and the trunk, never the
-//!   Gaussian actor that drives, so it comes on top of the NLL term rather than replacing it.
+//!   demonstration's `a`. The margin alone would train only the discrete head and the trunk,
+//!   never the Gaussian actor that drives, so it comes on top of the NLL term rather than
+//!   replacing it.
+//!
+//! A demonstration's `a` is the action the env was stepped with when it was recorded
+//! ([`crate::dataset::Dataset::applied_actions`]: the expert's plus the collector's steering
+//! noise), not the expert's noise-free label: `r` and `s'` are that action's outcome, so the
+//! TD target, the advantage and the policy gradient credit the right action only with it, and
+//! DQfD's `a_E` is the executed demonstrator action. (Behaviour cloning keeps the label.)
 //!
 //! Every forward pass is in evaluation mode, as acting is (`a2c::onpolicy_terms`): the TD
 //! target and the value it regresses must be one function (with batch norm in training mode
@@ -48,7 +55,8 @@ use crate::train::{TrainConfig, TrainError};
 pub struct Transition {
     /// Network input row of `s`.
     pub obs: Vec<f32>,
-    /// The action taken (the expert's for demonstrations), in `[-1, 1]`.
+    /// The action the env was stepped with (for demonstrations the applied one, expert plus
+    /// noise), in `[-1, 1]`.
     pub action: [f32; 2],
     /// Reward, env units.
     pub reward: f32,
@@ -158,7 +166,12 @@ impl Replay {
     }
 
     /// Loads every demonstration (with its discounted return-to-go) into the protected part.
-    /// The buffer must keep room for self-generated data.
+    /// The buffer must keep room for self-generated data. Each transition takes the
+    /// demonstration's *applied* action ([`TransitionRef::applied_action`]), the one its reward
+    /// and next state came from, for every loss term (the imitation term included); the
+    /// expert's noise-free label is behaviour cloning's, not the replay's.
+    ///
+    /// [`TransitionRef::applied_action`]: crate::dataset::TransitionRef::applied_action
     pub fn push_demos(&mut self, demos: &Dataset, gamma: f64) -> Result<(), TrainError> {
         let cap = self.per.config().capacity;
         if demos.len() >= cap {
@@ -189,7 +202,7 @@ impl Replay {
             }
             self.per.push_demo(Transition {
                 obs,
-                action: t.action,
+                action: t.applied_action,
                 reward: t.reward,
                 next_obs: row(t.next_obs, t.next_raster),
                 terminated: t.terminated,
