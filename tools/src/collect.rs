@@ -37,7 +37,8 @@ pub struct CollectArgs {
     /// navigation.
     #[arg(long, default_value = "straight,one_turn,navigation")]
     pub tasks: String,
-    /// Perturb the applied steering (CARLA-style); the recorded action stays the expert's.
+    /// Perturb the applied steering (CARLA-style); `actions` stays the expert's label and
+    /// `applied_actions` records what the car was driven with.
     #[arg(long)]
     pub noise: bool,
     /// The dataset directory to write.

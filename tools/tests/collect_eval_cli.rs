@@ -142,6 +142,12 @@ fn collect_writes_a_loadable_dataset_and_refuses_an_existing_dir() {
         .filter(|(a, b)| **a != 0 || **b != 0)
         .count();
     assert_eq!(done, 2);
+    // --noise: the applied steering (recorded beside the expert's label) differs on some steps.
+    let steer = |v: &[f32]| v.iter().step_by(2).copied().collect::<Vec<f32>>();
+    let (expert, applied) = (steer(data.actions()), steer(data.applied_actions()));
+    assert_eq!(expert.len(), applied.len());
+    let noisy = expert.iter().zip(&applied).filter(|(e, a)| e != a).count();
+    assert!(noisy > 0, "no step of {} carries noise", data.len());
 
     // Refused without --overwrite, the dataset untouched.
     let o = collect("figure8", &out, &[]);
@@ -152,7 +158,10 @@ fn collect_writes_a_loadable_dataset_and_refuses_an_existing_dir() {
     // Replaced with --overwrite.
     let o = collect("figure8", &out, &["--overwrite"]);
     assert!(o.status.success(), "stderr: {}", stderr(&o));
-    assert_eq!(Dataset::load(&out).unwrap().episodes(), 2);
+    let plain = Dataset::load(&out).unwrap();
+    assert_eq!(plain.episodes(), 2);
+    // Without noise the applied action is the expert's.
+    assert_eq!(plain.applied_actions(), plain.actions());
 }
 
 #[test]
