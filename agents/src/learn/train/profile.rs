@@ -182,9 +182,12 @@ mod tests {
             }
         }
         let s = p.stop();
-        assert!((0.015..0.028).contains(&s.env_s), "{s:?}");
-        assert!((0.028..0.045).contains(&s.act_s), "{s:?}");
+        // Each part holds at least its own busy time, and together they fit in the wall time:
+        // the inner 30 ms counted in the outer span too would not (no upper bounds on a part
+        // alone: a loaded machine may preempt the thread inside a span).
+        assert!(s.env_s >= 0.0195 && s.act_s >= 0.0295, "{s:?}");
         assert!(s.env_s + s.act_s <= s.wall_s + 1e-9, "{s:?}");
+        assert!(s.env_s < 0.0295 + (s.wall_s - 0.05), "{s:?}");
         // Off, and on other threads: nothing is counted.
         drop(span(Part::Optim));
         let again = Profile::start();

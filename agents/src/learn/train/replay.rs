@@ -32,8 +32,8 @@
 //! diverged), and the policy gradient needs the acting policy's log-probability.
 //!
 //! New priorities `|y - V(s)|` are written after the optimiser step
-//! ([`Replay::commit_priorities`]). The priority exponent's `beta` anneals with the update count
-//! ([`crate::per::PerConfig::beta_at`]).
+//! ([`Replay::commit_priorities`]). The importance-sampling exponent `beta` anneals with the
+//! interaction's env steps ([`crate::per::PerConfig::beta_at`]; `beta0` through pre-training).
 
 use std::collections::BTreeMap;
 use std::path::Path;
