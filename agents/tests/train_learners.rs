@@ -161,7 +161,7 @@ fn replay_batches_hold_the_sampled_transitions() {
     per.update_priorities(&[0, 5], &[3.0, 0.0]).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let s = per.sample(16, 0.5, &mut rng).unwrap();
-    let b = assemble(&per, &s, 3, 0.01, None).unwrap();
+    let b = assemble(&per, &s, 3, 0.01, None, &[]).unwrap();
     assert_eq!(b.obs.size(), [16, 3]);
     let obs: Vec<f32> = Vec::try_from(&b.obs.flatten(0, -1)).unwrap();
     let next: Vec<f32> = Vec::try_from(&b.next_obs.flatten(0, -1)).unwrap();
@@ -184,14 +184,14 @@ fn replay_batches_hold_the_sampled_transitions() {
     let zeros = s.indices.iter().filter(|&&i| i == 0).count();
     assert!(zeros >= 4, "{:?}", s.indices);
     // A wrong input width is an error, not a panic.
-    assert!(assemble(&per, &s, 4, 0.01, None).is_err());
+    assert!(assemble(&per, &s, 4, 0.01, None, &[]).is_err());
 }
 
 /// Demonstrations collected with steering noise record the expert's label and the applied
 /// action apart, and the replay of A2CfD/A2CfDoC holds the applied one: the action whose
 /// reward and next state the transition stores (issue 13, cause 5).
 #[test]
-fn noisy_demonstrations_enter_the_replay_with_their_applied_actions() {
+fn noisy_demonstrations_enter_the_replay_with_their_applied_actions_and_labels() {
     let mut config = CollectConfig::new("town1", 3, 21);
     config.env.episode.min_route_length = 60.0;
     config.noise = Some(SteerNoise {
@@ -227,6 +227,39 @@ fn noisy_demonstrations_enter_the_replay_with_their_applied_actions() {
         let row = data.get(i).unwrap();
         assert_eq!((t.reward, t.obs.as_slice()), (row.reward, row.obs));
     }
+    // A mini-batch carries both: the applied actions (for the A2C and TD terms) and the
+    // expert's labels (for the imitation terms).
+    let s = per
+        .sample(64, 1.0, &mut ChaCha8Rng::seed_from_u64(0))
+        .unwrap();
+    let b = assemble(per, &s, data.obs_dim(), 0.01, None, replay.demo_labels()).unwrap();
+    let actions: Vec<f32> = Vec::try_from(&b.actions.flatten(0, -1)).unwrap();
+    let labels = b
+        .labels
+        .as_ref()
+        .expect("noisy rows have labels of their own");
+    let labels: Vec<f32> = Vec::try_from(&labels.flatten(0, -1)).unwrap();
+    for (k, &i) in s.indices.iter().enumerate() {
+        assert_eq!(actions[2 * k..2 * k + 2], applied[i], "row {k} (slot {i})");
+        assert_eq!(labels[2 * k..2 * k + 2], expert[i], "row {k} (slot {i})");
+    }
+    // Without noise the labels are the actions: no second tensor.
+    let clean = demos(1, 5);
+    let mut replay = Replay::new(&tiny(Algo::A2cfd), clean.obs_dim()).unwrap();
+    replay.push_demos(&clean, 0.99).unwrap();
+    let s = replay
+        .per()
+        .sample(8, 1.0, &mut ChaCha8Rng::seed_from_u64(0))
+        .unwrap();
+    let b = assemble(
+        replay.per(),
+        &s,
+        clean.obs_dim(),
+        0.01,
+        None,
+        replay.demo_labels(),
+    );
+    assert!(b.unwrap().labels.is_none());
 }
 
 /// The bar is measured over 40 episodes: at 10 it was on the edge of the policy's spread (the

@@ -664,6 +664,8 @@ impl ActOutput {
 /// dropout masks agree between the terms of a loss).
 #[derive(Debug)]
 pub struct ActionEvaluation {
+    /// The action distribution (for the log-probability of other actions of the same rows).
+    pub dist: DiagGaussian,
     /// `log pi(a|s)`, `[N]`.
     pub log_prob: Tensor,
     /// Policy entropy `H(pi(.|s))`, `[N]`.
@@ -848,6 +850,7 @@ impl ActorCritic {
         Ok(ActionEvaluation {
             log_prob: out.dist.log_prob(actions),
             entropy: out.dist.entropy(),
+            dist: out.dist,
             value: out.value,
             logits: out.logits,
         })

@@ -25,8 +25,10 @@
 //! **Why two actions.** With steering noise (CARLA/CoIL's protocol) the car is driven by the
 //! expert's action plus noise while the expert's own, noise-free correction is the label: a
 //! cloned policy learns to recover from perturbed states. The reward and next state, however,
-//! are outcomes of the applied action, so anything that learns from `(s, a, r, s')` (the
-//! replay of A2CfD and A2CfDoC) must take `applied_actions`. Without noise the two are equal.
+//! are outcomes of the applied action, so anything that learns from `(s, a, r, s')` (the TD
+//! and policy-gradient terms of A2CfD's and A2CfDoC's replay) must take `applied_actions`,
+//! while what imitates (BC, the replay's imitation terms) takes `actions`. Without noise the
+//! two are equal.
 //!
 //! # On disk (format version 2)
 //!

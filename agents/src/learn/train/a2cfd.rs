@@ -148,7 +148,7 @@ impl Learner for A2cfd<'_> {
     fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
         self.a2c.load(ck)?;
         self.replay = ck.replay(self.a2c.config, self.a2c.envs.dim())?;
-        Ok(())
+        self.replay.label_demos(self.demos)
     }
 
     /// A2C's files and the replay.

@@ -217,6 +217,7 @@ impl Learner for A2cfdoc<'_> {
         }
         self.checks = ck.state.checks.clone();
         self.explorer.replay = ck.replay(self.config, self.explorer.a2c.envs.dim())?;
+        self.explorer.replay.label_demos(self.explorer.demos)?;
         write_checks(&self.run_dir, &self.checks)
     }
 

@@ -158,7 +158,7 @@ impl NetPolicy {
     }
 
     /// Refuses an env the policy cannot drive: another observation layout, raster or vehicle
-    /// (another reward is fine: [`check_spec`]).
+    /// (another reward is fine: the policy drives, and [`NetPolicy`]'s evaluation notes it).
     pub fn check_env(&self, env: &Env) -> Result<(), PolicyError> {
         check_spec(&self.file.env_spec, env)
     }

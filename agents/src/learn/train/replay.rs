@@ -23,8 +23,11 @@
 //! A demonstration's `a` is the action the env was stepped with when it was recorded
 //! ([`crate::dataset::Dataset::applied_actions`]: the expert's plus the collector's steering
 //! noise), not the expert's noise-free label: `r` and `s'` are that action's outcome, so the
-//! TD target, the advantage and the policy gradient credit the right action only with it, and
-//! DQfD's `a_E` is the executed demonstrator action. (Behaviour cloning keeps the label.)
+//! TD target, the advantage and the policy gradient credit the right action only with it. The
+//! imitation terms (`a_E` above, and the margin's grid action) take the expert's label
+//! ([`crate::dataset::Dataset::actions`]), as behaviour cloning does: under CARLA/CoIL's
+//! steering noise it is the expert's correction in the perturbed state, and imitating the
+//! applied action would imitate the noise. Without noise the two are the same rows.
 //!
 //! Every forward pass is in evaluation mode, as acting is (`a2c::onpolicy_terms`): the TD
 //! target and the value it regresses must be one function (with batch norm in training mode
@@ -75,8 +78,12 @@ pub struct Batch {
     pub obs: Tensor,
     /// `[B, D]`.
     pub next_obs: Tensor,
-    /// `[B, 2]`.
+    /// `[B, 2]` the actions taken (the applied ones for demonstrations): the A2C and TD terms'.
     pub actions: Tensor,
+    /// `[B, 2]` what the imitation terms imitate where it differs from `actions`: the expert's
+    /// label of each demonstration (its action before the steering noise), the action itself
+    /// for self-generated rows. `None` when every row's label is its action.
+    pub labels: Option<Tensor>,
     /// `[B]` scaled rewards.
     pub rewards: Vec<f32>,
     /// `[B]`.
@@ -91,18 +98,21 @@ pub struct Batch {
     pub grid_actions: Option<Tensor>,
 }
 
-/// Turns a PER sample into tensors (rows in sample order).
+/// Turns a PER sample into tensors (rows in sample order). `demo_labels[i]` is the expert's
+/// label of demonstration slot `i` (empty: the labels are the actions).
 pub fn assemble(
     per: &PrioritizedReplay<Transition>,
     sample: &Sample,
     dim: usize,
     reward_scale: f64,
     grid: Option<&ActionGrid>,
+    demo_labels: &[[f32; 2]],
 ) -> Result<Batch, TrainError> {
     let n = sample.indices.len();
     let mut obs = Vec::with_capacity(n * dim);
     let mut next = Vec::with_capacity(n * dim);
     let mut actions = Vec::with_capacity(2 * n);
+    let mut labels = Vec::with_capacity(2 * n);
     let mut rewards = Vec::with_capacity(n);
     let mut terminated = Vec::with_capacity(n);
     let mut mc = Vec::with_capacity(n);
@@ -118,21 +128,31 @@ pub fn assemble(
                 t.obs.len()
             )));
         }
+        let label = match demo_labels.get(i) {
+            Some(l) if per.is_demo(i) => *l,
+            _ => t.action,
+        };
         obs.extend_from_slice(&t.obs);
         next.extend_from_slice(&t.next_obs);
         actions.extend_from_slice(&t.action);
+        labels.extend_from_slice(&label);
         rewards.push((f64::from(t.reward) * reward_scale) as f32);
         terminated.push(t.terminated);
         mc.push((f64::from(t.mc_return) * reward_scale) as f32);
         if let Some(g) = grid {
-            grid_idx.push(g.nearest(t.action) as i64);
+            grid_idx.push(g.nearest(label) as i64);
         }
     }
+    let same = labels
+        .iter()
+        .zip(&actions)
+        .all(|(a, b)| a.to_bits() == b.to_bits());
     let (n, d) = (n as i64, dim as i64);
     Ok(Batch {
         obs: Tensor::from_slice(&obs).reshape([n, d]),
         next_obs: Tensor::from_slice(&next).reshape([n, d]),
         actions: Tensor::from_slice(&actions).reshape([n, 2]),
+        labels: (!same).then(|| Tensor::from_slice(&labels).reshape([n, 2])),
         rewards,
         terminated,
         mc_return: Tensor::from_slice(&mc),
@@ -146,6 +166,10 @@ pub fn assemble(
 pub struct Replay {
     per: PrioritizedReplay<Transition>,
     dim: usize,
+    /// The expert's label of each demonstration slot (slot `i` holds demonstration `i`): what
+    /// the imitation terms imitate. Not saved with the replay: [`Replay::label_demos`] takes
+    /// it from the dataset again after a load.
+    demo_labels: Vec<[f32; 2]>,
     /// Priorities to write after the optimiser step.
     pending: Option<(Vec<usize>, Vec<f32>)>,
 }
@@ -156,6 +180,7 @@ impl Replay {
         Ok(Replay {
             per: PrioritizedReplay::new(config.per.clone())?,
             dim,
+            demo_labels: Vec::new(),
             pending: None,
         })
     }
@@ -168,8 +193,8 @@ impl Replay {
     /// Loads every demonstration (with its discounted return-to-go) into the protected part.
     /// The buffer must keep room for self-generated data. Each transition takes the
     /// demonstration's *applied* action ([`TransitionRef::applied_action`]), the one its reward
-    /// and next state came from, for every loss term (the imitation term included); the
-    /// expert's noise-free label is behaviour cloning's, not the replay's.
+    /// and next state came from (the A2C and TD terms); the expert's label goes to
+    /// [`Replay::demo_labels`] for the imitation terms (module docs).
     ///
     /// [`TransitionRef::applied_action`]: crate::dataset::TransitionRef::applied_action
     pub fn push_demos(&mut self, demos: &Dataset, gamma: f64) -> Result<(), TrainError> {
@@ -200,6 +225,7 @@ impl Replay {
                     self.dim
                 )));
             }
+            self.demo_labels.push(t.action);
             self.per.push_demo(Transition {
                 obs,
                 action: t.applied_action,
@@ -209,6 +235,37 @@ impl Replay {
                 mc_return: mc_i,
             })?;
         }
+        Ok(())
+    }
+
+    /// The expert's label of each demonstration slot.
+    pub fn demo_labels(&self) -> &[[f32; 2]] {
+        &self.demo_labels
+    }
+
+    /// Takes the expert's labels of the demonstration slots from `demos`, the dataset the
+    /// replay was filled from (after [`Replay::load`], which does not store them). A dataset
+    /// of another length leaves the replay unlabelled (the imitation terms then see the applied
+    /// actions) for the caller to refuse, as a start from `fd.pretrained` does; one of the same
+    /// length whose transitions are not the replay's is an error.
+    pub fn label_demos(&mut self, demos: &Dataset) -> Result<(), TrainError> {
+        let n = self.per.n_demo();
+        self.demo_labels.clear();
+        if demos.len() != n {
+            return Ok(());
+        }
+        let (labels, applied) = (demos.actions(), demos.applied_actions());
+        for i in 0..n {
+            let t = self.per.get(i).expect("demonstration slots come first");
+            let row = [applied[2 * i], applied[2 * i + 1]];
+            if t.action != row || t.reward != demos.rewards()[i] {
+                return Err(TrainError::Demos(format!(
+                    "replay slot {i} is not demonstration {i} of the dataset: the replay was \
+                     filled from other demonstrations"
+                )));
+            }
+        }
+        self.demo_labels = (0..n).map(|i| [labels[2 * i], labels[2 * i + 1]]).collect();
         Ok(())
     }
 
@@ -253,11 +310,18 @@ impl Replay {
             self.dim,
             config.reward_scale,
             grid.as_ref(),
+            &self.demo_labels,
         )?;
         drop(sampling);
         let _s = span(Part::LossBackward);
         // Evaluation mode, like the TD target's `V(s')` below (see the module docs).
         let e = net.evaluate_actions(&b.obs, &b.actions, false)?;
+        // The imitation term imitates the expert's labels (the A2C term below credits the
+        // actions that were taken); without noise they are the same rows and the same tensor.
+        let label_log_prob = match &b.labels {
+            Some(labels) => Some(e.dist.log_prob(labels)),
+            None => None,
+        };
         let next_v: Vec<f32> = {
             let _g = tch::no_grad_guard();
             Vec::try_from(&net.value(&b.next_obs, false)?)?
@@ -276,7 +340,7 @@ impl Replay {
         )?;
         let imit = &config.fd.imitation;
         let nll = nll_imitation(
-            &e.log_prob,
+            label_log_prob.as_ref().unwrap_or(&e.log_prob),
             &b.is_demo,
             imit.q_filter.then_some((&b.mc_return, &e.value)),
             Some(&b.weights),
@@ -399,6 +463,7 @@ impl Replay {
         Ok(Replay {
             per,
             dim,
+            demo_labels: Vec::new(),
             pending: None,
         })
     }
