@@ -242,3 +242,20 @@ fn autopilot_replans_after_a_vec_env_auto_reset() {
     }
     assert!(ends.iter().all(|e| e.2), "{ends:?}");
 }
+
+/// A non-finite autopilot action is the autopilot's error, named before anything applies it
+/// (here from a state no step reaches: the car teleported to NaN between steps).
+#[test]
+fn a_non_finite_autopilot_action_is_named_before_it_is_applied() {
+    let mut env = Env::new(EnvConfig::default()).unwrap();
+    env.reset(4);
+    let mut pilot = autopilot();
+    Policy::reset(&mut pilot, &env).unwrap();
+    assert!(pilot.checked_control(&env).is_ok());
+    env.world_mut()
+        .set_chassis_translation([f32::NAN, 0.0, 0.5]);
+    let e = pilot.checked_control(&env).unwrap_err().to_string();
+    assert!(e.contains("autopilot computed a non-finite"), "{e}");
+    let obs = env.obs();
+    assert!(pilot.act(&obs, &env).is_err());
+}

@@ -155,7 +155,7 @@ pub enum ErrorKind {
         road: String,
     },
     /// A lane width outside the allowed range.
-    #[error("{what}: lane width {width} m is out of range ({min} to {max} m)")]
+    #[error("{what}: lane width {} m is out of range ({min} to {max} m)", Short(*.width))]
     LaneWidth {
         /// Which road (or "defaults").
         what: String,
@@ -167,7 +167,7 @@ pub enum ErrorKind {
         max: f64,
     },
     /// Some other number out of its range or not finite.
-    #[error("{what}: {field} = {value} is out of range ({expected})")]
+    #[error("{what}: {field} = {} is out of range ({expected})", Short(*.value))]
     OutOfRange {
         /// Which item.
         what: String,
@@ -300,4 +300,36 @@ pub enum TownError {
         /// How many there are.
         lanes: usize,
     },
+}
+
+/// A number as a reader wants it in a message: as written when ordinary, in scientific
+/// notation with four significant digits when huge or tiny (`1e300` would otherwise print as
+/// 301 digits).
+#[derive(Clone, Copy, Debug)]
+pub struct Short(pub f64);
+
+impl std::fmt::Display for Short {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let x = self.0;
+        if x == 0.0 || !x.is_finite() || (1e-4..1e9).contains(&x.abs()) {
+            write!(f, "{x}")
+        } else {
+            write!(f, "{x:.3e}")
+        }
+    }
+}
+
+#[cfg(test)]
+mod short_tests {
+    use super::Short;
+
+    #[test]
+    fn huge_and_tiny_numbers_print_short() {
+        assert_eq!(Short(1e300).to_string(), "1.000e300");
+        assert_eq!(Short(-2.5e-9).to_string(), "-2.500e-9");
+        assert_eq!(Short(3.5).to_string(), "3.5");
+        assert_eq!(Short(-1000000.0).to_string(), "-1000000");
+        assert_eq!(Short(f64::NAN).to_string(), "NaN");
+        assert_eq!(Short(0.0).to_string(), "0");
+    }
 }

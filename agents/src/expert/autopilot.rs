@@ -318,6 +318,25 @@ impl Autopilot {
         self.plan.as_ref().map_or(&[], |p| &p.profile)
     }
 
+    /// [`Autopilot::control`], checked before anything applies it: a non-finite expert or
+    /// applied action is an error naming the autopilot and the step (an autopilot bug, or a
+    /// state the simulator should already have reported as diverged), never passed on to be
+    /// blamed on "the action".
+    pub fn checked_control(&mut self, env: &Env) -> Result<AutopilotOutput, PolicyError> {
+        let out = self.control(env);
+        for (which, a) in [("expert", out.expert), ("applied", out.applied)] {
+            if let Err(e) = a.validated() {
+                return Err(PolicyError::Other(format!(
+                    "the autopilot computed a non-finite {which} action at step {} of the episode \
+                     (seed {}): {e}",
+                    env.info().steps,
+                    env.info().seed
+                )));
+            }
+        }
+        Ok(out)
+    }
+
     /// One control step: the expert and applied actions for the env's current state.
     pub fn control(&mut self, env: &Env) -> AutopilotOutput {
         // Replan on a new episode (also after a `VecEnv` auto-reset) unless `reset` just
@@ -427,7 +446,7 @@ impl Policy for Autopilot {
 
     /// The applied action (with noise, when configured).
     fn act(&mut self, _obs: &Obs, env: &Env) -> Result<Action, PolicyError> {
-        Ok(self.control(env).applied)
+        Ok(self.checked_control(env)?.applied)
     }
 }
 

@@ -54,7 +54,7 @@ pub enum CollectError {
     /// The town failed to load.
     #[error(transparent)]
     Town(#[from] TownError),
-    /// The autopilot's config is invalid.
+    /// The autopilot's config is invalid, or it computed a non-finite action.
     #[error(transparent)]
     Policy(#[from] PolicyError),
     /// The env's spec makes no valid dataset (boxed: a `DatasetError` is large).
@@ -293,7 +293,7 @@ pub fn collect_demos(
         }
         let mut tracker = EpisodeTracker::new(env, episode, seed, kind);
         loop {
-            let out = pilot.control(env);
+            let out = pilot.checked_control(env)?;
             let step = env.step(out.applied)?;
             if let Some(o) = observer.as_deref_mut() {
                 o.step(env, &out.applied, &step);
