@@ -344,6 +344,9 @@ impl Frame {
     }
 }
 
+/// The largest origin offset a vehicle file may give, m (a car is a few metres long).
+const MAX_OFFSET_M: f64 = 50.0;
+
 fn finite3(v: [f64; 3]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -383,6 +386,33 @@ fn from_robot(
         }
         if parent_joint.insert(j.child.link.as_str(), j).is_some() {
             return Err(link_err(&j.child.link, "is the child of two joints".into()));
+        }
+    }
+    // Every origin finite and within a car's reach of its parent frame (a NaN one loaded
+    // before and blew the simulation up at the first step).
+    let sane = |p: &urdf_rs::Pose| {
+        finite3(p.xyz.0) && finite3(p.rpy.0) && p.xyz.0.iter().all(|v| v.abs() <= MAX_OFFSET_M)
+    };
+    let origin = |p: &urdf_rs::Pose| format!("xyz {:?} rpy {:?}", p.xyz.0, p.rpy.0);
+    let bad_origin = |p: &urdf_rs::Pose| {
+        format!(
+            "<origin> must be finite with xyz within {MAX_OFFSET_M} m of its parent (got {})",
+            origin(p)
+        )
+    };
+    for j in &robot.joints {
+        if !sane(&j.origin) {
+            return Err(joint_err(&j.name, bad_origin(&j.origin)));
+        }
+    }
+    for l in &robot.links {
+        let origins = std::iter::once(("<inertial>", &l.inertial.origin))
+            .chain(l.collision.iter().map(|c| ("<collision>", &c.origin)))
+            .chain(l.visual.iter().map(|v| ("<visual>", &v.origin)));
+        for (element, p) in origins {
+            if !sane(p) {
+                return Err(link_err(&l.name, format!("{element} {}", bad_origin(p))));
+            }
         }
     }
     let roots: Vec<&str> = robot

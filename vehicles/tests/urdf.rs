@@ -204,3 +204,34 @@ fn a_wheel_joint_without_origin_is_an_error() {
         "{e}"
     );
 }
+
+/// issue 17's four doors: a NaN joint origin, a negative inertia, a zero wheel radius and a
+/// steering limit of 10 rad are each refused at load, naming the element.
+#[test]
+fn absurd_numbers_are_refused_at_load_naming_the_element() {
+    let nan = SEDAN_URDF.replacen("1.45 0.78 -0.42", "NaN 0.78 -0.42", 1);
+    let e = err(&nan, SEDAN_TOML);
+    assert!(
+        e.contains("joint `steer_fl`") && e.contains("<origin>"),
+        "{e}"
+    );
+    let far = SEDAN_URDF.replacen("1.45 0.78 -0.42", "1e9 0.78 -0.42", 1);
+    assert!(err(&far, SEDAN_TOML).contains("within 50 m"));
+    let negative = SEDAN_URDF.replacen(r#"ixx=""#, r#"ixx="-"#, 1);
+    assert_ne!(negative, SEDAN_URDF);
+    assert!(err(&negative, SEDAN_TOML).contains("ixx, iyy, izz > 0"));
+    let flat = SEDAN_URDF.replacen(r#"radius="0.33""#, r#"radius="0""#, 1);
+    assert_ne!(flat, SEDAN_URDF);
+    assert!(err(&flat, SEDAN_TOML).contains("radius and length must be > 0"));
+    let lock = SEDAN_URDF.replacen(
+        r#"lower="-0.61" upper="0.61""#,
+        r#"lower="-10" upper="10""#,
+        2,
+    );
+    assert_ne!(lock, SEDAN_URDF);
+    let e = err(&lock, SEDAN_TOML);
+    assert!(
+        e.contains("must be below pi/2") && e.contains("joint `steer_f"),
+        "{e}"
+    );
+}
