@@ -29,8 +29,6 @@ const LINE_CHUNK: f64 = 5.0;
 const ARC_STEP: f64 = 2.0 * PI / 180.0;
 /// Sample spacing of junction curves, metres.
 const CURVE_STEP: f64 = 0.5;
-/// Turns within this angle of straight on are `Turn::Straight`, radians.
-const STRAIGHT_TOL: f64 = 35.0 * PI / 180.0;
 
 /// One piece of a road's reference line.
 #[derive(Clone, Copy, Debug)]
@@ -650,14 +648,7 @@ impl Network {
                 };
                 let h_in = heading_of(scale(a.u, -1.0));
                 let h_out = heading_of(b.u);
-                let delta = wrap_angle(h_out - h_in);
-                let turn = if delta.abs() < STRAIGHT_TOL {
-                    Turn::Straight
-                } else if delta > 0.0 {
-                    Turn::Left
-                } else {
-                    Turn::Right
-                };
+                let turn = Turn::between(h_in, h_out);
                 // Lane i -> lane min(i, n_out - 1); extra outgoing lanes are fed from the
                 // outermost incoming one.
                 let mut pairs = Vec::new();

@@ -23,6 +23,24 @@ pub enum Turn {
     Right,
 }
 
+impl Turn {
+    /// Turns within this angle of straight on are [`Turn::Straight`], radians (35 degrees).
+    pub const STRAIGHT_TOL: f64 = 35.0 * std::f64::consts::PI / 180.0;
+
+    /// The turn from heading `h_in` to heading `h_out` (radians): straight within
+    /// [`Turn::STRAIGHT_TOL`], else left for a counter-clockwise change, right otherwise.
+    pub fn between(h_in: f64, h_out: f64) -> Turn {
+        let delta = geom::wrap_angle(h_out - h_in);
+        if delta.abs() < Turn::STRAIGHT_TOL {
+            Turn::Straight
+        } else if delta > 0.0 {
+            Turn::Left
+        } else {
+            Turn::Right
+        }
+    }
+}
+
 /// What a lane is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum LaneKind {

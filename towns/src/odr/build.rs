@@ -20,8 +20,6 @@ const MAX_TURN: f64 = 2.0 * std::f64::consts::PI / 180.0;
 const MAX_SAMPLES: usize = 2000;
 /// Widest lane accepted (wider evaluated widths are clamped), metres.
 const MAX_WIDTH: f64 = 100.0;
-/// Turns within this angle of straight on are `Turn::Straight` (as for layouts), radians.
-const STRAIGHT_TOL: f64 = 35.0 * std::f64::consts::PI / 180.0;
 
 /// One lane section of one road, sampled.
 struct SecGeo {
@@ -609,14 +607,7 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         let cin = &lanes[lin as usize].centerline;
         let h_in = cin.heading_at(cin.length());
         let h_out = lanes[lout as usize].centerline.heading_at(0.0);
-        let delta = wrap_angle(h_out - h_in);
-        let turn = if delta.abs() < STRAIGHT_TOL {
-            Turn::Straight
-        } else if delta > 0.0 {
-            Turn::Left
-        } else {
-            Turn::Right
-        };
+        let turn = Turn::between(h_in, h_out);
         lanes.push(Lane {
             id: LaneId(id),
             kind: LaneKind::Connection {
