@@ -615,13 +615,20 @@ impl TrustRegion {
     }
 }
 
+/// A usable value-clip bound: finite and positive ([`TrustError::ClipValue`] otherwise).
+pub fn check_clip_value(eps: f64) -> Result<(), TrustError> {
+    if eps.is_finite() && eps > 0.0 {
+        Ok(())
+    } else {
+        Err(TrustError::ClipValue { eps })
+    }
+}
+
 /// Clamps every defined gradient of `vs`'s trainable variables elementwise to `[-eps, eps]`
 /// (gradient *value* clipping, eq. 2-3, not norm scaling), in place. Call it after `backward`
 /// and before the optimizer step. Variables without a gradient are left alone.
 pub fn clip_grad_value(vs: &nn::VarStore, eps: f64) -> Result<(), TrustError> {
-    if !(eps.is_finite() && eps > 0.0) {
-        return Err(TrustError::ClipValue { eps });
-    }
+    check_clip_value(eps)?;
     tch::no_grad(|| {
         for var in vs.trainable_variables() {
             let mut grad = var.grad();

@@ -287,10 +287,8 @@ impl A2cfdoc<'_> {
         crate::train::optim::backward(&total);
         let norm = ex.opt.grad_norm();
         let eps = self.trust.clip_value();
-        if !(eps.is_finite() && eps > 0.0) {
-            let e = crate::trust::TrustError::ClipValue { eps };
-            return Err(TrainError::Config(format!("doc.trust: {e}")));
-        }
+        crate::trust::check_clip_value(eps)
+            .map_err(|e| TrainError::Config(format!("doc.trust: {e}")))?;
         let clipped = ex.opt.clip_grad_value(eps);
         terms.push(("grad_norm".into(), norm));
         terms.push(("grad_norm_clipped".into(), ex.opt.grad_norm()));

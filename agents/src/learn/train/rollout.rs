@@ -28,6 +28,8 @@ pub fn draw_noise(rng: &mut ChaCha8Rng, steps: usize, envs: usize) -> Vec<f32> {
 
 /// Action dimensions.
 const ACTION_DIM: usize = crate::nets::ACTION_DIM as usize;
+/// Width of an acting row copied out of libtorch: the action, the env action, the value.
+const PACKED: usize = 2 * ACTION_DIM + 1;
 
 /// One n-step segment of `t` steps from `b` envs, time-major (`[T, B]` at `t * B + b`).
 #[derive(Debug, Clone, Default)]
@@ -195,16 +197,19 @@ impl Rollouts {
             let x = self.tensor(&self.current);
             let step_noise = noise.map(|z| &z[step * per_step..(step + 1) * per_step]);
             let out = net.act_with_noise(&x, step_noise)?;
-            // One copy out of libtorch: `[B, 5]` rows of action, env action, value.
+            // One copy out of libtorch: `[B, PACKED]` rows of action, env action, value.
             let packed = Tensor::cat(&[&out.action, &out.env_action, &out.value.unsqueeze(1)], 1);
             let packed: Vec<f32> = Vec::try_from(&packed.flatten(0, -1))?;
-            let env_actions: Vec<f32> = packed.chunks_exact(5).flat_map(|r| [r[2], r[3]]).collect();
+            let env_actions: Vec<f32> = packed
+                .chunks_exact(PACKED)
+                .flat_map(|r| [r[2], r[3]])
+                .collect();
             drop(acting);
             let stepping = span(Part::Env);
             self.venv.step(&env_actions)?;
             s.obs.extend_from_slice(&self.current);
             s.env_actions.extend_from_slice(&env_actions);
-            for row in packed.chunks_exact(5) {
+            for row in packed.chunks_exact(PACKED) {
                 s.actions.extend_from_slice(&row[0..2]);
                 s.values.push(row[4]);
             }
