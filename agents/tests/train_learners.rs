@@ -734,7 +734,9 @@ fn trainings_on_concurrent_threads_equal_sequential_ones() {
     let _torch = lock();
     let data = demos(2, 310);
     // Two BC runs (dropout draws from libtorch's generator every update) beside runs that
-    // initialise their networks while the BC runs draw.
+    // initialise their networks while the BC runs draw, and beside a thread that loads
+    // policies (as `ocirl reproduce` evaluates finished runs while others train: building a
+    // loaded network draws throw-away initial weights).
     let algos = [Algo::Bc, Algo::Bc, Algo::A2c, Algo::A2cfdoc];
     let config = |i: usize| {
         let mut c = tiny(algos[i]);
@@ -751,10 +753,20 @@ fn trainings_on_concurrent_threads_equal_sequential_ones() {
         run(i, dir.path());
     }
     let concurrent: Vec<_> = algos.iter().map(|_| tempfile::tempdir().unwrap()).collect();
+    let training = std::sync::atomic::AtomicUsize::new(algos.len());
     std::thread::scope(|s| {
         for (i, dir) in concurrent.iter().enumerate() {
-            s.spawn(move || run(i, dir.path()));
+            let training = &training;
+            s.spawn(move || {
+                run(i, dir.path());
+                training.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+            });
         }
+        s.spawn(|| {
+            while training.load(std::sync::atomic::Ordering::SeqCst) > 0 {
+                ocirl_agents::train::load_policy(sequential[0].path()).unwrap();
+            }
+        });
     });
     for ((algo, a), b) in algos.iter().zip(&sequential).zip(&concurrent) {
         assert!(same(&weights(a.path()), &weights(b.path())), "{algo}");

@@ -334,7 +334,8 @@ pub fn train(
 }
 
 /// libtorch's generator is process-wide. What draws from it in training (`driver::Net::seeded`
-/// and BC's dropout masks, [`seed_torch_for_update`]) holds this lock from its `manual_seed` to
+/// and BC's dropout masks, [`seed_torch_for_update`]; a policy loaded from disk, whose network is
+/// built with throw-away initial weights, `policy::load_policy`) holds this lock from its `manual_seed` to
 /// its last draw, so concurrent trainings stay deterministic (see the module docs); nothing
 /// else draws from it.
 static TORCH_GENERATOR: std::sync::Mutex<()> = std::sync::Mutex::new(());

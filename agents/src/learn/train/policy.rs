@@ -132,7 +132,13 @@ pub fn load_policy(path: &Path) -> Result<NetPolicy, TrainError> {
         ));
     }
     let mut vs = VarStore::new(Device::Cpu);
-    let net = ActorCritic::new(&vs.root(), file.obs_shape, &file.net)?;
+    // Building the network draws its (then overwritten) initial weights from libtorch's
+    // process-wide generator: hold it, or a policy loaded for an evaluation shifts the dropout
+    // masks of a BC run training on another thread (`ocirl reproduce` runs both at once).
+    let net = {
+        let _generator = crate::train::torch_generator();
+        ActorCritic::new(&vs.root(), file.obs_shape, &file.net)?
+    };
     load_weights(&mut vs, &weights)?;
     let name = match path.file_name() {
         Some(n) if path.is_dir() => n.to_string_lossy().into_owned(),
