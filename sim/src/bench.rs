@@ -121,6 +121,36 @@ pub fn bench_driver(env: &Env) -> Action {
     )
 }
 
+/// A 64-bit fingerprint (FNV-1a, hex) of `steps` steps of [`bench_driver`] on `town1` from
+/// episode seed 0 on (ended episodes reset with the next seed): every observation's and
+/// reward's bits. Two machines with the same fingerprint step the simulator bit-identically;
+/// a different one (another CPU's libm or SIMD paths, another build) means results made there
+/// are not bit-identical to this machine's (`ocirl doctor` prints it; the Ray driver compares
+/// its nodes).
+pub fn trajectory_fingerprint(steps: u64) -> Result<String, SimError> {
+    let mut env = Env::new(EnvConfig::default())?;
+    let mut seed = 0;
+    env.try_reset_in_place(seed)?;
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for b in bytes {
+            h = (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    for _ in 0..steps {
+        let out = env.step_in_place(bench_driver(&env))?;
+        for v in env.obs_vector() {
+            eat(&v.to_bits().to_le_bytes());
+        }
+        eat(&out.reward.to_bits().to_le_bytes());
+        if out.terminated || out.truncated {
+            seed += 1;
+            env.try_reset_in_place(seed)?;
+        }
+    }
+    Ok(format!("{h:016x}"))
+}
+
 fn run_env(env: &mut Env, steps: u64, seed: &mut u64) -> Result<f64, SimError> {
     env.try_reset_in_place(*seed)?;
     let t0 = Instant::now();

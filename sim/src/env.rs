@@ -140,6 +140,16 @@ pub struct StepOutcome {
     pub truncated: bool,
 }
 
+/// The points of `route`'s path within `reach` metres of arc length `s` (see
+/// [`Env::route_window`]).
+fn route_window(route: &Route, s: f64, reach: f64) -> &[Vec2] {
+    let path = route.path();
+    let cum = path.cumulative();
+    let i0 = cum.partition_point(|&x| x < s - reach).saturating_sub(1);
+    let i1 = (cum.partition_point(|&x| x <= s + reach) + 1).min(cum.len());
+    &path.points()[i0..i1]
+}
+
 /// What an env is built on, shared (`Arc`) by every env of the same town and config: the
 /// town, the vehicle, the physics template, the ray meshes and the town raster.
 #[derive(Debug)]
@@ -543,19 +553,13 @@ impl Env {
                 .raster
                 .as_ref()
                 .expect("renderer implies raster config");
-            // The route ahead (and a little behind) within the window's reach.
             let reach = r.size as f64 * r.resolution * 1.5;
-            let path = self.route.path();
-            let cum = path.cumulative();
-            let i0 = cum
-                .partition_point(|&x| x < self.route_s - reach)
-                .saturating_sub(1);
-            let i1 = (cum.partition_point(|&x| x <= self.route_s + reach) + 1).min(cum.len());
+            let route = route_window(&self.route, self.route_s, reach);
             let width = 2.0 * self.info.measurements.half_lane_width;
             renderer.render(
                 map,
                 (pose.x, pose.y, pose.yaw),
-                &path.points()[i0..i1],
+                route,
                 width,
                 &mut self.raster,
             );
@@ -565,6 +569,12 @@ impl Env {
             (Some(t0), Some(t1), Some(t2), Some(t3)) => (t1 - t0, t3 - t2),
             _ => (Duration::ZERO, Duration::ZERO),
         }
+    }
+
+    /// The route's path points within `reach` metres of the car along the route (ahead and
+    /// behind), with one point beyond each end: what a bird's-eye view of that reach draws.
+    pub(crate) fn route_window(&self, reach: f64) -> &[Vec2] {
+        route_window(&self.route, self.route_s, reach)
     }
 
     /// The current observation, copied.

@@ -7,11 +7,13 @@
 //!   `f32` buffers.
 //! - [`reward()`]: the paper's eq. (10) and eq. (9) as one pure function.
 //! - [`check_env`]: a port of Gymnasium's env checker.
+//! - [`Autopilot`]: the rule-based expert that drives an episode's route from privileged state.
 //!
 //! Conventions: ROS REP 103 (x forward, y left, z up; metres, seconds, radians).
 #![warn(missing_docs)]
 
 mod action;
+pub mod autopilot;
 pub mod bench;
 mod check;
 mod config;
@@ -19,7 +21,9 @@ mod env;
 mod error;
 mod measure;
 mod obs;
+pub mod probe;
 pub mod raster;
+pub mod render;
 pub mod reward;
 pub mod seed;
 pub mod sensors;
@@ -27,6 +31,7 @@ mod vec_env;
 pub mod world;
 
 pub use action::Action;
+pub use autopilot::{Autopilot, AutopilotConfig, AutopilotError, AutopilotOutput, SteerNoise};
 pub use check::{CheckReport, check_env};
 
 pub use config::{EnvConfig, EpisodeConfig, EpisodeKind, SensorConfig};
@@ -38,6 +43,7 @@ pub use error::SimError;
 pub use measure::Measurements;
 pub use obs::{OBS_LAYOUT_VERSION, ObsField, obs_dim, obs_layout};
 pub use raster::{RasterChannel, RasterConfig, TownRaster};
+pub use render::TopDown;
 pub use reward::{RewardConfig, RewardKind, RewardTerms, reward};
 pub use sensors::{RayBackend, RayFan, RayScene, RaySensor};
 pub use vec_env::{VecEnv, episode_seed};

@@ -24,7 +24,8 @@ use crate::rerun_log::RerunArgs;
 /// Flags of `ocirl collect`.
 #[derive(Debug, Args)]
 pub struct CollectArgs {
-    /// A preset (town1, town2, figure8), `seed:N` for a generated town, or a layout file.
+    /// A preset (town1, town2, figure8), CARLA's `carla:Town01` / `carla:Town02`, `seed:N` for a
+    /// generated town, or a layout (`.toml`) or OpenDRIVE (`.xodr`) file.
     #[arg(long)]
     pub town: String,
     /// Number of episodes.

@@ -26,7 +26,8 @@ pub struct EvalArgs {
     /// policy.safetensors.
     #[arg(long, default_value = "autopilot")]
     pub policy: String,
-    /// A preset (town1, town2, figure8), `seed:N` for a generated town, or a layout file.
+    /// A preset (town1, town2, figure8), CARLA's `carla:Town01` / `carla:Town02`, `seed:N` for a
+    /// generated town, or a layout (`.toml`) or OpenDRIVE (`.xodr`) file.
     #[arg(long)]
     pub town: String,
     /// Number of episodes (straight, one turn, navigation in turn).

@@ -269,7 +269,7 @@ pub fn collect_demos(
     mut observer: Option<&mut dyn EpisodeObserver>,
 ) -> Result<Dataset, CollectError> {
     config.validate()?;
-    let mut pilot = Autopilot::new(config.expert())?;
+    let mut pilot = Autopilot::new(config.expert()).map_err(PolicyError::from)?;
     let town = Arc::new(Town::from_spec(&config.env.town)?);
     let mut envs = TaskEnvs::new(&config.env, &config.tasks, &town)?;
     let spec = env_spec(envs.get(config.tasks[0]));
@@ -293,7 +293,7 @@ pub fn collect_demos(
         }
         let mut tracker = EpisodeTracker::new(env, episode, seed, kind);
         loop {
-            let out = pilot.checked_control(env)?;
+            let out = pilot.checked_control(env).map_err(PolicyError::from)?;
             let step = env.step(out.applied)?;
             if let Some(o) = observer.as_deref_mut() {
                 o.step(env, &out.applied, &step);
