@@ -19,6 +19,8 @@ pub enum Command {
     Doctor(DoctorArgs),
     /// Towns: statistics, PNG maps, generated layouts, layout validation.
     Town(crate::town::TownArgs),
+    /// Vehicles: check a URDF vehicle and print its stated and measured figures.
+    Vehicle(crate::vehicle::VehicleArgs),
     /// Benchmarks (simulator speed).
     Bench(crate::bench::BenchArgs),
     /// Record autopilot demonstrations into a dataset directory.

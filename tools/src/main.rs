@@ -11,6 +11,7 @@ mod reproduce;
 mod rerun_log;
 mod town;
 mod train;
+mod vehicle;
 
 use std::process::ExitCode;
 
@@ -39,5 +40,6 @@ fn run(args: cli::Cli) -> anyhow::Result<()> {
         cli::Command::Eval(eval_args) => eval::run(&eval_args),
         cli::Command::Train(train_args) => train::run(&train_args),
         cli::Command::Reproduce(args) => reproduce::run(&args),
+        cli::Command::Vehicle(args) => vehicle::run(&args),
     }
 }
