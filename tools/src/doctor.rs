@@ -19,7 +19,16 @@ struct Report {
     probe_steps: u32,
     probe_loss_first: f64,
     probe_loss_last: f64,
+    /// `ocirl_sim::bench::trajectory_fingerprint` of 2,000 steps: equal on two machines =
+    /// their simulators step bit-identically.
+    sim_fingerprint: String,
+    /// The probe network's final loss, bit for bit (hex): equal on two machines = their
+    /// libtorch trains this probe bit-identically.
+    torch_fingerprint: String,
 }
+
+/// Env steps of the simulator's fingerprint (about 0.1 s).
+const FINGERPRINT_STEPS: u64 = 2_000;
 
 pub fn run(args: &DoctorArgs) -> anyhow::Result<()> {
     let lib = torch_check::loaded_libtorch_lib()
@@ -50,6 +59,12 @@ pub fn run(args: &DoctorArgs) -> anyhow::Result<()> {
         probe_steps: args.steps,
         probe_loss_first: losses[0],
         probe_loss_last: *losses.last().expect("at least one loss"),
+        sim_fingerprint: ocirl_sim::bench::trajectory_fingerprint(FINGERPRINT_STEPS)
+            .context("the simulator's fingerprint run failed")?,
+        torch_fingerprint: format!(
+            "{:016x}",
+            losses.last().expect("at least one loss").to_bits()
+        ),
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -68,6 +83,10 @@ pub fn run(args: &DoctorArgs) -> anyhow::Result<()> {
         println!(
             "probe MLP  loss {:.4} -> {:.4} in {} Adam steps: tch links and learns",
             report.probe_loss_first, report.probe_loss_last, report.probe_steps
+        );
+        println!(
+            "determinism  simulator {}, libtorch probe {} (equal on two machines = bit-identical results)",
+            report.sim_fingerprint, report.torch_fingerprint
         );
         println!("all good");
     }

@@ -191,3 +191,99 @@ fn bad_profiles_are_refused_before_any_work() {
     ]);
     assert!(stderr(&o).contains("unknown profile"), "{}", stderr(&o));
 }
+
+/// A study with one BC run: demonstrations, a training that waits for them, evaluations that
+/// wait for the training.
+const TINY_BC: &str = r#"
+algos = ["bc"]
+seeds = [0]
+jobs = 2
+[collect]
+episodes = 2
+[train]
+common = ["env_steps=0", "a2c.env_threads=1", "log.eval_episodes=0"]
+[train.per_algo]
+bc = ["bc.updates=50"]
+[eval]
+towns = ["town2"]
+episodes = 2
+navigation_episodes = 1
+generated_count = 1
+generated_episodes = 1
+duration_s = 4.0
+navigation = false
+[sweep]
+seeds = []
+[bootstrap]
+resamples = 200
+"#;
+
+#[test]
+fn the_study_stage_by_stage_gives_the_whole_runs_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tmp.path().join("tiny.toml");
+    std::fs::write(&config, TINY_BC).unwrap();
+    let whole = tmp.path().join("whole");
+    let o = reproduce(&config, &whole, &["--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // The plan as data: kinds, dependencies, inputs, outputs; nothing written.
+    let split = tmp.path().join("split");
+    let o = reproduce(&config, &split, &["--plan-only", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!split.exists(), "--plan-only writes nothing");
+    let plan: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let plan = plan.as_array().unwrap();
+    let ids: Vec<&str> = plan.iter().map(|s| s["id"].as_str().unwrap()).collect();
+    assert_eq!(ids[..2], ["collect", "train/bc-s0"]);
+    let train = &plan[1];
+    assert_eq!(train["kind"], "train");
+    assert_eq!(train["after"], serde_json::json!(["collect"]));
+    assert_eq!(train["inputs"], serde_json::json!(["demos"]));
+    assert_eq!(train["outputs"], serde_json::json!(["runs/bc-s0"]));
+    assert!(plan.iter().all(|s| s["done"] == false && s["cpus"] == 1));
+
+    // A stage whose dependencies are not finished is refused, naming them.
+    let o = reproduce(&config, &split, &["--stage", "train/bc-s0", "--quiet"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("waits for `collect`"), "{}", stderr(&o));
+    let o = reproduce(&config, &split, &["--stage", "eval/nobody/town2/duration"]);
+    assert!(
+        stderr(&o).contains("no stage `eval/nobody/town2/duration`"),
+        "{}",
+        stderr(&o)
+    );
+
+    // Every stage alone, in plan order (the evaluations in reverse: any order of ready stages
+    // gives the same files).
+    let (head, evals) = ids.split_at(2);
+    for id in head.iter().chain(evals.iter().rev()) {
+        let o = reproduce(&config, &split, &["--stage", id, "--quiet"]);
+        assert!(o.status.success(), "{id}: {}", stderr(&o));
+    }
+    let o = reproduce(&config, &split, &["--stage", "collect", "--quiet"]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("already done"));
+    let o = reproduce(&config, &split, &["--plan-only"]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains(&format!("({} done)", ids.len())));
+    // The records join the state only with --resume, which then runs nothing and writes the
+    // results: the whole run's table, byte for byte.
+    let o = reproduce(&config, &split, &["--quiet"]);
+    assert!(stderr(&o).contains("pass --resume"), "{}", stderr(&o));
+    let o = reproduce(&config, &split, &["--quiet", "--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        state(&split)["stages"].as_object().unwrap().len(),
+        ids.len()
+    );
+    assert_eq!(
+        std::fs::read(whole.join("table1.json")).unwrap(),
+        std::fs::read(split.join("table1.json")).unwrap()
+    );
+    // A record of another profile is refused.
+    let o = reproduce(
+        &config,
+        &split,
+        &["--stage", "collect", "--set", "eval.episodes=3"],
+    );
+    assert!(stderr(&o).contains("different profile"), "{}", stderr(&o));
+}

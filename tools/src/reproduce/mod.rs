@@ -4,6 +4,7 @@
 //! the generalization figure and `report.md` into the output folder.
 //!
 //! Modules: [`profile`] (the study's size), [`stages`] (the resumable stage runner),
+//! [`records`] (the study stage by stage: the plan as data, one stage alone),
 //! [`plan`] (which stages, where they write, evaluation), [`learn`] (the seam to the
 //! learners), [`stats`] (seed means and bootstrap intervals), [`table1`], [`figures`],
 //! [`report`].
@@ -12,6 +13,7 @@ pub mod figures;
 pub mod learn;
 pub mod plan;
 pub mod profile;
+pub mod records;
 pub mod report;
 pub mod stages;
 pub mod stats;
@@ -48,6 +50,19 @@ pub struct ReproduceArgs {
     /// No progress output (the table is still printed).
     #[arg(long, short)]
     pub quiet: bool,
+    /// Print the plan (every stage with its kind, dependencies, inputs, outputs, cost and
+    /// whether `--out` already has it) and run nothing.
+    #[arg(long, conflicts_with_all = ["stage", "resume"])]
+    pub plan_only: bool,
+    /// With `--plan-only`: the plan as JSON on stdout.
+    #[arg(long, requires = "plan_only")]
+    pub json: bool,
+    /// Run exactly this stage (an id from `--plan-only`) in `--out` and record it; its
+    /// dependencies must be finished there. Many such runs may share a folder at once (what
+    /// `python -m ocirl.reproduce --ray` does); a whole `ocirl reproduce --resume` then writes
+    /// the results.
+    #[arg(long, value_name = "ID", conflicts_with = "resume")]
+    pub stage: Option<String>,
 }
 
 /// The profile these flags make.
@@ -71,9 +86,49 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     for t in plan::eval_towns(&profile).iter().map(|(t, _)| t) {
         ocirl_towns::Town::from_spec(t).with_context(|| format!("loading town `{t}`"))?;
     }
+    if args.plan_only {
+        return print_plan(&args.out, &profile, args.json);
+    }
+    if let Some(id) = &args.stage {
+        let stages = plan::stages(&args.out, &profile)?;
+        let fingerprint = fingerprint(&profile);
+        let line = records::run_stage(&args.out, &fingerprint, stages, id, args.quiet)?;
+        return crate::eval::print_stdout(&format!("{line}\n"));
+    }
     let command: Vec<String> = std::env::args().collect();
     let outcome = run_study(&args.out, &profile, args.resume, args.quiet, &command)?;
     crate::eval::print_stdout(&outcome)
+}
+
+/// The profile's fingerprint, which a folder's state and stage records carry.
+fn fingerprint(profile: &Profile) -> String {
+    format!("{:016x}", table1::fnv1a(&profile.to_toml()))
+}
+
+/// `--plan-only`: the stages as a table or JSON; writes nothing.
+fn print_plan(dir: &Path, profile: &Profile, json: bool) -> Result<()> {
+    let stages = plan::stages(dir, profile)?;
+    let planned = records::plan(dir, &fingerprint(profile), &stages)?;
+    let text = if json {
+        serde_json::to_string_pretty(&planned).context("serialising the plan")? + "\n"
+    } else {
+        let mut t = format!(
+            "{} stages ({} done), {} s estimated on one core\n",
+            planned.len(),
+            planned.iter().filter(|s| s.done).count(),
+            planned.iter().map(|s| s.cost_s).sum::<f64>().round()
+        );
+        for s in &planned {
+            t += &format!(
+                "{} {:<48} after [{}]\n",
+                if s.done { "done" } else { "todo" },
+                s.id,
+                s.after.join(", ")
+            );
+        }
+        t
+    };
+    crate::eval::print_stdout(&text)
 }
 
 /// Runs (or resumes) the study in `dir` and writes the results; returns the text for the
@@ -89,8 +144,7 @@ pub fn run_study(
     // touched.
     let stages = plan::stages(dir, profile)?;
     let toml = profile.to_toml();
-    let fingerprint = format!("{:016x}", table1::fnv1a(&toml));
-    let runner = Runner::open(dir, &fingerprint, resume, quiet)?;
+    let runner = Runner::open(dir, &fingerprint(profile), resume, quiet)?;
     write_atomic(&dir.join("profile.toml"), toml.as_bytes())?;
     let result = runner.run(stages, profile.workers());
     // Results are written from whatever is finished, also after a failure.

@@ -28,7 +28,7 @@ use ocirl_towns::RouteKind;
 
 use super::learn::{self, TrainJob};
 use super::profile::Profile;
-use super::stages::{Stage, StageCtx, write_atomic};
+use super::stages::{Stage, StageCtx, StageKind, write_atomic};
 
 /// How an evaluation drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -395,7 +395,9 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>>
     if needs_demos {
         out.push(Stage {
             id: "collect".into(),
+            kind: StageKind::Collect,
             after: vec![],
+            outputs: vec![PathBuf::from("demos")],
             cost: profile.collect.episodes as f64 * 0.3,
             work: Box::new(move |ctx: &StageCtx<'_>| {
                 learn::collect(
@@ -413,6 +415,8 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>>
             after.insert(0, "collect".to_string());
         }
         out.push(Stage {
+            kind: StageKind::Train,
+            outputs: vec![PathBuf::from("runs").join(&id)],
             id: format!("train/{id}"),
             after,
             cost: learn::estimated_cost(&job.config),
@@ -445,7 +449,9 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>>
                 let town = town.clone();
                 out.push(Stage {
                     id: format!("eval/{policy}/{town}/{}", mode.name()),
+                    kind: StageKind::Eval,
                     after,
+                    outputs: vec![eval_path(&policy, &town, mode)],
                     cost: eval_cost(profile, mode, episodes),
                     work: Box::new(move |ctx: &StageCtx<'_>| {
                         let mut p = make_policy(ctx.dir, &policy)?;

@@ -77,12 +77,29 @@ impl StageCtx<'_> {
 /// The work of one stage; returns its one-line summary.
 pub type Work<'s> = Box<dyn FnOnce(&StageCtx<'_>) -> Result<String> + Send + 's>;
 
+/// What a stage does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageKind {
+    /// Records the demonstrations.
+    Collect,
+    /// Trains one run (or a shared pre-training).
+    Train,
+    /// Evaluates one policy on one town in one mode.
+    Eval,
+}
+
 /// One stage.
 pub struct Stage<'s> {
     /// Unique id, also the key in `state.json` ("eval/bc-s0/town2/duration").
     pub id: String,
+    /// What it does.
+    pub kind: StageKind,
     /// Ids of stages that must finish first.
     pub after: Vec<String>,
+    /// What it writes, relative to the reproduction folder (a folder or a file); a stage's
+    /// inputs are the outputs of the stages it waits for.
+    pub outputs: Vec<PathBuf>,
     /// Estimated cost, s (weights the progress bar).
     pub cost: f64,
     /// The work.
@@ -145,6 +162,20 @@ impl Runner {
                 sessions: Vec::new(),
             }
         };
+        // Stages run one by one elsewhere (`ocirl reproduce --stage`, e.g. by the Ray driver)
+        // left records of their own: they join the state.
+        let records = super::records::read_all(dir, fingerprint)?;
+        if !records.is_empty() && !resume && !path.exists() {
+            bail!(
+                "{} holds {} stage record(s) of a reproduction run stage by stage: pass --resume \
+                 to continue it, or choose another --out",
+                dir.display(),
+                records.len()
+            );
+        }
+        for (id, record) in records {
+            state.stages.entry(id).or_insert(record);
+        }
         state.sessions.push(Session {
             started_unix: unix_now(),
             wall_s: 0.0,
@@ -247,6 +278,9 @@ impl Runner {
     }
 
     fn worker(&self, queue: &Mutex<Queue<'_>>, wake: &Condvar, progress: &ProgressState) {
+        // libtorch's thread count is per thread (OpenMP's and MKL's settings are thread-local):
+        // every stage computes on one, whichever thread runs it, as a stage run alone does.
+        tch::set_num_threads(1);
         loop {
             let stage = {
                 let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
@@ -286,7 +320,8 @@ impl Runner {
                 progress,
                 cost,
             };
-            let result = (stage.work)(&ctx).with_context(|| format!("stage `{id}`"));
+            let result = super::records::lock_stage(&self.dir, &id)
+                .and_then(|_running| (stage.work)(&ctx).with_context(|| format!("stage `{id}`")));
             let wall_s = t0.elapsed().as_secs_f64();
             let result = result.and_then(|summary| {
                 {
@@ -317,6 +352,37 @@ impl Runner {
             wake.notify_all();
         }
     }
+}
+
+/// Runs one stage by itself in `dir` (no folder lock: stages run this way write disjoint
+/// outputs, and several run at once), with a bar of its own unless `quiet`; returns its
+/// record. The caller checks its dependencies and stores the record.
+pub fn run_alone(dir: &Path, stage: Stage<'_>, quiet: bool) -> Result<StageRecord> {
+    // One libtorch thread, as on the runner's workers.
+    tch::set_num_threads(1);
+    let progress = ProgressState::new(stage.cost, 0.0, 1, 0, quiet);
+    progress.start(&stage.id);
+    let t0 = Instant::now();
+    let ctx = StageCtx {
+        dir,
+        id: &stage.id,
+        progress: &progress,
+        cost: stage.cost,
+    };
+    let result = (stage.work)(&ctx).with_context(|| format!("stage `{}`", stage.id));
+    let wall_s = t0.elapsed().as_secs_f64();
+    progress.stage_done(
+        &stage.id,
+        stage.cost,
+        wall_s,
+        result.as_ref().ok().map(String::as_str),
+    );
+    progress.finish();
+    Ok(StageRecord {
+        finished_unix: unix_now(),
+        wall_s,
+        summary: result?,
+    })
 }
 
 struct Queue<'s> {
