@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it (.ci/run calls this script): set-up, formatting, lints,
-# then every test of the workspace (unit, integration, doc tests).
+# every test of the workspace (unit, integration, doc tests), then the Python package built into
+# .venv and its tests (pytest: Gymnasium's checker, the Rust VecEnv bit for bit, SB3, RLlib).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -14,4 +15,8 @@ step "cargo clippy --workspace --all-targets --locked -- -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 step "cargo test --workspace --locked"
 cargo test --workspace --locked
+step "python package (tools/python/setup.sh)"
+tools/python/setup.sh
+step "pytest tools/python/tests"
+.venv/bin/python -m pytest tools/python/tests -q -p no:cacheprovider
 step "all checks passed in ${SECONDS}s"
