@@ -27,6 +27,7 @@ pub mod render;
 pub mod reward;
 pub mod seed;
 pub mod sensors;
+pub mod soak;
 mod vec_env;
 pub mod world;
 

@@ -21,6 +21,9 @@ pub enum Command {
     Town(crate::town::TownArgs),
     /// Vehicles: check a URDF vehicle and print its stated and measured figures.
     Vehicle(crate::vehicle::VehicleArgs),
+    /// Soak: drive many generated towns and every vehicle with random, extreme and autopilot
+    /// actions; count panics, non-finite values, tunnelling and memory growth.
+    Soak(crate::soak::SoakArgs),
     /// Benchmarks (simulator speed).
     Bench(crate::bench::BenchArgs),
     /// Record autopilot demonstrations into a dataset directory.

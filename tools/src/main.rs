@@ -9,9 +9,15 @@ mod plot;
 mod render_map;
 mod reproduce;
 mod rerun_log;
+mod soak;
 mod town;
 mod train;
 mod vehicle;
+
+/// The input mutator of the fuzzing tests (shared with the integration tests).
+#[cfg(test)]
+#[path = "../tests/common/mutate.rs"]
+mod mutate;
 
 use std::process::ExitCode;
 
@@ -41,5 +47,6 @@ fn run(args: cli::Cli) -> anyhow::Result<()> {
         cli::Command::Train(train_args) => train::run(&train_args),
         cli::Command::Reproduce(args) => reproduce::run(&args),
         cli::Command::Vehicle(args) => vehicle::run(&args),
+        cli::Command::Soak(args) => soak::run(&args),
     }
 }
