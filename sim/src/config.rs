@@ -216,6 +216,12 @@ impl EnvConfig {
 
     /// Checks ranges.
     pub fn validate(&self) -> Result<(), SimError> {
+        /// Longest episode: a day of simulated time.
+        const MAX_EPISODE_S: f64 = 86_400.0;
+        /// Longest grace period or contact window: an hour.
+        const MAX_WINDOW_S: f64 = 3_600.0;
+        /// Longest route asked for: 100 km.
+        const MAX_ROUTE_M: f64 = 100_000.0;
         self.world.validate()?;
         self.sensors.lane.validate("lane")?;
         self.sensors.obstacle.validate("obstacle")?;
@@ -232,19 +238,40 @@ impl EnvConfig {
         let e = &self.episode;
         let pos = |v: f64| v.is_finite() && v > 0.0;
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        // Times are bounded too: the episode keeps per-step windows of them (1e300 s asked
+        // for a buffer larger than memory, found by the fuzz test).
+        let time = |v: f64, max: f64| pos(v) && v <= max;
         let checks = [
-            ("episode.min_route_length", nonneg(e.min_route_length)),
-            ("episode.duration_s", pos(e.duration_s)),
-            ("episode.time_limit_s", e.time_limit_s.is_none_or(pos)),
+            (
+                "episode.min_route_length (at most 100 km)",
+                nonneg(e.min_route_length) && e.min_route_length <= MAX_ROUTE_M,
+            ),
+            (
+                "episode.duration_s (at most a day)",
+                time(e.duration_s, MAX_EPISODE_S),
+            ),
+            (
+                "episode.time_limit_s (at most a day)",
+                e.time_limit_s.is_none_or(|t| time(t, MAX_EPISODE_S)),
+            ),
             ("episode.time_limit_speed_kmh", pos(e.time_limit_speed_kmh)),
             (
                 "episode.off_road_threshold",
                 e.off_road_threshold > 0.0 && e.off_road_threshold <= 1.0,
             ),
-            ("episode.off_road_grace_s", nonneg(e.off_road_grace_s)),
+            (
+                "episode.off_road_grace_s (at most an hour)",
+                nonneg(e.off_road_grace_s) && e.off_road_grace_s <= MAX_WINDOW_S,
+            ),
             ("episode.blocking_impulse", pos(e.blocking_impulse)),
-            ("episode.blocking_window_s", pos(e.blocking_window_s)),
-            ("episode.stuck_time_s", pos(e.stuck_time_s)),
+            (
+                "episode.blocking_window_s (at most an hour)",
+                time(e.blocking_window_s, MAX_WINDOW_S),
+            ),
+            (
+                "episode.stuck_time_s (at most an hour)",
+                time(e.stuck_time_s, MAX_WINDOW_S),
+            ),
             ("episode.max_route_deviation", pos(e.max_route_deviation)),
             ("episode.goal_tolerance", nonneg(e.goal_tolerance)),
             ("episode.start_lateral_noise", nonneg(e.start_lateral_noise)),

@@ -32,7 +32,8 @@ pub const DIVERGED_SPIN_RADS: f64 = 1.0e3;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WorldConfig {
-    /// Control period, s (default 0.05: 20 Hz control, as in the paper's CARLA set-up).
+    /// Control period, s, in [0.001, 1] (default 0.05: 20 Hz control, as in the paper's CARLA
+    /// set-up).
     pub control_dt: f64,
     /// Physics sub-steps per control step (default 2, i.e. 40 Hz physics). More sub-steps
     /// give stiffer tires and contacts at a proportional cost; the chassis uses CCD, so
@@ -64,13 +65,13 @@ impl WorldConfig {
     /// Checks ranges; every field must be finite and positive.
     pub fn validate(&self) -> Result<(), SimError> {
         let ok = |v: f64| v.is_finite() && v > 0.0;
-        if !(ok(self.control_dt)
+        if !((0.001..=1.0).contains(&self.control_dt)
             && self.substeps >= 1
             && ok(self.curb_height)
             && ok(self.curb_thickness))
         {
             return Err(SimError::Config(format!(
-                "world: control_dt, curb_height and curb_thickness must be > 0 and substeps >= 1 (got {self:?})"
+                "world: control_dt must lie in [0.001, 1] s, curb_height and curb_thickness must be > 0 and substeps >= 1 (got {self:?})"
             )));
         }
         if self.substeps > 64 {

@@ -136,6 +136,36 @@ pub enum ObsShape {
 }
 
 impl ObsShape {
+    /// Every size positive and the whole at most 2^24 features (a width read from a broken
+    /// `policy.json` must be an error, not a multi-gigabyte allocation or an overflow).
+    pub fn validate(&self) -> Result<(), NetError> {
+        const MAX_FEATURES: i64 = 1 << 24;
+        let (sizes, extra) = match *self {
+            ObsShape::Vector { dim } => (vec![dim], 0),
+            ObsShape::Raster {
+                channels,
+                height,
+                width,
+                extra,
+            } => (vec![channels, height, width], extra),
+        };
+        let total = sizes
+            .iter()
+            .try_fold(
+                1i64,
+                |acc, &d| if d > 0 { acc.checked_mul(d) } else { None },
+            )
+            .filter(|_| extra >= 0)
+            .and_then(|t| t.checked_add(extra));
+        match total {
+            Some(t) if t <= MAX_FEATURES => Ok(()),
+            _ => Err(NetError::Config(format!(
+                "observation {self:?}: every size must be positive and the whole at most \
+                 {MAX_FEATURES} features"
+            ))),
+        }
+    }
+
     /// Length of the flat observation row: `dim`, or `channels * height * width + extra`.
     pub fn flat_dim(&self) -> i64 {
         match *self {
@@ -343,20 +373,30 @@ impl NetConfig {
             .iter()
             .chain(&self.actor_hidden)
             .chain(&self.critic_hidden);
-        if let Some(w) = widths.into_iter().find(|&&w| w <= 0) {
-            return bad(format!("layer width {w} must be positive"));
+        if let Some(w) = widths
+            .into_iter()
+            .find(|&&w| !(1..=MAX_LAYER_WIDTH).contains(&w))
+        {
+            return bad(format!("layer width {w} must lie in 1..={MAX_LAYER_WIDTH}"));
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return bad(format!("dropout {} must lie in [0, 1)", self.dropout));
         }
         let [lo, hi] = self.log_std_bounds;
-        if !(lo <= hi && lo.is_finite() && hi.is_finite()) {
+        if !(lo <= hi && LOG_STD_RANGE.contains(&lo) && LOG_STD_RANGE.contains(&hi)) {
             return bad(format!(
-                "log_std_bounds [{lo}, {hi}] must be finite, min <= max"
+                "log_std_bounds [{lo}, {hi}] must lie in [{}, {}], min <= max",
+                LOG_STD_RANGE.start(),
+                LOG_STD_RANGE.end()
             ));
         }
-        if !self.init_log_std.is_finite() {
-            return bad("init_log_std must be finite".into());
+        if !LOG_STD_RANGE.contains(&self.init_log_std) {
+            return bad(format!(
+                "init_log_std {} must lie in [{}, {}]",
+                self.init_log_std,
+                LOG_STD_RANGE.start(),
+                LOG_STD_RANGE.end()
+            ));
         }
         if let Some(grid) = &self.action_grid
             && grid.is_empty()
@@ -366,6 +406,15 @@ impl NetConfig {
         Ok(())
     }
 }
+
+/// Widest layer: 8192 units (a 8192 x 8192 layer is 256 MiB of weights; a width read from a
+/// broken file must not ask for 40 GB).
+const MAX_LAYER_WIDTH: i64 = 8192;
+
+/// Log standard deviations a Gaussian head may be configured with: std from 2e-9 to 148 action
+/// units, beyond which nothing meaningful is sampled (and a bound like -5e300 does not even
+/// convert to libtorch's scalar).
+const LOG_STD_RANGE: std::ops::RangeInclusive<f64> = -20.0..=5.0;
 
 fn bn_config() -> nn::BatchNormConfig {
     nn::BatchNormConfig {
@@ -426,9 +475,7 @@ impl Trunk {
     /// Builds the trunk under `p` (`p / "conv0"`, `p / "conv0_bn"`, `p / "fc0"`, `p / "fc_bn"`).
     pub fn new(p: &nn::Path, obs: ObsShape, config: &NetConfig) -> Result<Self, NetError> {
         config.validate()?;
-        if obs.flat_dim() <= 0 {
-            return Err(NetError::Config(format!("observation {obs:?} is empty")));
-        }
+        obs.validate()?;
         let mut convs = Vec::new();
         let fc_in = match (&config.trunk, obs) {
             (TrunkConfig::Mlp { .. }, obs) => obs.flat_dim(),
@@ -446,7 +493,10 @@ impl Trunk {
                 }
                 let (mut c, mut h, mut w) = (channels, height, width);
                 for (i, layer) in layers.iter().enumerate() {
-                    if layer.out_channels <= 0 || layer.kernel <= 0 || layer.stride <= 0 {
+                    if !(1..=MAX_LAYER_WIDTH).contains(&layer.out_channels)
+                        || layer.kernel <= 0
+                        || layer.stride <= 0
+                    {
                         return Err(NetError::Config(format!("bad conv layer {i}: {layer:?}")));
                     }
                     if layer.kernel > h || layer.kernel > w {
