@@ -5,7 +5,8 @@
 //! The config is the algorithm's defaults, or `--config FILE.toml`, then `--algo` and
 //! `--town`, then each `--set key=value` in order. With `--resume` and no `--config`, the
 //! run's own `config.toml` is the base, so `ocirl train --algo A --town T --out DIR --resume`
-//! continues a killed run.
+//! continues a killed run; when the run was killed before it wrote anything (`--out` missing
+//! or empty), `--resume` starts it, so a script that always passes `--resume` is right.
 //!
 //! After training, `curve.png` in the run directory plots the training-episode return (mean
 //! over the logging window) against env steps from `metrics.jsonl`, one line per series
@@ -49,7 +50,8 @@ pub struct TrainArgs {
     /// The run directory (must not exist or be empty, unless --resume).
     #[arg(long)]
     pub out: PathBuf,
-    /// Continue the run in --out from its latest checkpoint.
+    /// Continue the run in --out from its latest checkpoint (a missing or empty --out: start
+    /// it).
     #[arg(long)]
     pub resume: bool,
     /// No progress bar.
@@ -67,6 +69,15 @@ pub fn config(args: &TrainArgs) -> Result<TrainConfig> {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("reading the training config {}", p.display()))?;
             TrainConfig::from_toml_str(&text, &p.display().to_string())?
+        }
+        // Nothing written yet (the run was killed before its config reached the disk): the
+        // run starts, from the config these flags give, as the command that was killed did.
+        (None, true) if nothing_written(&args.out) => {
+            eprintln!(
+                "nothing to resume in {}: starting the run",
+                args.out.display()
+            );
+            TrainConfig::defaults(args.algo)
         }
         (None, true) => {
             let p = args.out.join("config.toml");
@@ -87,6 +98,14 @@ pub fn config(args: &TrainArgs) -> Result<TrainConfig> {
     }
     c.validate()?;
     Ok(c)
+}
+
+/// `dir` is missing or holds at most a lock file.
+fn nothing_written(dir: &std::path::Path) -> bool {
+    std::fs::read_dir(dir).map_or(true, |d| {
+        d.flatten()
+            .all(|e| e.file_name() == std::ffi::OsStr::new(ocirl_agents::dirlock::LOCK_FILE))
+    })
 }
 
 /// Runs `ocirl train`.

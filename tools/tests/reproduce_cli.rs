@@ -287,3 +287,84 @@ fn the_study_stage_by_stage_gives_the_whole_runs_table() {
     );
     assert!(stderr(&o).contains("different profile"), "{}", stderr(&o));
 }
+
+/// A tiny study with trainings (BC and A2CfDoC, one seed) for the kill test.
+const TINY_TRAINED: &str = r#"
+algos = ["bc", "a2cfdoc"]
+seeds = [0]
+jobs = 2
+[collect]
+episodes = 2
+[train]
+common = [
+    "env_steps=1000",
+    "a2c.num_envs=2",
+    "net.trunk.hidden=[16,16]",
+    "net.actor_hidden=[16]",
+    "net.critic_hidden=[16]",
+    "log.eval_episodes=0",
+    "log.checkpoint_every_updates=20",
+]
+[train.per_algo]
+bc = ["bc.updates=200"]
+a2cfdoc = ["fd.pretrain_updates=100", "per.capacity=20000", "doc.trust.window={ steps = 200 }"]
+[eval]
+towns = ["town2"]
+episodes = 2
+navigation_episodes = 1
+generated_count = 1
+generated_episodes = 1
+duration_s = 4.0
+navigation = true
+[sweep]
+absolute = []
+fraction = []
+seeds = []
+[bootstrap]
+resamples = 200
+"#;
+
+/// `ocirl reproduce` killed (SIGKILL) at three random moments, resumed after each, gives the
+/// table an uninterrupted run gives, byte for byte.
+#[test]
+fn a_study_killed_at_random_moments_resumes_to_the_same_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tmp.path().join("tiny.toml");
+    std::fs::write(&config, TINY_TRAINED).unwrap();
+    let whole = tmp.path().join("whole");
+    let started = std::time::Instant::now();
+    let first = reproduce(&config, &whole, &["--quiet"]);
+    assert!(first.status.success(), "stderr: {}", stderr(&first));
+    let wall = started.elapsed();
+    let expected = std::fs::read(whole.join("table1.json")).unwrap();
+
+    let out = tmp.path().join("killed");
+    // Fixed, spread moments (fractions of the uninterrupted wall time): early (collection),
+    // middle (training), late (evaluation).
+    for (i, at) in [0.15, 0.5, 0.8].into_iter().enumerate() {
+        let mut args = vec![
+            "reproduce".to_string(),
+            "--config".into(),
+            config.display().to_string(),
+            "--out".into(),
+            out.display().to_string(),
+            "--quiet".into(),
+        ];
+        if i > 0 {
+            args.push("--resume".into());
+        }
+        let mut child = Command::new(env!("CARGO_BIN_EXE_ocirl"))
+            .args(&args)
+            .spawn()
+            .unwrap();
+        std::thread::sleep(wall.mul_f64(at));
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
+    let resumed = reproduce(&config, &out, &["--quiet", "--resume"]);
+    assert!(resumed.status.success(), "stderr: {}", stderr(&resumed));
+    assert_eq!(
+        String::from_utf8_lossy(&std::fs::read(out.join("table1.json")).unwrap()),
+        String::from_utf8_lossy(&expected)
+    );
+}

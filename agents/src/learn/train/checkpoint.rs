@@ -236,7 +236,9 @@ pub struct RunDir {
 impl RunDir {
     /// Opens `out` for a new run (it must be absent or empty) or, with `resume`, for
     /// continuing: `config.toml` must hold `config`, and the latest checkpoint is read (a run
-    /// killed before its first checkpoint starts over). The directory is locked for this
+    /// killed before its first checkpoint starts over; resuming a missing or empty directory,
+    /// which a run killed before it wrote `config.toml` leaves, starts the run). The
+    /// directory is locked for this
     /// process while the `RunDir` lives: another process writing it is an error naming it.
     pub fn open(out: &Path, config: &TrainConfig, resume: bool) -> Result<Self, TrainError> {
         let err = |message: String| TrainError::RunDir {
@@ -248,7 +250,10 @@ impl RunDir {
             d.flatten()
                 .any(|e| e.file_name() != std::ffi::OsStr::new(crate::dirlock::LOCK_FILE))
         });
-        if !resume {
+        // Resuming a run that has not written anything yet (no directory, or one a run killed
+        // at once left empty but for its lock file) starts it: a script that always passes
+        // `--resume` is then right whenever it is killed.
+        if !resume || !exists_nonempty {
             if exists_nonempty {
                 return Err(err(
                     "exists and is not empty; pass --resume to continue it, or choose a new \
