@@ -121,13 +121,43 @@ pub fn modes(profile: &Profile) -> Vec<Mode> {
     }
 }
 
-/// The policies Table 1 evaluates: the autopilot, then every training run.
+/// The row of the pre-trained networks: A2CfD's and A2CfDoC's shared pre-training of each
+/// seed (`runs/pretrain-sSEED`), evaluated as it is before the RL phase, so that the table
+/// shows what that phase adds (the paper's question).
+pub const PRETRAINED: &str = "pretrain";
+
+/// The policies Table 1 evaluates: the autopilot, then every training run, then the
+/// pre-trained networks when the study has them ([`table_rows`]).
 pub fn policies(profile: &Profile) -> Vec<String> {
     let mut v = vec![AUTOPILOT.to_string()];
-    for a in &profile.algos {
+    for a in table_rows(profile).iter().filter(|a| *a != AUTOPILOT) {
         for &s in &profile.seeds {
             v.push(run_id(a, s));
         }
+    }
+    v
+}
+
+/// Table 1's rows in order: the autopilot, the profile's `algos`, and [`PRETRAINED`] just
+/// before the first A2CfD or A2CfDoC entry when every seed has a shared pre-training
+/// `pretrain-sSEED` (the pre-training of that first entry; runs with `fd.pretrained` set or no
+/// pre-training updates have none).
+pub fn table_rows(profile: &Profile) -> Vec<String> {
+    let mut v = vec![AUTOPILOT.to_string()];
+    v.extend(profile.algos.iter().cloned());
+    let ids: Vec<String> = training_runs(Path::new(""), profile)
+        .map(|runs| runs.into_iter().map(|r| r.id).collect())
+        .unwrap_or_default();
+    let shared = !profile.seeds.is_empty()
+        && profile
+            .seeds
+            .iter()
+            .all(|&s| ids.contains(&run_id(PRETRAINED, s)));
+    let first_fd = v
+        .iter()
+        .position(|a| matches!(profile.base_algo(a), "a2cfd" | "a2cfdoc"));
+    if let (true, Some(i)) = (shared, first_fd) {
+        v.insert(i, PRETRAINED.to_string());
     }
     v
 }
@@ -197,17 +227,23 @@ fn with_beta(
 /// training town and the seed, then the profile's overrides (`train.common`, then
 /// `train.per_algo.ALGO`) in order, validated. A bad override is an error naming the
 /// profile, the list and the key.
-pub fn train_config(profile: &Profile, algo: Algo, seed: u64) -> Result<TrainConfig> {
+pub fn train_config(profile: &Profile, label: &str, seed: u64) -> Result<TrainConfig> {
+    let algo: Algo = profile.base_algo(label).parse()?;
     let mut config = TrainConfig::defaults(algo);
     config.town = profile.train_town.clone();
     config.seed = seed;
     let name = &profile.name;
     let per_algo = profile.train.per_algo.get(algo.name());
+    let variant = profile.variants.get(label);
     let lists = [
         ("train.common".to_string(), profile.train.common.as_slice()),
         (
             format!("train.per_algo.{algo}"),
             per_algo.map_or(&[][..], Vec::as_slice),
+        ),
+        (
+            format!("variants.{label}.set"),
+            variant.map_or(&[][..], |v| v.set.as_slice()),
         ),
     ];
     for (list, overrides) in &lists {
@@ -224,28 +260,21 @@ pub fn train_config(profile: &Profile, algo: Algo, seed: u64) -> Result<TrainCon
     );
     config
         .validate()
-        .with_context(|| format!("profile `{name}`: the training config of {algo} seed {seed}"))?;
+        .with_context(|| format!("profile `{name}`: the training config of {label} seed {seed}"))?;
     Ok(config)
 }
 
-/// The training job of `algo` with `seed` in the run folder `runs/ID`.
-fn train_job(dir: &Path, profile: &Profile, algo: Algo, seed: u64, id: &str) -> Result<TrainJob> {
+/// The training job of `label` (an algorithm or a variant) with `seed` in the run folder
+/// `runs/ID`.
+fn train_job(dir: &Path, profile: &Profile, label: &str, seed: u64, id: &str) -> Result<TrainJob> {
+    let config = train_config(profile, label, seed)?;
     Ok(TrainJob {
-        algo,
+        algo: config.algo,
         seed,
-        config: train_config(profile, algo, seed)?,
+        config,
         run_dir: dir.join("runs").join(id),
         demos_dir: dir.join("demos"),
     })
-}
-
-/// The profile's algorithms, parsed (the profile has checked the names).
-fn algos(profile: &Profile) -> Result<Vec<Algo>> {
-    profile
-        .algos
-        .iter()
-        .map(|a| a.parse::<Algo>().map_err(anyhow::Error::from))
-        .collect()
 }
 
 /// One training stage: its run id (the folder under `runs/`), job, and the training stages it
@@ -265,11 +294,10 @@ pub struct TrainingRun {
 /// config is built and validated here: a bad override is an error before any stage runs.
 pub fn training_runs(dir: &Path, profile: &Profile) -> Result<Vec<TrainingRun>> {
     let mut runs = Vec::new();
-    let algos = algos(profile)?;
-    for &a in &algos {
+    for label in &profile.algos {
         for &s in &profile.seeds {
-            let id = run_id(a.name(), s);
-            let job = train_job(dir, profile, a, s, &id)?;
+            let id = run_id(label, s);
+            let job = train_job(dir, profile, label, s, &id)?;
             runs.push(TrainingRun {
                 id,
                 job,
@@ -278,7 +306,7 @@ pub fn training_runs(dir: &Path, profile: &Profile) -> Result<Vec<TrainingRun>> 
         }
     }
     // Fig. 7's sweep trains A2CfDoC: only when the study trains it at all.
-    if algos.contains(&Algo::A2cfdoc) {
+    if profile.algos.iter().any(|a| a == Algo::A2cfdoc.name()) {
         for (kind, betas) in sweep_kinds(profile) {
             for beta in betas {
                 for &s in &profile.sweep.seeds {
@@ -286,7 +314,7 @@ pub fn training_runs(dir: &Path, profile: &Profile) -> Result<Vec<TrainingRun>> 
                     if sweep_run_id(profile, kind, beta, s)? != id {
                         continue;
                     }
-                    let mut job = train_job(dir, profile, Algo::A2cfdoc, s, &id)?;
+                    let mut job = train_job(dir, profile, Algo::A2cfdoc.name(), s, &id)?;
                     job.config = with_beta(&job.config, profile, kind, beta)?;
                     runs.push(TrainingRun {
                         id,
@@ -309,7 +337,7 @@ pub fn sweep_run_id(profile: &Profile, kind: BetaKind, beta: f64, seed: u64) -> 
     let main_trained =
         profile.algos.iter().any(|a| a == "a2cfdoc") && profile.seeds.contains(&seed);
     if main_trained {
-        let main = train_config(profile, Algo::A2cfdoc, seed)?;
+        let main = train_config(profile, Algo::A2cfdoc.name(), seed)?;
         if with_beta(&main, profile, kind, beta)? == main {
             return Ok(run_id(Algo::A2cfdoc.name(), seed));
         }
@@ -391,7 +419,10 @@ fn eval_cost(profile: &Profile, mode: Mode, episodes: usize) -> f64 {
 /// runs.
 pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>> {
     let mut out = Vec::new();
-    let needs_demos = profile.algos.iter().any(|a| a != "a2c");
+    let needs_demos = profile
+        .algos
+        .iter()
+        .any(|a| profile.base_algo(a) != Algo::A2c.name());
     if needs_demos {
         out.push(Stage {
             id: "collect".into(),
@@ -585,6 +616,56 @@ mod tests {
             .push("fd.pretrain_lr=1e-4".into());
         let ids: Vec<String> = super::tests::runs(&q).into_iter().map(|r| r.id).collect();
         assert!(ids.contains(&"pretrain-s0-2".to_string()), "{ids:?}");
+    }
+
+    /// A variant trains its algorithm's config plus its own overrides, under its own run ids
+    /// and table row; the pre-trained networks get a row before the first A2CfD/A2CfDoC entry.
+    #[test]
+    fn variants_train_their_algorithm_with_their_overrides() {
+        let p = Profile::ablate();
+        p.validate().unwrap();
+        let rows = table_rows(&p);
+        let at = |name: &str| rows.iter().position(|r| r == name).unwrap();
+        assert_eq!(rows[0], AUTOPILOT);
+        assert_eq!(at(PRETRAINED) + 1, at("a2cfdoc"), "{rows:?}");
+        let runs = runs(&p);
+        let config = |id: &str| &runs.iter().find(|r| r.id == id).unwrap().job.config;
+        let (plain, varied) = (config("a2c-s1"), config("a2c-all-s1"));
+        assert_eq!(varied.algo, Algo::A2c);
+        assert_eq!(varied.env.episode.kind, EpisodeKind::Duration);
+        assert_eq!(varied.a2c.gamma, 0.995);
+        assert_eq!(
+            varied.env_steps, plain.env_steps,
+            "train.common still applies"
+        );
+        let doc = config("a2cfdoc-episodes-mean-s0");
+        assert_eq!(doc.algo, Algo::A2cfdoc);
+        assert!(!doc.doc.expert_stochastic);
+        assert_eq!(
+            doc.fd.pretrain_updates, 20_000,
+            "train.per_algo.a2cfdoc still applies"
+        );
+        assert!(policies(&p).contains(&"pretrain-s1".to_string()));
+        // Bad variants are refused, naming them.
+        let mut q = Profile::quick();
+        q.variants.insert(
+            "fast".into(),
+            super::super::profile::Variant {
+                algo: "ppo".into(),
+                set: vec![],
+                note: String::new(),
+            },
+        );
+        let e = format!("{:#}", q.validate().unwrap_err());
+        assert!(e.contains("variants.fast.algo"), "{e}");
+        q.variants.get_mut("fast").unwrap().algo = "a2c".into();
+        q.variants.get_mut("fast").unwrap().set = vec!["a2c.gama=1".into()];
+        q.algos.push("fast".into());
+        let e = format!("{:#}", training_runs(Path::new("out"), &q).err().unwrap());
+        assert!(e.contains("variants.fast.set") && e.contains("gama"), "{e}");
+        let mut r = Profile::quick();
+        r.algos.push("nobody".into());
+        assert!(format!("{:#}", r.validate().unwrap_err()).contains("nobody"));
     }
 
     /// The configs the plan builds are those the earlier string overrides made: the profile's

@@ -24,6 +24,8 @@ use std::collections::BTreeMap;
 use anyhow::{Context, Result, bail, ensure};
 use serde::{Deserialize, Serialize};
 
+use super::plan;
+
 /// The algorithms a study may train, in Table 1's order.
 pub const ALGOS: [&str; 4] = ["bc", "a2c", "a2cfd", "a2cfdoc"];
 
@@ -36,9 +38,15 @@ pub struct Profile {
     pub name: String,
     /// The training town (also where demonstrations are collected).
     pub train_town: String,
-    /// Algorithms to train, from [`ALGOS`], in table order. Empty: only the autopilot's
-    /// reference rows.
+    /// Algorithms to train, from [`ALGOS`] or the names of `variants`, in table order.
+    /// Empty: only the autopilot's reference rows.
     pub algos: Vec<String>,
+    /// Named variants of an algorithm: its training config with further overrides, trained,
+    /// evaluated and tabled beside the algorithms under their own name (an ablation: `ocirl
+    /// reproduce --profile ablate`). TOML: `[variants.a2c-duration] algo = "a2c", set =
+    /// ["env.episode.kind=duration"], note = "..."`. Default none.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub variants: BTreeMap<String, Variant>,
     /// Training seeds; every algorithm is trained once per seed. quick: 0, 1; full: 0..5.
     pub seeds: Vec<u64>,
     /// Stages run at the same time (0: one per core).
@@ -53,6 +61,20 @@ pub struct Profile {
     pub sweep: SweepProfile,
     /// Confidence intervals.
     pub bootstrap: BootstrapProfile,
+}
+
+/// One variant of an algorithm ([`Profile::variants`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Variant {
+    /// The algorithm it varies, from [`ALGOS`].
+    pub algo: String,
+    /// Overrides applied after `train.common` and `train.per_algo.ALGO` (the same dotted keys
+    /// as `ocirl train --set`).
+    pub set: Vec<String>,
+    /// What it tests, for the report.
+    #[serde(default)]
+    pub note: String,
 }
 
 /// Autopilot demonstrations on the training town.
@@ -137,6 +159,13 @@ pub struct BootstrapProfile {
     pub seed: u64,
 }
 
+/// Most episodes one collection or evaluation of a study may ask for.
+const MAX_EPISODES: u64 = 1_000_000;
+/// Most generated towns a study may evaluate on.
+const MAX_TOWNS: u64 = 10_000;
+/// Most training seeds per list.
+const MAX_SEEDS: u64 = 1000;
+
 impl Profile {
     /// The `quick` profile: the README's first command, sized to finish within 20 minutes on
     /// a 2-core CPU machine in release (what it costs is measured in the report).
@@ -145,6 +174,7 @@ impl Profile {
             name: "quick".into(),
             train_town: "town1".into(),
             algos: ALGOS.iter().map(|s| s.to_string()).collect(),
+            variants: BTreeMap::new(),
             seeds: vec![0, 1],
             jobs: 0,
             collect: CollectProfile {
@@ -235,12 +265,121 @@ impl Profile {
         p
     }
 
+    /// The `ablate` profile (issue 13's ablation): the full profile's budgets (450k env steps,
+    /// 20k pre-training updates, 200 demonstrations) for A2C and A2CfDoC and one variant per
+    /// candidate cause of their failures, each changing one thing, plus one that combines A2C's;
+    /// two training seeds; 50 fixed-duration drives per town on a *development* evaluation seed
+    /// (5), never the full profile's table seed (11). The pre-trained networks get their own
+    /// row, so A2CfDoC's RL phase is measured against its start.
+    pub fn ablate() -> Self {
+        let mut p = Self::full();
+        p.name = "ablate".into();
+        p.seeds = vec![0, 1];
+        let duration = "env.episode.kind=duration";
+        let crash = [
+            "env.reward.carla.collision_unit=intensity",
+            "env.reward.carla.intensity_scale=100",
+        ];
+        let horizon = ["a2c.gamma=0.995", "a2c.gae_lambda=0.95", "a2c.n_steps=16"];
+        let variant = |algo: &str, set: &[&str], note: &str| Variant {
+            algo: algo.into(),
+            set: set.iter().map(|s| s.to_string()).collect(),
+            note: note.into(),
+        };
+        let all: Vec<&str> = [duration].into_iter().chain(crash).chain(horizon).collect();
+        p.variants = BTreeMap::from([
+            (
+                "a2c-duration".to_string(),
+                variant("a2c", &[duration], "trains on the test task: 60 s drives"),
+            ),
+            (
+                "a2c-crash".to_string(),
+                variant(
+                    "a2c",
+                    &crash,
+                    "eq. 10's collision term as an impulse (1 unit per 100 N s), not an indicator",
+                ),
+            ),
+            (
+                "a2c-horizon".to_string(),
+                variant(
+                    "a2c",
+                    &horizon,
+                    "a 10 s horizon and GAE: gamma 0.995, lambda 0.95, 16-step rollouts",
+                ),
+            ),
+            (
+                "a2c-entropy".to_string(),
+                variant(
+                    "a2c",
+                    &["a2c.loss.entropy_coef=0.01"],
+                    "an entropy bonus of 0.01",
+                ),
+            ),
+            (
+                "a2c-all".to_string(),
+                variant("a2c", &all, "duration + crash + horizon"),
+            ),
+            (
+                "a2cfdoc-episodes".to_string(),
+                variant(
+                    "a2cfdoc",
+                    &["doc.trust.window={ episodes = 8 }"],
+                    "R = the mean return of 8 episodes, not a 10,000-step sum",
+                ),
+            ),
+            (
+                "a2cfdoc-episodes-mean".to_string(),
+                variant(
+                    "a2cfdoc",
+                    &[
+                        "doc.trust.window={ episodes = 8 }",
+                        "doc.expert_stochastic=false",
+                    ],
+                    "the same, with the Expert driving its mean action",
+                ),
+            ),
+            (
+                "a2cfdoc-duration".to_string(),
+                variant(
+                    "a2cfdoc",
+                    &[duration],
+                    "trains on the test task: 60 s drives",
+                ),
+            ),
+        ]);
+        p.algos = [
+            "a2c",
+            "a2c-duration",
+            "a2c-crash",
+            "a2c-horizon",
+            "a2c-entropy",
+            "a2c-all",
+            "a2cfdoc",
+            "a2cfdoc-episodes",
+            "a2cfdoc-episodes-mean",
+            "a2cfdoc-duration",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        p.eval.seed = 5;
+        p.eval.episodes = 50;
+        p.eval.generated_count = 0;
+        p.eval.navigation = false;
+        p.sweep.absolute = vec![];
+        p.sweep.fraction = vec![];
+        p.sweep.seeds = vec![];
+        p
+    }
+
     /// A built-in profile by name.
     pub fn named(name: &str) -> Result<Self> {
         match name {
             "quick" => Ok(Self::quick()),
             "full" => Ok(Self::full()),
-            _ => bail!("unknown profile `{name}`: expected quick or full"),
+            "ablate" => Ok(Self::ablate()),
+            _ => bail!("unknown profile `{name}`: expected quick, full or ablate"),
         }
     }
 
@@ -286,9 +425,32 @@ impl Profile {
     pub fn validate(&self) -> Result<()> {
         for a in &self.algos {
             ensure!(
-                ALGOS.contains(&a.as_str()),
-                "`algos`: unknown algorithm `{a}` (expected {})",
+                ALGOS.contains(&a.as_str()) || self.variants.contains_key(a),
+                "`algos`: unknown algorithm `{a}` (expected {}, or a name of `variants`)",
                 ALGOS.join(", ")
+            );
+        }
+        for (name, v) in &self.variants {
+            ensure!(
+                ALGOS.contains(&v.algo.as_str()),
+                "`variants.{name}.algo`: unknown algorithm `{}` (expected {})",
+                v.algo,
+                ALGOS.join(", ")
+            );
+            // The name becomes a run folder and a table row: plain characters, and not a name
+            // the study gives its own runs.
+            ensure!(
+                !name.is_empty()
+                    && name.len() <= 64
+                    && name
+                        .chars()
+                        .all(|c| c.is_ascii_alphanumeric() || "-_+.".contains(c))
+                    && !ALGOS.contains(&name.as_str())
+                    && !name.starts_with("sweep")
+                    && !name.starts_with("pretrain")
+                    && name != plan::AUTOPILOT,
+                "`variants.{name}`: a variant's name is 1-64 of a-z, 0-9, `-`, `_`, `+`, `.`, \
+                 and not an algorithm's, `autopilot`, nor `sweep...` / `pretrain...`"
             );
         }
         for a in self.train.per_algo.keys() {
@@ -363,7 +525,48 @@ impl Profile {
             "`bootstrap.resamples` must be at least 100"
         );
         ensure!(!self.train_town.trim().is_empty(), "`train_town` is empty");
+        // Counts have upper bounds too: a study plans every stage up front, so a count of
+        // 10^19 (found by the fuzz test) asked for more memory than exists before any work.
+        let counts = [
+            (
+                "collect.episodes",
+                self.collect.episodes as u64,
+                MAX_EPISODES,
+            ),
+            ("eval.episodes", self.eval.episodes as u64, MAX_EPISODES),
+            (
+                "eval.navigation_episodes",
+                self.eval.navigation_episodes as u64,
+                MAX_EPISODES,
+            ),
+            (
+                "eval.generated_episodes",
+                self.eval.generated_episodes as u64,
+                MAX_EPISODES,
+            ),
+            ("eval.generated_count", self.eval.generated_count, MAX_TOWNS),
+            (
+                "bootstrap.resamples",
+                self.bootstrap.resamples as u64,
+                1_000_000,
+            ),
+            ("seeds (their number)", self.seeds.len() as u64, MAX_SEEDS),
+            (
+                "sweep.seeds (their number)",
+                self.sweep.seeds.len() as u64,
+                MAX_SEEDS,
+            ),
+            ("jobs", self.jobs as u64, 1024),
+        ];
+        for (key, value, max) in counts {
+            ensure!(value <= max, "`{key}` = {value} is more than {max}");
+        }
         Ok(())
+    }
+
+    /// The algorithm a table row trains: `name` itself, or the variant's algorithm.
+    pub fn base_algo<'a>(&'a self, name: &'a str) -> &'a str {
+        self.variants.get(name).map_or(name, |v| v.algo.as_str())
     }
 
     /// The generated towns' specs, `seed:N`.
@@ -410,7 +613,7 @@ mod tests {
 
     #[test]
     fn builtins_are_valid_and_round_trip_through_toml() {
-        for p in [Profile::quick(), Profile::full()] {
+        for p in [Profile::quick(), Profile::full(), Profile::ablate()] {
             p.validate().unwrap();
             let mut q = Profile::quick();
             q.overlay_toml(&p.to_toml(), "test").unwrap();
@@ -458,6 +661,28 @@ mod tests {
         assert_eq!(p.bootstrap.seed, 9);
         let err = p.overlay_toml("[eval]\nbogus = 1\n", "x.toml").unwrap_err();
         assert!(format!("{err:#}").contains("x.toml"), "{err:#}");
+    }
+
+    use crate::mutate;
+
+    /// 1,000 broken profile files (`--config`): an error or a profile whose plan can be made,
+    /// never a panic or a hang.
+    #[test]
+    fn broken_profile_files_never_panic() {
+        let mut cases = mutate::text_corpus(&Profile::quick().to_toml(), 51, 500);
+        cases.extend(mutate::text_corpus(&Profile::full().to_toml(), 52, 500));
+        mutate::never_panics(
+            "profile",
+            cases,
+            std::time::Duration::from_secs(300),
+            |text| {
+                let mut p = Profile::quick();
+                if p.overlay_toml(text, "broken.toml").is_ok() {
+                    let dir = std::path::Path::new("/nonexistent/ocirl-fuzz");
+                    let _ = crate::reproduce::plan::stages(dir, &p);
+                }
+            },
+        );
     }
 
     #[test]

@@ -73,11 +73,10 @@ pub struct Row {
     pub episodes: usize,
 }
 
-/// The algorithms of the table in order: the autopilot, then the profile's.
+/// The rows of the table in order: the autopilot, the profile's algorithms and variants, and
+/// the pre-trained networks (`plan::table_rows`).
 pub fn algos(profile: &Profile) -> Vec<String> {
-    let mut v = vec![AUTOPILOT.to_string()];
-    v.extend(profile.algos.iter().cloned());
-    v
+    plan::table_rows(profile)
 }
 
 /// The town columns: the named towns, then [`GENERATED`] when the profile has any.
