@@ -1,6 +1,7 @@
-//! `ocirl vehicle check`: a vehicle file checked on its own, before any episode: the problem
-//! that stops it loading, naming the file and the URDF element, or the figures it states and
-//! the ones a straight-line run in the simulator measures.
+//! `ocirl vehicle check`: a vehicle file checked on its own, before any episode: every problem
+//! that stops it loading (the URDF's and its extension's, at once), each naming the file and
+//! the URDF element or TOML key, or the figures it states and the ones a straight-line run in
+//! the simulator measures.
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
@@ -22,7 +23,7 @@ pub struct VehicleArgs {
 pub enum VehicleCommand {
     /// Load a vehicle (checking every number in the URDF and its TOML extension) and print its
     /// figures: mass, wheelbase, track, steering limit, turning radius, and measured 0-50 km/h
-    /// time, top speed and braking distance. Exit non-zero with the problem otherwise.
+    /// time, top speed and braking distance. Exit non-zero with every problem otherwise.
     Check(CheckArgs),
 }
 

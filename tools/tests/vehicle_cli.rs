@@ -88,3 +88,50 @@ fn broken_vehicle_files_are_refused_naming_the_element() {
         assert!(!err.contains("panicked"), "{name}: {err}");
     }
 }
+
+/// One check reports every problem of a file at once, the URDF's and its extension's, each
+/// naming its element: a user fixes them in one round.
+#[test]
+fn every_problem_of_a_vehicle_file_is_reported_at_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let urdf = std::fs::read_to_string(Path::new(ASSETS).join("sedan.urdf"))
+        .unwrap()
+        .replacen(
+            r#"<origin xyz="1.45 0.78 -0.42" rpy="0 0 0"/>"#,
+            r#"<origin xyz="NaN 0.78 -0.42" rpy="0 0 0"/>"#,
+            1,
+        )
+        .replacen(r#"ixx="560""#, r#"ixx="-560""#, 1)
+        .replacen(r#"radius="0.33""#, r#"radius="0""#, 1)
+        .replacen(
+            r#"lower="-0.61" upper="0.61""#,
+            r#"lower="-10" upper="10""#,
+            1,
+        );
+    let ext = std::fs::read_to_string(Path::new(ASSETS).join("sedan.toml")).unwrap();
+    let key = ext
+        .lines()
+        .find(|l| l.trim_start().starts_with("max_power"))
+        .expect("sedan.toml has drive.max_power");
+    let ext = ext.replacen(key, "max_power = -1.0", 1);
+    let file = tmp.path().join("many.urdf");
+    std::fs::write(&file, urdf).unwrap();
+    std::fs::write(tmp.path().join("many.toml"), ext).unwrap();
+    let o = check(&[file.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("5 problems"), "{err}");
+    assert!(
+        !err.contains("disagree"),
+        "a consequence is not a problem of its own: {err}"
+    );
+    for expected in [
+        "joint `",
+        "<inertia>",
+        "wheel cylinder radius",
+        "steering limit 10 rad must be below pi/2",
+        "drive.max_power",
+    ] {
+        assert!(err.contains(expected), "`{expected}` missing: {err}");
+    }
+}

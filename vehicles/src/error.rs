@@ -59,6 +59,10 @@ pub enum VehicleError {
         /// What is missing or wrong.
         what: String,
     },
+    /// More than one problem, each a [`VehicleError`] of its own, in file order: a vehicle file
+    /// is checked as a whole, so that one load reports everything to fix.
+    #[error("{} problems:{}", .0.len(), .0.iter().map(|e| format!("\n  - {e}")).collect::<String>())]
+    Several(Vec<VehicleError>),
     /// A vehicle name that is neither built in nor a path to a `.urdf` file.
     #[error("unknown vehicle `{0}`: expected one of {builtins} or a path to a .urdf file", builtins = crate::BUILTIN_VEHICLES.join(", "))]
     Unknown(String),

@@ -219,9 +219,15 @@ impl VehicleSpec {
             file: ext_file.to_owned(),
             message: e.to_string().trim_end().to_owned(),
         })?;
-        let spec = from_robot(&robot, urdf_file, ext)?;
-        spec.validate_extension(ext_file)?;
-        Ok(spec)
+        // Both files checked whole: every problem reported at once, the URDF's first.
+        let mut ext_problems = Problems::default();
+        validate_extension(&ext, ext_file, &mut ext_problems);
+        let mut problems = Problems::default();
+        let spec = from_robot(&robot, urdf_file, ext, &mut problems);
+        problems.0.extend(ext_problems.0);
+        problems.into_result()?;
+        // No problem recorded means `from_robot` built the vehicle.
+        Ok(spec.expect("a vehicle without problems"))
     }
 
     /// Sum of the peak drive torques divided by each wheel's radius: the largest drive force, N.
@@ -251,71 +257,101 @@ impl VehicleSpec {
         let b = self.chassis.center_of_mass[0] - rear;
         (r * r + b * b).sqrt()
     }
+}
 
-    fn validate_extension(&self, file: &str) -> Result<(), VehicleError> {
-        let s = &self.suspension;
-        let t = &self.tire;
-        let d = &self.drive;
-        let r = &self.resistance;
-        let checks: [(&str, f64, bool); 16] = [
-            ("suspension.stiffness", s.stiffness, s.stiffness > 0.0),
-            (
-                "suspension.compression",
-                s.compression,
-                s.compression >= 0.0,
-            ),
-            ("suspension.relaxation", s.relaxation, s.relaxation >= 0.0),
-            ("suspension.rest_length", s.rest_length, s.rest_length > 0.0),
-            ("suspension.max_travel", s.max_travel, s.max_travel > 0.0),
-            ("suspension.max_force", s.max_force, s.max_force > 0.0),
-            ("tire.friction_slip", t.friction_slip, t.friction_slip > 0.0),
-            (
-                "tire.side_friction_stiffness",
-                t.side_friction_stiffness,
-                t.side_friction_stiffness > 0.0,
-            ),
-            ("drive.max_power", d.max_power, d.max_power > 0.0),
-            ("drive.top_speed", d.top_speed, d.top_speed > 2.0),
-            ("drive.brake_force", d.brake_force, d.brake_force > 0.0),
-            (
-                "resistance.drag_coefficient",
-                r.drag_coefficient,
-                r.drag_coefficient >= 0.0,
-            ),
-            (
-                "resistance.frontal_area",
-                r.frontal_area,
-                r.frontal_area >= 0.0,
-            ),
-            (
-                "resistance.air_density",
-                r.air_density,
-                r.air_density >= 0.0,
-            ),
-            (
-                "resistance.rolling_coefficient",
-                r.rolling_coefficient,
-                r.rolling_coefficient >= 0.0,
-            ),
-            (
-                "suspension.max_travel",
-                s.max_travel,
-                s.max_travel <= s.rest_length,
-            ),
-        ];
-        for (key, value, ok) in checks {
-            if !value.is_finite() || !ok {
-                return Err(VehicleError::Extension {
-                    file: file.to_owned(),
-                    message: format!(
-                        "`{key}` = {value} is out of range (stiffness, lengths, forces, power and \
+/// Every number of the extension TOML in range; each bad key is a problem of its own.
+fn validate_extension(ext: &Extension, file: &str, problems: &mut Problems) {
+    let s = &ext.suspension;
+    let t = &ext.tire;
+    let d = &ext.drive;
+    let r = &ext.resistance;
+    let checks: [(&str, f64, bool); 16] = [
+        ("suspension.stiffness", s.stiffness, s.stiffness > 0.0),
+        (
+            "suspension.compression",
+            s.compression,
+            s.compression >= 0.0,
+        ),
+        ("suspension.relaxation", s.relaxation, s.relaxation >= 0.0),
+        ("suspension.rest_length", s.rest_length, s.rest_length > 0.0),
+        ("suspension.max_travel", s.max_travel, s.max_travel > 0.0),
+        ("suspension.max_force", s.max_force, s.max_force > 0.0),
+        ("tire.friction_slip", t.friction_slip, t.friction_slip > 0.0),
+        (
+            "tire.side_friction_stiffness",
+            t.side_friction_stiffness,
+            t.side_friction_stiffness > 0.0,
+        ),
+        ("drive.max_power", d.max_power, d.max_power > 0.0),
+        ("drive.top_speed", d.top_speed, d.top_speed > 2.0),
+        ("drive.brake_force", d.brake_force, d.brake_force > 0.0),
+        (
+            "resistance.drag_coefficient",
+            r.drag_coefficient,
+            r.drag_coefficient >= 0.0,
+        ),
+        (
+            "resistance.frontal_area",
+            r.frontal_area,
+            r.frontal_area >= 0.0,
+        ),
+        (
+            "resistance.air_density",
+            r.air_density,
+            r.air_density >= 0.0,
+        ),
+        (
+            "resistance.rolling_coefficient",
+            r.rolling_coefficient,
+            r.rolling_coefficient >= 0.0,
+        ),
+        (
+            "suspension.max_travel",
+            s.max_travel,
+            s.max_travel <= s.rest_length,
+        ),
+    ];
+    for (key, value, ok) in checks {
+        if !value.is_finite() || !ok {
+            problems.push(VehicleError::Extension {
+                file: file.to_owned(),
+                message: format!(
+                    "`{key}` = {value} is out of range (stiffness, lengths, forces, power and \
                          friction must be > 0, top speed > 2 m/s, resistances >= 0, \
                          max_travel <= rest_length)"
-                    ),
-                });
-            }
+                ),
+            });
         }
-        Ok(())
+    }
+}
+
+/// Records `e` and gives up on building the vehicle (a problem later checks depend on).
+fn fail(problems: &mut Problems, e: VehicleError) -> Option<VehicleSpec> {
+    problems.push(e);
+    None
+}
+
+/// Problems found in a vehicle file, in the order they were found.
+#[derive(Default)]
+struct Problems(Vec<VehicleError>);
+
+impl Problems {
+    fn push(&mut self, e: VehicleError) {
+        self.0.push(e);
+    }
+
+    fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// None: `Ok`; one: that error; more: [`VehicleError::Several`].
+    fn into_result(self) -> Result<(), VehicleError> {
+        let mut v = self.0;
+        match v.len() {
+            0 => Ok(()),
+            1 => Err(v.remove(0)),
+            _ => Err(VehicleError::Several(v)),
+        }
     }
 }
 
@@ -355,7 +391,8 @@ fn from_robot(
     robot: &urdf_rs::Robot,
     file: &str,
     ext: Extension,
-) -> Result<VehicleSpec, VehicleError> {
+    problems: &mut Problems,
+) -> Option<VehicleSpec> {
     let link_err = |link: &str, what: String| VehicleError::Link {
         file: file.to_owned(),
         link: link.to_owned(),
@@ -378,14 +415,17 @@ fn from_robot(
     for j in &robot.joints {
         for end in [&j.parent.link, &j.child.link] {
             if !links.contains_key(end.as_str()) {
-                return Err(joint_err(
-                    &j.name,
-                    format!("names link `{end}`, which does not exist"),
-                ));
+                return fail(
+                    problems,
+                    joint_err(&j.name, format!("names link `{end}`, which does not exist")),
+                );
             }
         }
         if parent_joint.insert(j.child.link.as_str(), j).is_some() {
-            return Err(link_err(&j.child.link, "is the child of two joints".into()));
+            return fail(
+                problems,
+                link_err(&j.child.link, "is the child of two joints".into()),
+            );
         }
     }
     // Every origin finite and within a car's reach of its parent frame (a NaN one loaded
@@ -402,7 +442,7 @@ fn from_robot(
     };
     for j in &robot.joints {
         if !sane(&j.origin) {
-            return Err(joint_err(&j.name, bad_origin(&j.origin)));
+            problems.push(joint_err(&j.name, bad_origin(&j.origin)));
         }
     }
     for l in &robot.links {
@@ -411,7 +451,7 @@ fn from_robot(
             .chain(l.visual.iter().map(|v| ("<visual>", &v.origin)));
         for (element, p) in origins {
             if !sane(p) {
-                return Err(link_err(&l.name, format!("{element} {}", bad_origin(p))));
+                problems.push(link_err(&l.name, format!("{element} {}", bad_origin(p))));
             }
         }
     }
@@ -424,16 +464,22 @@ fn from_robot(
     let chassis_name = match roots.as_slice() {
         [one] => *one,
         [] => {
-            return Err(robot_err(
-                "no root link (the joints form a cycle); the chassis must be the root".into(),
-            ));
+            return fail(
+                problems,
+                robot_err(
+                    "no root link (the joints form a cycle); the chassis must be the root".into(),
+                ),
+            );
         }
         many => {
-            return Err(robot_err(format!(
-                "{} root links ({}); expected one chassis link with every wheel below it",
-                many.len(),
-                many.join(", ")
-            )));
+            return fail(
+                problems,
+                robot_err(format!(
+                    "{} root links ({}); expected one chassis link with every wheel below it",
+                    many.len(),
+                    many.join(", ")
+                )),
+            );
         }
     };
     let chassis_link = links[chassis_name];
@@ -442,7 +488,7 @@ fn from_robot(
     let inertial = &chassis_link.inertial;
     let mass = inertial.mass.value;
     if !(mass.is_finite() && mass > 0.0) {
-        return Err(link_err(
+        problems.push(link_err(
             chassis_name,
             format!(
                 "the chassis needs <inertial><mass value=\"...\"/> > 0 kg (got {mass}; missing <inertial>?)"
@@ -452,7 +498,7 @@ fn from_robot(
     let i = &inertial.inertia;
     let inertia = [i.ixx, i.iyy, i.izz];
     if !(finite3(inertia) && inertia.iter().all(|&v| v > 0.0)) {
-        return Err(link_err(
+        problems.push(link_err(
             chassis_name,
             format!(
                 "the chassis needs <inertia> with ixx, iyy, izz > 0 kg m^2 (got {inertia:?}; missing <inertia>?)"
@@ -460,13 +506,13 @@ fn from_robot(
         ));
     }
     if i.ixy != 0.0 || i.ixz != 0.0 || i.iyz != 0.0 {
-        return Err(link_err(
+        problems.push(link_err(
             chassis_name,
             "products of inertia (ixy, ixz, iyz) must be 0: give principal moments in the chassis axes".into(),
         ));
     }
     if inertial.origin.rpy.0 != [0.0; 3] {
-        return Err(link_err(
+        problems.push(link_err(
             chassis_name,
             "<inertial><origin rpy> must be 0 0 0 (principal axes along the chassis axes)".into(),
         ));
@@ -482,26 +528,29 @@ fn from_robot(
     let (collision, size) = match boxes.as_slice() {
         [one] => *one,
         [] => {
-            return Err(link_err(
+            return fail(problems, link_err(
                 chassis_name,
                 "the chassis needs one <collision> with <box size=\"x y z\"/> geometry (found none)".into(),
             ));
         }
         _ => {
-            return Err(link_err(
-                chassis_name,
-                "the chassis has more than one <collision> box; give exactly one".into(),
-            ));
+            return fail(
+                problems,
+                link_err(
+                    chassis_name,
+                    "the chassis has more than one <collision> box; give exactly one".into(),
+                ),
+            );
         }
     };
     if !(finite3(size) && size.iter().all(|&v| v > 0.0)) {
-        return Err(link_err(
+        problems.push(link_err(
             chassis_name,
             format!("chassis box size must be > 0 in x, y, z (got {size:?})"),
         ));
     }
     if collision.origin.rpy.0 != [0.0; 3] {
-        return Err(link_err(
+        problems.push(link_err(
             chassis_name,
             "the chassis <collision><origin rpy> must be 0 0 0".into(),
         ));
@@ -531,23 +580,26 @@ fn from_robot(
             _ => None,
         });
         let Some((radius, width)) = cylinder else {
-            return Err(link_err(
-                &link.name,
-                format!(
-                    "is the child of continuous joint `{}`, so it is a wheel, but has no <collision> <cylinder radius length/>",
-                    joint.name
+            return fail(
+                problems,
+                link_err(
+                    &link.name,
+                    format!(
+                        "is the child of continuous joint `{}`, so it is a wheel, but has no <collision> <cylinder radius length/>",
+                        joint.name
+                    ),
                 ),
-            ));
+            );
         };
         if !(radius.is_finite() && radius > 0.0 && width.is_finite() && width > 0.0) {
-            return Err(link_err(
+            problems.push(link_err(
                 &link.name,
                 format!("wheel cylinder radius and length must be > 0 (got {radius}, {width})"),
             ));
         }
         let axis = joint.axis.xyz.0;
         if axis != [0.0, 1.0, 0.0] && axis != [0.0, -1.0, 0.0] {
-            return Err(joint_err(
+            problems.push(joint_err(
                 &joint.name,
                 format!(
                     "a wheel's spin axis must be <axis xyz=\"0 1 0\"/> (got {axis:?}; missing <axis>?)"
@@ -556,7 +608,7 @@ fn from_robot(
         }
         let drive_torque = joint.limit.effort;
         if !(drive_torque.is_finite() && drive_torque >= 0.0) {
-            return Err(joint_err(
+            problems.push(joint_err(
                 &joint.name,
                 format!(
                     "<limit effort> (peak drive torque, N m) must be >= 0 (got {drive_torque})"
@@ -573,7 +625,7 @@ fn from_robot(
                 urdf_rs::JointType::Fixed => {}
                 urdf_rs::JointType::Revolute => {
                     if j.axis.xyz.0 != [0.0, 0.0, 1.0] {
-                        return Err(joint_err(
+                        problems.push(joint_err(
                             &j.name,
                             format!(
                                 "a steering joint's axis must be <axis xyz=\"0 0 1\"/> (got {:?}; missing <axis>?)",
@@ -582,11 +634,14 @@ fn from_robot(
                         ));
                     }
                     if steered {
-                        return Err(joint_err(&j.name, "a wheel has two steering joints".into()));
+                        return fail(
+                            problems,
+                            joint_err(&j.name, "a wheel has two steering joints".into()),
+                        );
                     }
                     steered = true;
                     if !(j.limit.velocity.is_finite() && j.limit.velocity > 0.0) {
-                        return Err(joint_err(
+                        problems.push(joint_err(
                             &j.name,
                             format!(
                                 "steering <limit velocity> (steering rate, rad/s) must be > 0 (got {})",
@@ -602,13 +657,16 @@ fn from_robot(
                     ));
                 }
                 other => {
-                    return Err(joint_err(
-                        &j.name,
-                        format!(
-                            "type {other:?} between the chassis and wheel `{}`; only fixed and revolute (steering) joints may lie there",
-                            link.name
+                    return fail(
+                        problems,
+                        joint_err(
+                            &j.name,
+                            format!(
+                                "type {other:?} between the chassis and wheel `{}`; only fixed and revolute (steering) joints may lie there",
+                                link.name
+                            ),
                         ),
-                    ));
+                    );
                 }
             }
             frame = Frame::from_urdf(&j.origin).then(frame);
@@ -625,15 +683,18 @@ fn from_robot(
         });
     }
     if wheels.len() != 4 {
-        return Err(robot_err(format!(
-            "found {} wheels (links below continuous joints); a vehicle has exactly 4",
-            wheels.len()
-        )));
+        return fail(
+            problems,
+            robot_err(format!(
+                "found {} wheels (links below continuous joints); a vehicle has exactly 4",
+                wheels.len()
+            )),
+        );
     }
     // Geometry a missing <origin> would silently break: wheels at the chassis origin.
     for w in &wheels {
         if w.position[1].abs() < 0.1 {
-            return Err(link_err(
+            problems.push(link_err(
                 &w.link,
                 format!(
                     "the wheel sits at y = {} m, on the centre line: give its joints' <origin xyz> (missing <origin>?)",
@@ -653,29 +714,30 @@ fn from_robot(
         .map(|w| w.position[0])
         .fold(f64::MIN, f64::max);
     if wheels.iter().any(|w| !w.steered) && steered_min_x - fixed_max_x < 0.5 {
-        return Err(robot_err(format!(
+        problems.push(robot_err(format!(
             "the steered wheels must be at least 0.5 m ahead (x) of the others (steered from x = {steered_min_x} m, unsteered up to x = {fixed_max_x} m; missing <origin>?)"
         )));
     }
     if !wheels.iter().any(|w| w.drive_torque > 0.0) {
-        return Err(robot_err(
+        problems.push(robot_err(
             "no driven wheel: give at least one wheel's continuous joint <limit effort=\"...\"/> > 0 (N m)".into(),
         ));
     }
     if steer_limits.is_empty() {
-        return Err(robot_err(
+        return fail(problems, robot_err(
             "no steered wheel: front wheels need a revolute steering joint (axis 0 0 1) between the chassis and the wheel".into(),
         ));
     }
     let mut max_steer = f64::INFINITY;
     let mut steer_rate = f64::INFINITY;
+    let before_limits = problems.0.len();
     for (name, lower, upper, rate) in &steer_limits {
         if !(upper.is_finite()
             && lower.is_finite()
             && *upper > 0.0
             && (*lower + *upper).abs() < 1e-9)
         {
-            return Err(joint_err(
+            problems.push(joint_err(
                 name,
                 format!(
                     "steering <limit lower upper> must be symmetric and non-zero, e.g. lower=\"-0.6\" upper=\"0.6\" (got {lower}, {upper}; missing <limit>?)"
@@ -683,7 +745,7 @@ fn from_robot(
             ));
         }
         if *upper >= std::f64::consts::FRAC_PI_2 {
-            return Err(joint_err(
+            problems.push(joint_err(
                 name,
                 format!("steering limit {upper} rad must be below pi/2"),
             ));
@@ -692,13 +754,17 @@ fn from_robot(
         steer_rate = steer_rate.min(*rate);
     }
     let steer_max_all = steer_limits.iter().map(|s| s.2).fold(f64::MIN, f64::max);
-    if (steer_max_all - max_steer).abs() > 1e-9 {
-        return Err(robot_err(format!(
+    // Compared only when each limit is fine on its own (else this repeats those problems).
+    if problems.0.len() == before_limits && (steer_max_all - max_steer).abs() > 1e-9 {
+        problems.push(robot_err(format!(
             "steering joints disagree on the limit ({max_steer} vs {steer_max_all} rad); give all the same"
         )));
     }
 
-    Ok(VehicleSpec {
+    if !problems.is_empty() {
+        return None;
+    }
+    Some(VehicleSpec {
         name: robot.name.clone(),
         chassis,
         wheels,
