@@ -9,11 +9,12 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+use std::process::Command;
 use std::time::Instant;
 
 use common::mutate::Rng;
+use common::{demos, ocirl, succeeded as check};
 
 const RUN: &[&str] = &[
     "--set",
@@ -43,41 +44,6 @@ const RUN: &[&str] = &[
     "--quiet",
 ];
 
-fn ocirl() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_ocirl"))
-}
-
-fn check(out: Output, what: &str) -> Output {
-    assert!(
-        out.status.success(),
-        "{what} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-/// Two autopilot episodes on town1.
-fn demos(dir: &Path) -> PathBuf {
-    let d = dir.join("demos");
-    check(
-        ocirl()
-            .args([
-                "collect",
-                "--town",
-                "town1",
-                "--episodes",
-                "2",
-                "--noise",
-                "-o",
-            ])
-            .arg(&d)
-            .output()
-            .unwrap(),
-        "collect",
-    );
-    d
-}
-
 fn train_args(demos: &Path, out: &Path) -> Vec<String> {
     let mut a: Vec<String> = ["train", "--algo", "a2cfdoc", "--town", "town1", "--demos"]
         .iter()
@@ -97,7 +63,7 @@ fn policy(run: &Path) -> Vec<u8> {
 #[test]
 fn train_killed_at_random_moments_resumes_bit_identically() {
     let tmp = tempfile::tempdir().unwrap();
-    let demos = demos(tmp.path());
+    let demos = demos(tmp.path(), true);
     let reference = tmp.path().join("reference");
     let started = Instant::now();
     check(
@@ -141,7 +107,7 @@ fn train_killed_at_random_moments_resumes_bit_identically() {
 #[test]
 fn a_full_disk_stops_the_run_clearly_and_loses_no_checkpoint() {
     let tmp = tempfile::tempdir().unwrap();
-    let demos = demos(tmp.path());
+    let demos = demos(tmp.path(), true);
     let reference = tmp.path().join("reference");
     check(
         ocirl()

@@ -8,7 +8,6 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Duration;
 
 use common::mutate::{corpus, never_panics, text_corpus};
@@ -127,14 +126,9 @@ fn broken_train_configs_never_panic() {
 }
 
 fn ocirl_ok(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_ocirl"))
-        .args(args)
-        .output()
-        .expect("ocirl runs");
-    assert!(
-        out.status.success(),
-        "ocirl {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
+    common::succeeded(
+        common::ocirl().args(args).output().unwrap(),
+        &format!("ocirl {args:?}"),
     );
 }
 
@@ -200,17 +194,7 @@ fn with_broken_file(
 #[test]
 fn broken_datasets_never_panic() {
     let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("demos");
-    ocirl_ok(&[
-        "collect",
-        "--town",
-        "town1",
-        "--episodes",
-        "2",
-        "--noise",
-        "-o",
-        data.to_str().unwrap(),
-    ]);
+    let data = common::demos(tmp.path(), true);
     let mut files: Vec<String> = std::fs::read_dir(&data)
         .unwrap()
         .flatten()
@@ -243,17 +227,8 @@ fn broken_datasets_never_panic() {
 #[test]
 fn broken_checkpoints_and_policies_never_panic() {
     let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("demos");
+    let data = common::demos(tmp.path(), false);
     let run = tmp.path().join("run");
-    ocirl_ok(&[
-        "collect",
-        "--town",
-        "town1",
-        "--episodes",
-        "2",
-        "-o",
-        data.to_str().unwrap(),
-    ]);
     let mut args = vec![
         "train",
         "--algo",
