@@ -9,6 +9,8 @@
 //! - `navigation_success_rate`, `navigation_ci95`: CoRL2017-style navigation success, the
 //!   same statistics over the route-mode episodes.
 //! - `route_completion`: mean route completion of the route-mode episodes (mean over seeds).
+//! - `mean_speed_kmh`: distance over time of the fixed-duration drives, all seeds (a policy
+//!   can fail by crawling as well as by crashing).
 //! - `collisions_per_km`, `opposite_lane_fraction`, `offroad_fraction`: infractions of the
 //!   fixed-duration drives, totals over every seed's episodes divided by the distance driven.
 //! - `seeds`: training seeds with data (1 for the deterministic autopilot); `episodes`:
@@ -59,6 +61,9 @@ pub struct Row {
     pub navigation_ci95: Option<[f64; 2]>,
     /// Mean route completion of the navigation episodes.
     pub route_completion: Option<f64>,
+    /// Mean speed of the fixed-duration drives (their distance over their time), km/h.
+    #[serde(default)]
+    pub mean_speed_kmh: Option<f64>,
     /// Collision events per km of the fixed-duration drives.
     pub collisions_per_km: Option<f64>,
     /// Opposite-lane distance / distance of the fixed-duration drives.
@@ -175,6 +180,10 @@ pub fn row(
     let per_km = |f: fn(&EvalReport) -> f64| {
         (km > 0.0).then(|| all_d.iter().map(|r| f(r)).sum::<f64>() / km)
     };
+    let (metres, seconds) = all_d
+        .iter()
+        .flat_map(|r| &r.rows)
+        .fold((0.0, 0.0), |(m, t), e| (m + e.distance_m, t + e.time_s));
     let pooled = d.iter().flatten().count();
     let pooled_ok = d.iter().flatten().filter(|&&v| v > 0.5).count();
     // Different rng streams per cell keep cells independent but reproducible.
@@ -189,6 +198,7 @@ pub fn row(
         navigation_success_rate: mean_of_seed_means(&n),
         navigation_ci95: bootstrap_ci95(&n, b.resamples, cell_seed ^ 1),
         route_completion: mean_of_seed_means(&completion),
+        mean_speed_kmh: (seconds > 0.0).then(|| 3.6 * metres / seconds),
         // Totals over distance: collisions, and the footprint-weighted distances.
         collisions_per_km: per_km(|r| r.collisions_per_km * r.distance_km),
         opposite_lane_fraction: per_km(|r| r.opposite_lane_fraction * r.distance_km),
@@ -269,16 +279,17 @@ pub fn to_markdown(rows: &[Row], profile: &Profile) -> String {
     let _ = writeln!(
         s,
         "| algorithm | town | success | 95% CI | Wilson (pooled) | navigation | 95% CI | route \
-         completion | collisions/km | opposite lane | off road | km | seeds | episodes/seed |"
+         completion | mean speed | collisions/km | opposite lane | off road | km | seeds | \
+         episodes/seed |"
     );
     let _ = writeln!(
         s,
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {} |",
             r.algo,
             town_label(&r.town, profile),
             pct(r.success_rate),
@@ -287,6 +298,8 @@ pub fn to_markdown(rows: &[Row], profile: &Profile) -> String {
             pct(r.navigation_success_rate),
             ci(r.navigation_ci95),
             pct(r.route_completion),
+            r.mean_speed_kmh
+                .map_or("—".into(), |v| format!("{v:.1} km/h")),
             num(r.collisions_per_km, 2),
             r.opposite_lane_fraction
                 .map_or("—".into(), |v| format!("{:.1}%", 100.0 * v)),
@@ -321,6 +334,7 @@ struct CsvRow<'a> {
     navigation_ci95_lo: Fixed<6>,
     navigation_ci95_hi: Fixed<6>,
     route_completion: Fixed<6>,
+    mean_speed_kmh: Fixed<6>,
     collisions_per_km: Fixed<6>,
     opposite_lane_fraction: Fixed<6>,
     offroad_fraction: Fixed<6>,
@@ -345,6 +359,7 @@ impl<'a> From<&'a Row> for CsvRow<'a> {
             navigation_ci95_lo: lo(r.navigation_ci95),
             navigation_ci95_hi: hi(r.navigation_ci95),
             route_completion: Fixed(r.route_completion),
+            mean_speed_kmh: Fixed(r.mean_speed_kmh),
             collisions_per_km: Fixed(r.collisions_per_km),
             opposite_lane_fraction: Fixed(r.opposite_lane_fraction),
             offroad_fraction: Fixed(r.offroad_fraction),
