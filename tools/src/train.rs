@@ -72,7 +72,7 @@ pub fn config(args: &TrainArgs) -> Result<TrainConfig> {
         }
         // Nothing written yet (the run was killed before its config reached the disk): the
         // run starts, from the config these flags give, as the command that was killed did.
-        (None, true) if nothing_written(&args.out) => {
+        (None, true) if ocirl_agents::train::checkpoint::nothing_written(&args.out) => {
             eprintln!(
                 "nothing to resume in {}: starting the run",
                 args.out.display()
@@ -98,14 +98,6 @@ pub fn config(args: &TrainArgs) -> Result<TrainConfig> {
     }
     c.validate()?;
     Ok(c)
-}
-
-/// `dir` is missing or holds at most a lock file.
-fn nothing_written(dir: &std::path::Path) -> bool {
-    std::fs::read_dir(dir).map_or(true, |d| {
-        d.flatten()
-            .all(|e| e.file_name() == std::ffi::OsStr::new(ocirl_agents::dirlock::LOCK_FILE))
-    })
 }
 
 /// Runs `ocirl train`.

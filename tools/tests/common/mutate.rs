@@ -1,12 +1,14 @@
 //! A seeded mutator for the input-fuzzing tests: it turns one valid file into many broken ones
 //! the way files break in practice — bit flips, truncation, a number replaced by NaN, infinity
 //! or a huge or tiny value, a line dropped (a missing key) or repeated (a duplicated key), a
-//! value of the wrong type, a stray line. Dependency free (splitmix64), so the tests of the
-//! binary (`tools/src/...`, through `#[path]`) and the integration tests share it.
+//! value of the wrong type, a stray line. The tests of the binary (`tools/src/...`, through
+//! `#[path]`) and the integration tests share it.
 
 #![allow(dead_code)]
 
-/// splitmix64: small, seeded, good enough to choose mutations.
+use ocirl_sim::seed::{GOLDEN_GAMMA, mix64};
+
+/// The splitmix64 sequence (`ocirl_sim::seed`): small, seeded, good enough to choose mutations.
 pub struct Rng(u64);
 
 impl Rng {
@@ -15,11 +17,8 @@ impl Rng {
     }
 
     pub fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0 = self.0.wrapping_add(GOLDEN_GAMMA);
+        mix64(self.0)
     }
 
     /// Uniform in `0..n` (n > 0).
@@ -149,7 +148,7 @@ pub fn corpus(base: &[u8], seed: u64, n: usize) -> Vec<Vec<u8>> {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(0);
-    let mut rng = Rng::new(seed ^ extra.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut rng = Rng::new(seed ^ extra.wrapping_mul(GOLDEN_GAMMA));
     (0..n)
         .map(|_| {
             let mut b = base.to_vec();

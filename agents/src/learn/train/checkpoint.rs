@@ -233,6 +233,15 @@ pub struct RunDir {
     _lock: Option<DirLock>,
 }
 
+/// `dir` is missing or holds at most its lock file: a run that was killed before it wrote
+/// anything, which `--resume` starts.
+pub fn nothing_written(dir: &Path) -> bool {
+    std::fs::read_dir(dir).map_or(true, |d| {
+        d.flatten()
+            .all(|e| e.file_name() == std::ffi::OsStr::new(crate::dirlock::LOCK_FILE))
+    })
+}
+
 impl RunDir {
     /// Opens `out` for a new run (it must be absent or empty) or, with `resume`, for
     /// continuing: `config.toml` must hold `config`, and the latest checkpoint is read (a run
@@ -245,11 +254,7 @@ impl RunDir {
             path: out.to_path_buf(),
             message,
         };
-        // The lock file alone (a run killed before it wrote anything) counts as empty.
-        let exists_nonempty = std::fs::read_dir(out).is_ok_and(|d| {
-            d.flatten()
-                .any(|e| e.file_name() != std::ffi::OsStr::new(crate::dirlock::LOCK_FILE))
-        });
+        let exists_nonempty = !nothing_written(out);
         // Resuming a run that has not written anything yet (no directory, or one a run killed
         // at once left empty but for its lock file) starts it: a script that always passes
         // `--resume` is then right whenever it is killed.
