@@ -12,6 +12,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig};
+use ocirl_agents::collect::parse_tasks;
 use ocirl_agents::eval::{
     EpisodeObserver, EvalConfig, MAX_EVAL_SEED, NoObserver, Policy, evaluate_observed,
 };
@@ -30,9 +31,15 @@ pub struct EvalArgs {
     /// generated town, or a layout (`.toml`) or OpenDRIVE (`.xodr`) file.
     #[arg(long)]
     pub town: String,
-    /// Number of episodes (straight, one turn, navigation in turn).
+    /// Number of episodes (of the `--tasks` in turn).
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..))]
     pub episodes: u32,
+    /// The tasks, taken in turn per episode: a comma-separated list of straight, one_turn,
+    /// navigation. `ocirl reproduce` drives its fixed-duration evaluations on `navigation`
+    /// routes only (long routes with turns): `--tasks navigation` with a duration-mode
+    /// `--config` repeats them.
+    #[arg(long, default_value = "straight,one_turn,navigation")]
+    pub tasks: String,
     /// Evaluation seed, 0 to 2^31 - 1; the same seed gives the same episodes.
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=MAX_EVAL_SEED))]
     pub seed: u64,
@@ -111,6 +118,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let env = env_config(args.config.as_deref(), &args.town, args.vehicle.as_deref())?;
     let mut config = EvalConfig::new(&args.town, args.episodes as usize, args.seed);
     config.env = env;
+    config.tasks = parse_tasks(&args.tasks).context("--tasks")?;
     let mut policy = load_policy_arg(&args.policy)?;
     let mut recorder = args.rerun.recorder(&format!(
         "ocirl eval {} on {} seed {}",

@@ -245,3 +245,40 @@ fn collect_records_the_raster_from_a_config_file() {
     assert_eq!(raster.len(), data.len() * shape.len());
     assert!(raster.iter().all(|&b| b == 0 || b == 255));
 }
+
+#[test]
+fn eval_drives_the_tasks_it_is_given() {
+    let args = |tasks: &str| {
+        ocirl(&[
+            "eval",
+            "--town",
+            "town1",
+            "--episodes",
+            "3",
+            "--seed",
+            "2",
+            "--json",
+            "--tasks",
+            tasks,
+        ])
+    };
+    let kinds = |o: &Output| -> Vec<String> {
+        assert!(o.status.success(), "stderr: {}", stderr(o));
+        let v: serde_json::Value = serde_json::from_str(stdout(o).trim()).expect("valid JSON");
+        let rows = v["rows"].as_array().expect("rows").iter();
+        rows.map(|r| r["kind"].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(kinds(&args("navigation")), ["navigation"; 3]);
+    assert_eq!(
+        kinds(&args("straight,one_turn")),
+        ["straight", "one_turn", "straight"]
+    );
+    let o = args("zigzag");
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--tasks") && stderr(&o).contains("zigzag"),
+        "{}",
+        stderr(&o)
+    );
+}
