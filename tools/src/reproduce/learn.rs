@@ -15,6 +15,7 @@ use ocirl_agents::dataset::Dataset;
 use ocirl_agents::dataset::SaveOptions;
 use ocirl_agents::eval::Policy;
 use ocirl_agents::train::{Algo, Phase, TrainConfig, TrainOptions, TrainProgress};
+use ocirl_sim::EnvConfig;
 use serde::{Deserialize, Serialize};
 
 use super::profile::CollectProfile;
@@ -64,15 +65,22 @@ pub struct TrainedRun {
     pub wall_s: f64,
 }
 
-/// Collects `profile.episodes` autopilot demonstrations on `town` into `out`; `progress`
+/// Collects `profile.episodes` autopilot demonstrations on `town` into `out`, recorded under
+/// `env`'s vehicle, sensors and reward (those of the runs that learn from them); `progress`
 /// gets the fraction done.
 pub fn collect(
     town: &str,
+    env: &EnvConfig,
     profile: &CollectProfile,
     out: &Path,
     progress: &dyn Fn(f64),
 ) -> Result<String> {
     let mut config = CollectConfig::new(town, profile.episodes, profile.seed);
+    // The recorded spec (vehicle, sensors, reward) of the runs that learn from it; the
+    // collection's own episode rules stay the default ones.
+    config.env.vehicle.clone_from(&env.vehicle);
+    config.env.sensors = env.sensors.clone();
+    config.env.reward = env.reward;
     config.noise = profile.noise.then(SteerNoise::default);
     let n = profile.episodes.max(1) as f64;
     let data = collect_demos(&config, |done| progress(done as f64 / n), None)

@@ -5,6 +5,8 @@
 //! ```text
 //! state.json, profile.toml          the runner's records; the profile in effect
 //! demos/                            autopilot demonstrations on the training town
+//! demos-KEY/                        the same, recorded under a variant's vehicle, sensors or
+//!                                   reward ([`demos_name`]: a dataset fits one env spec)
 //! runs/ALGO-sSEED/                  one training run (the learners' run folder) + curve.json
 //! runs/sweep-KIND-BETA-sSEED/       Fig. 7's A2CfDoC runs
 //! eval/POLICY/TOWN.MODE.json        one evaluation (an EvalReport with its episode rows)
@@ -23,12 +25,13 @@ use ocirl_agents::eval::{EvalConfig, EvalReport, Policy, evaluate_with};
 use ocirl_agents::overrides::set_dotted;
 use ocirl_agents::train::{Algo, TrainConfig};
 use ocirl_agents::trust::BetaScale;
-use ocirl_sim::EpisodeKind;
+use ocirl_sim::{EnvConfig, EpisodeKind};
 use ocirl_towns::RouteKind;
 
 use super::learn::{self, TrainJob};
 use super::profile::Profile;
 use super::stages::{Stage, StageCtx, StageKind, write_atomic};
+use super::table1;
 
 /// How an evaluation drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -264,6 +267,31 @@ pub fn train_config(profile: &Profile, label: &str, seed: u64) -> Result<TrainCo
     Ok(config)
 }
 
+/// The demonstrations folder (under the study's folder) a run trained in `env` learns from:
+/// `demos` when `env` records what the default env records (vehicle, sensors and reward are
+/// what a dataset's spec holds, and a dataset is refused by an env of another spec), else
+/// `demos-KEY`, `KEY` a hash of those three sections, so a variant that changes the reward
+/// (e.g. charging collisions by impulse) gets demonstrations recorded under its reward. The
+/// name depends on the settings alone, never on the order of the runs.
+pub fn demos_name(env: &EnvConfig) -> String {
+    let recorded = |e: &EnvConfig| {
+        serde_json::to_string(&(&e.vehicle, &e.sensors, &e.reward))
+            .expect("env sections serialise to JSON")
+    };
+    let ours = recorded(env);
+    if ours == recorded(&EnvConfig::default()) {
+        "demos".to_string()
+    } else {
+        format!("demos-{:08x}", table1::fnv1a(&ours) as u32)
+    }
+}
+
+/// The collection stage that writes the demonstrations folder `demos`: `collect`, or
+/// `collect-KEY` for `demos-KEY`.
+fn collect_stage_id(demos: &str) -> String {
+    demos.replacen("demos", "collect", 1)
+}
+
 /// The training job of `label` (an algorithm or a variant) with `seed` in the run folder
 /// `runs/ID`.
 fn train_job(dir: &Path, profile: &Profile, label: &str, seed: u64, id: &str) -> Result<TrainJob> {
@@ -271,9 +299,9 @@ fn train_job(dir: &Path, profile: &Profile, label: &str, seed: u64, id: &str) ->
     Ok(TrainJob {
         algo: config.algo,
         seed,
+        demos_dir: dir.join(demos_name(&config.env)),
         config,
         run_dir: dir.join("runs").join(id),
-        demos_dir: dir.join("demos"),
     })
 }
 
@@ -419,31 +447,42 @@ fn eval_cost(profile: &Profile, mode: Mode, episodes: usize) -> f64 {
 /// runs.
 pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>> {
     let mut out = Vec::new();
-    let needs_demos = profile
-        .algos
-        .iter()
-        .any(|a| profile.base_algo(a) != Algo::A2c.name());
-    if needs_demos {
+    let runs = training_runs(dir, profile)?;
+    // One collection per demonstrations folder the runs learn from (`demos` first, then the
+    // variants' in the order of their first run).
+    let mut collections: Vec<(String, EnvConfig)> = Vec::new();
+    for run in runs.iter().filter(|r| r.job.algo.needs_demos()) {
+        let name = demos_name(&run.job.config.env);
+        if !collections.iter().any(|(n, _)| *n == name) {
+            collections.push((name, run.job.config.env.clone()));
+        }
+    }
+    collections.sort_by_key(|(n, _)| n != "demos");
+    for (name, env) in collections {
+        let folder = PathBuf::from(&name);
         out.push(Stage {
-            id: "collect".into(),
+            id: collect_stage_id(&name),
             kind: StageKind::Collect,
             after: vec![],
-            outputs: vec![PathBuf::from("demos")],
+            outputs: vec![folder.clone()],
             cost: profile.collect.episodes as f64 * 0.3,
             work: Box::new(move |ctx: &StageCtx<'_>| {
                 learn::collect(
                     &profile.train_town,
+                    &env,
                     &profile.collect,
-                    &ctx.dir.join("demos"),
+                    &ctx.dir.join(&folder),
                     &|f| ctx.set_fraction(f),
                 )
             }),
         });
     }
-    for run in training_runs(dir, profile)? {
+    for run in runs {
         let TrainingRun { id, job, mut after } = run;
-        if job.algo != Algo::A2c && needs_demos {
-            after.insert(0, "collect".to_string());
+        if job.algo.needs_demos() {
+            let demos = job.demos_dir.file_name().and_then(|n| n.to_str());
+            let demos = demos.expect("a demonstrations folder of demos_name");
+            after.insert(0, collect_stage_id(demos));
         }
         out.push(Stage {
             kind: StageKind::Train,
@@ -616,6 +655,67 @@ mod tests {
             .push("fd.pretrain_lr=1e-4".into());
         let ids: Vec<String> = super::tests::runs(&q).into_iter().map(|r| r.id).collect();
         assert!(ids.contains(&"pretrain-s0-2".to_string()), "{ids:?}");
+    }
+
+    /// A dataset fits one env spec, so a variant that changes the reward learns from
+    /// demonstrations recorded under that reward (`collect-KEY` into `demos-KEY`), and its
+    /// pre-training is its own; the other runs keep `collect` and `demos`.
+    #[test]
+    fn a_variant_with_another_reward_gets_its_own_demonstrations() {
+        let dir = Path::new("out");
+        let mut p = Profile::quick();
+        p.variants.insert(
+            "bc-crash".into(),
+            super::super::profile::Variant {
+                algo: "bc".into(),
+                set: vec!["env.reward.carla.collision_unit=intensity".into()],
+                note: String::new(),
+            },
+        );
+        p.algos.push("bc-crash".into());
+        let stages = stages(dir, &p).unwrap();
+        let collects: Vec<&Stage<'_>> = stages
+            .iter()
+            .filter(|s| s.kind == StageKind::Collect)
+            .collect();
+        assert_eq!(collects.len(), 2);
+        assert_eq!(collects[0].id, "collect");
+        assert_eq!(collects[0].outputs, [PathBuf::from("demos")]);
+        let key = collects[1]
+            .id
+            .strip_prefix("collect-")
+            .expect("collect-KEY");
+        assert_eq!(key.len(), 8, "{key}");
+        assert_eq!(collects[1].outputs, [PathBuf::from(format!("demos-{key}"))]);
+        let after = |id: &str| &stages.iter().find(|s| s.id == id).unwrap().after;
+        assert_eq!(after("train/bc-s0"), &["collect"]);
+        assert_eq!(after("train/bc-crash-s1"), &[collects[1].id.clone()]);
+        assert!(after("train/a2c-s0").is_empty());
+        let runs = runs(&p);
+        let job = |id: &str| &runs.iter().find(|r| r.id == id).unwrap().job;
+        assert_eq!(job("bc-s0").demos_dir, dir.join("demos"));
+        assert_eq!(
+            job("bc-crash-s0").demos_dir,
+            dir.join(format!("demos-{key}"))
+        );
+        // The key names the settings, not the order of the runs.
+        let mut q = p.clone();
+        q.algos.rotate_right(1);
+        let ids: Vec<String> = super::stages(dir, &q)
+            .unwrap()
+            .into_iter()
+            .filter(|s| s.kind == StageKind::Collect)
+            .map(|s| s.id)
+            .collect();
+        assert_eq!(ids, ["collect".to_string(), collects[1].id.clone()]);
+        // A profile without such a variant plans one collection, as before.
+        let quick = Profile::quick();
+        let plain = super::stages(dir, &quick).unwrap();
+        let n = plain
+            .iter()
+            .filter(|s| s.kind == StageKind::Collect)
+            .count();
+        assert_eq!(n, 1);
     }
 
     /// A variant trains its algorithm's config plus its own overrides, under its own run ids
