@@ -480,9 +480,7 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>>
     for run in runs {
         let TrainingRun { id, job, mut after } = run;
         if job.algo.needs_demos() {
-            let demos = job.demos_dir.file_name().and_then(|n| n.to_str());
-            let demos = demos.expect("a demonstrations folder of demos_name");
-            after.insert(0, collect_stage_id(demos));
+            after.insert(0, collect_stage_id(&demos_name(&job.config.env)));
         }
         out.push(Stage {
             kind: StageKind::Train,
