@@ -499,6 +499,15 @@ fn a_policy_refuses_an_env_it_cannot_drive_and_notes_another_reward() {
     eval.env.vehicle = "van".into();
     let e = evaluate(&eval, &mut policy).unwrap_err().to_string();
     assert!(e.contains("vehicle"), "{e}");
+    // How long an action is held is part of how the policy acts.
+    let mut eval = EvalConfig::new("town1", 1, 0);
+    eval.env.world.control_dt = 0.2;
+    eval.env.world.substeps = 8;
+    let e = evaluate(&eval, &mut policy).unwrap_err().to_string();
+    assert!(
+        e.contains("control period: trained acting every 0.05 s, this env steps 0.2 s"),
+        "{e}"
+    );
     // Another reward does not change how the policy acts: it drives, and the report says so.
     let mut eval = EvalConfig::new("town1", 1, 0);
     let same = evaluate(&eval, &mut policy).unwrap();

@@ -226,8 +226,9 @@ fn raster_bytes(r: Option<&Vec<f32>>) -> Option<Vec<u8>> {
     })
 }
 
-/// The [`EnvSpec`] of `env` (vehicle, observation layout, reward, raster shape): what a
-/// dataset recorded on it carries and what [`Dataset::load_for`] checks against.
+/// The [`EnvSpec`] of `env` (vehicle, control period, observation layout, reward, raster
+/// shape): what a dataset recorded on it carries and what [`Dataset::load_for`] checks
+/// against.
 pub fn env_spec(env: &Env) -> EnvSpec {
     let c = env.config();
     let params = match c.reward.kind {
@@ -237,6 +238,7 @@ pub fn env_spec(env: &Env) -> EnvSpec {
     .expect("reward parameters serialise");
     EnvSpec {
         vehicle: c.vehicle.clone(),
+        control_dt: c.world.control_dt,
         obs_layout: ObsLayout {
             version: ocirl_sim::OBS_LAYOUT_VERSION,
             fields: env

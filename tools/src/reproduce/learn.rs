@@ -76,11 +76,10 @@ pub fn collect(
     progress: &dyn Fn(f64),
 ) -> Result<String> {
     let mut config = CollectConfig::new(town, profile.episodes, profile.seed);
-    // The recorded spec (vehicle, sensors, reward) of the runs that learn from it; the
-    // collection's own episode rules stay the default ones.
-    config.env.vehicle.clone_from(&env.vehicle);
-    config.env.sensors = env.sensors.clone();
-    config.env.reward = env.reward;
+    config.env = EnvConfig {
+        town: config.env.town,
+        ..recorded_sections(env)
+    };
     config.noise = profile.noise.then(SteerNoise::default);
     let n = profile.episodes.max(1) as f64;
     let data = collect_demos(&config, |done| progress(done as f64 / n), None)
@@ -93,6 +92,20 @@ pub fn collect(
         data.episodes(),
         data.len()
     ))
+}
+
+/// The default env with the sections of `env` a dataset is recorded under (and a policy
+/// trained on it acts in): the vehicle, sensors, reward and world. The collection's own
+/// episode rules stay the default ones; [`plan::demos_name`](super::plan::demos_name) names a
+/// dataset by these sections.
+pub fn recorded_sections(env: &EnvConfig) -> EnvConfig {
+    EnvConfig {
+        vehicle: env.vehicle.clone(),
+        sensors: env.sensors.clone(),
+        reward: env.reward,
+        world: env.world.clone(),
+        ..EnvConfig::default()
+    }
 }
 
 /// Pre-training updates before the first env step (A2CfD, A2CfDoC), else 0.

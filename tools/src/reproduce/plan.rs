@@ -17,6 +17,7 @@
 //! Each (policy, town, mode) evaluation is its own stage, so a resumed study redoes at most
 //! the evaluations that were running when it was killed.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, ensure};
@@ -25,7 +26,7 @@ use ocirl_agents::eval::{EvalConfig, EvalReport, Policy, evaluate_with};
 use ocirl_agents::overrides::set_dotted;
 use ocirl_agents::train::{Algo, TrainConfig};
 use ocirl_agents::trust::BetaScale;
-use ocirl_sim::{EnvConfig, EpisodeKind};
+use ocirl_sim::{EnvConfig, EpisodeKind, WorldConfig};
 use ocirl_towns::RouteKind;
 
 use super::learn::{self, TrainJob};
@@ -275,8 +276,15 @@ pub fn train_config(profile: &Profile, label: &str, seed: u64) -> Result<TrainCo
 /// name depends on the settings alone, never on the order of the runs.
 pub fn demos_name(env: &EnvConfig) -> String {
     let recorded = |e: &EnvConfig| {
-        serde_json::to_string(&(&e.vehicle, &e.sensors, &e.reward))
-            .expect("env sections serialise to JSON")
+        let e = learn::recorded_sections(e);
+        // The world joined the key later: with the default world the key is what it was, so
+        // the folders of earlier studies keep their names.
+        if e.world == WorldConfig::default() {
+            serde_json::to_string(&(&e.vehicle, &e.sensors, &e.reward))
+        } else {
+            serde_json::to_string(&(&e.vehicle, &e.sensors, &e.reward, &e.world))
+        }
+        .expect("env sections serialise to JSON")
     };
     let ours = recorded(env);
     if ours == recorded(&EnvConfig::default()) {
@@ -448,6 +456,12 @@ fn eval_cost(profile: &Profile, mode: Mode, episodes: usize) -> f64 {
 pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>> {
     let mut out = Vec::new();
     let runs = training_runs(dir, profile)?;
+    // A policy is evaluated in the world it was trained in (its control period is part of
+    // how it acts); the autopilot in the default one.
+    let worlds: BTreeMap<String, WorldConfig> = runs
+        .iter()
+        .map(|r| (r.id.clone(), r.job.config.env.world.clone()))
+        .collect();
     // One collection per demonstrations folder the runs learn from (`demos` first, then the
     // variants' in the order of their first run).
     let mut collections: Vec<(String, EnvConfig)> = Vec::new();
@@ -513,6 +527,7 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>>
                 } else {
                     vec![format!("train/{policy}")]
                 };
+                let world = worlds.get(&policy).cloned().unwrap_or_default();
                 let policy = policy.clone();
                 let town = town.clone();
                 out.push(Stage {
@@ -523,7 +538,8 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>>
                     cost: eval_cost(profile, mode, episodes),
                     work: Box::new(move |ctx: &StageCtx<'_>| {
                         let mut p = make_policy(ctx.dir, &policy)?;
-                        let config = eval_config(profile, &town, mode, episodes);
+                        let mut config = eval_config(profile, &town, mode, episodes);
+                        config.env.world = world.clone();
                         let report = run_eval(ctx, &config, p.as_mut())?;
                         let path = ctx.dir.join(eval_path(&policy, &town, mode));
                         write_atomic(&path, report.to_json().as_bytes())?;
@@ -714,6 +730,38 @@ mod tests {
             .filter(|s| s.kind == StageKind::Collect)
             .count();
         assert_eq!(n, 1);
+    }
+
+    /// Another control period is another dataset (a transition lasts as long as an action is
+    /// held); the key of a variant that keeps the default world is what it was before the
+    /// world joined it, so earlier studies' folders keep their names.
+    #[test]
+    fn the_control_period_names_its_own_demonstrations_and_old_keys_stay() {
+        let mut env = EnvConfig::default();
+        assert_eq!(demos_name(&env), "demos");
+        env.reward.carla.collision_unit = ocirl_sim::reward::CollisionUnit::Intensity;
+        let old_key = serde_json::to_string(&(&env.vehicle, &env.sensors, &env.reward)).unwrap();
+        let crash = demos_name(&env);
+        assert_eq!(
+            crash,
+            format!("demos-{:08x}", table1::fnv1a(&old_key) as u32)
+        );
+        env.world.control_dt = 0.2;
+        let slow = demos_name(&env);
+        assert!(
+            slow.starts_with("demos-") && slow != crash,
+            "{slow} vs {crash}"
+        );
+        let mut only_world = EnvConfig::default();
+        only_world.world.control_dt = 0.2;
+        assert_ne!(demos_name(&only_world), "demos");
+        // The episode rules are not recorded: the collection keeps its own.
+        let mut long = EnvConfig::default();
+        long.episode.duration_s *= 2.0;
+        assert_eq!(demos_name(&long), "demos");
+        let recorded = learn::recorded_sections(&only_world);
+        assert_eq!(recorded.world.control_dt, 0.2);
+        assert_eq!(recorded.episode, EnvConfig::default().episode);
     }
 
     /// A variant trains its algorithm's config plus its own overrides, under its own run ids

@@ -42,6 +42,9 @@ pub struct Manifest {
     pub ocirl_version: String,
     /// [`EnvSpec::vehicle`].
     pub vehicle: String,
+    /// [`EnvSpec::control_dt`] (from format version 3; older manifests read as 0.05 s).
+    #[serde(default = "super::default_control_dt")]
+    pub control_dt: f64,
     /// [`EnvSpec::obs_layout`].
     pub obs_layout: ObsLayout,
     /// [`EnvSpec::reward`].
@@ -67,6 +70,7 @@ impl Manifest {
     pub fn spec(&self) -> EnvSpec {
         EnvSpec {
             vehicle: self.vehicle.clone(),
+            control_dt: self.control_dt,
             obs_layout: self.obs_layout.clone(),
             reward: self.reward.clone(),
             raster: self.raster,
@@ -438,6 +442,7 @@ impl Dataset {
             format_version: FORMAT_VERSION,
             ocirl_version: env!("CARGO_PKG_VERSION").to_string(),
             vehicle: self.spec.vehicle.clone(),
+            control_dt: self.spec.control_dt,
             obs_layout: self.spec.obs_layout.clone(),
             reward: self.spec.reward.clone(),
             raster: self.spec.raster,

@@ -52,13 +52,17 @@
 //!
 //!   No `__metadata__`: everything else is in the manifest.
 //! - `manifest.json` (see [`MANIFEST_FILE`] and [`Manifest`]): `format` (`"ocirl-dataset"`),
-//!   `format_version` (2), `ocirl_version`, `vehicle`, `obs_layout` (`version` and `fields`,
+//!   `format_version` (3), `ocirl_version`, `vehicle`, `control_dt` (the control period the
+//!   actions were held for, s), `obs_layout` (`version` and `fields`,
 //!   each `name`, `offset`, `len`), `reward` (`kind`, `terms`), `raster` (`channels`, `height`,
 //!   `width`, or `null`), `sources` (one per collection merged in: `town`, `env_config` as an
 //!   opaque JSON value, `seeds`), `episodes`, `transitions`, `data_file`, `data_bytes` and
 //!   `data_sha256` (lowercase hex of the data file).
 //!
-//! **Version 1** (read, never written) is the same without `applied_actions`: it stored only
+//! **Version 2** (read, never written) is version 3 without `control_dt`; it loads as recorded
+//! at 0.05 s (20 Hz), the default period and the only one ocirl's studies used then.
+//!
+//! **Version 1** (read, never written) is version 2 without `applied_actions`: it stored only
 //! the expert's action, which is what was applied when such datasets were collected without
 //! steering noise, so a version-1 dataset loads with `applied_actions` equal to `actions`. A
 //! version-1 dataset collected *with* noise cannot be told apart and carries the old mismatch
@@ -100,8 +104,10 @@ pub use io::{Manifest, SaveOptions, read_manifest};
 
 /// The `format` string of every manifest.
 pub const FORMAT: &str = "ocirl-dataset";
-/// The manifest format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 2;
+/// The manifest format version this build writes and reads. Version 3 added `control_dt`
+/// (a version 2 or 1 manifest was recorded at the only rate those builds used by default,
+/// 20 Hz, and is read so).
+pub const FORMAT_VERSION: u32 = 3;
 /// The oldest manifest format version this build reads: version 1, which has no
 /// `applied_actions` (the module docs say how it is read).
 pub const OLDEST_FORMAT_VERSION: u32 = 1;
@@ -415,14 +421,20 @@ impl std::fmt::Display for RasterShape {
     }
 }
 
-/// What a dataset must share with the environment it is used with: the vehicle, the
-/// observation layout, the reward and the raster shape.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+/// What a dataset must share with the environment it is used with: the vehicle, the control
+/// period, the observation layout, the reward and the raster shape.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EnvSpec {
     /// The vehicle's identifier (preset name or URDF file name); datasets of different
     /// vehicles are not interchangeable.
     pub vehicle: String,
+    /// The control period the actions were applied for, s (`world.control_dt`): a transition
+    /// of a 20 Hz recording is a quarter of a 5 Hz one's, so datasets and policies of another
+    /// rate are not interchangeable either. Missing (files written before it was recorded):
+    /// 0.05, the default.
+    #[serde(default = "default_control_dt")]
+    pub control_dt: f64,
     /// Layout of `obs` and `next_obs`.
     pub obs_layout: ObsLayout,
     /// The reward the transitions were recorded with.
@@ -431,11 +443,23 @@ pub struct EnvSpec {
     pub raster: Option<RasterShape>,
 }
 
+/// [`EnvSpec::control_dt`] of a file that does not give it: the simulator's default.
+pub fn default_control_dt() -> f64 {
+    ocirl_sim::WorldConfig::default().control_dt
+}
+
 impl EnvSpec {
-    /// Checks the layout, the reward's kind and term names, and the raster shape.
+    /// Checks the control period, the layout, the reward's kind and term names, and the
+    /// raster shape.
     pub fn validate(&self) -> Result<(), String> {
         if self.vehicle.is_empty() {
             return Err("the vehicle is empty".into());
+        }
+        if !(0.001..=1.0).contains(&self.control_dt) {
+            return Err(format!(
+                "control_dt {} s is not in [0.001, 1] s",
+                self.control_dt
+            ));
         }
         self.obs_layout.validate()?;
         if self.reward.kind.is_empty() {
@@ -513,6 +537,12 @@ impl EnvSpec {
             out.push(format!(
                 "{ours} recorded with vehicle `{}`, {theirs} uses `{}`",
                 self.vehicle, other.vehicle
+            ));
+        }
+        if self.control_dt != other.control_dt {
+            out.push(format!(
+                "{ours} recorded at a control period of {} s, {theirs} steps {} s (world.control_dt)",
+                self.control_dt, other.control_dt
             ));
         }
         out

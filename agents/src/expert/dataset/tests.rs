@@ -35,6 +35,7 @@ fn layout(version: u32) -> ObsLayout {
 fn spec(raster: bool) -> EnvSpec {
     EnvSpec {
         vehicle: "sedan".into(),
+        control_dt: 0.05,
         obs_layout: layout(3),
         reward: RewardSpec {
             kind: "fenjiro2019".into(),
@@ -323,6 +324,7 @@ fn manifest_is_pinned() {
         "format_version",
         "ocirl_version",
         "vehicle",
+        "control_dt",
         "obs_layout",
         "reward",
         "raster",
@@ -344,8 +346,9 @@ fn manifest_is_pinned() {
     let m = read_json(&dir.path().join(MANIFEST_FILE));
     assert_eq!(m.as_object().unwrap().len(), keys.len());
     assert_eq!(m["format"], "ocirl-dataset");
-    assert_eq!(m["format_version"], 2);
+    assert_eq!(m["format_version"], 3);
     assert_eq!(m["ocirl_version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(m["control_dt"], 0.05);
     assert_eq!(m["raster"], serde_json::Value::Null);
     assert_eq!(m["episodes"], 2);
     assert_eq!(m["transitions"], 5);
@@ -541,7 +544,7 @@ fn manifest_json_errors_give_line_and_column() {
 fn unsupported_format_is_refused() {
     let dir = saved(&sample(&spec(false), &[2], "town1"));
     edit_manifest(dir.path(), |m| {
-        m["format_version"] = json!(3);
+        m["format_version"] = json!(4);
         m["a_field_from_the_future"] = json!(true);
     });
     let (err, msg) = load_err(dir.path());
@@ -550,7 +553,7 @@ fn unsupported_format_is_refused() {
         "{msg}"
     );
     assert!(
-        msg.contains("format version 3") && msg.contains("reads versions 1 to 2"),
+        msg.contains("format version 4") && msg.contains("reads versions 1 to 3"),
         "{msg}"
     );
     edit_manifest(dir.path(), |m| m["format_version"] = json!(0));
@@ -825,11 +828,42 @@ fn actions_outside_the_unit_box_are_refused() {
     }
 }
 
-/// Rewrites a saved (version 2) dataset as version 1 wrote it: no `applied_actions` column,
-/// `format_version` 1.
+/// Rewrites a saved (version 3) dataset as version 1 wrote it: no `applied_actions` column,
+/// no `control_dt`, `format_version` 1.
 fn as_version_1(dir: &Path) {
     rewrite_tensors(dir, |t| t.retain(|t| t.0 != "applied_actions"));
-    edit_manifest(dir, |m| m["format_version"] = json!(1));
+    edit_manifest(dir, |m| {
+        m["format_version"] = json!(1);
+        m.as_object_mut().unwrap().remove("control_dt");
+    });
+}
+
+/// A version 2 manifest has no `control_dt`: it was recorded at the default 20 Hz.
+#[test]
+fn version_2_reads_as_recorded_at_20_hz() {
+    let mut slow = spec(false);
+    slow.control_dt = 0.2;
+    let dir = saved(&sample(&slow, &[3], "town1"));
+    assert_eq!(read_manifest(dir.path()).unwrap().control_dt, 0.2);
+    edit_manifest(dir.path(), |m| {
+        m["format_version"] = json!(2);
+        m.as_object_mut().unwrap().remove("control_dt");
+    });
+    let back = Dataset::load(dir.path()).unwrap();
+    assert_eq!(back.spec().control_dt, 0.05);
+    back.check_compatible(&spec(false)).unwrap();
+    let msg = back.check_compatible(&slow).unwrap_err().to_string();
+    assert!(
+        msg.contains("dataset recorded at a control period of 0.05 s, this environment steps 0.2 s (world.control_dt)"),
+        "{msg}"
+    );
+    // An impossible period is named.
+    edit_manifest(dir.path(), |m| m["control_dt"] = json!(0.0));
+    let (_, msg) = load_err(dir.path());
+    assert!(
+        msg.contains("control_dt 0 s is not in [0.001, 1] s"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -851,9 +885,9 @@ fn version_1_loads_with_the_recorded_action_as_the_applied_one() {
         assert_eq!(back.raster(), ds.raster());
         let t = back.get(3).unwrap();
         assert_eq!(t.applied_action, t.action);
-        // Saving it again writes version 2, with the column.
+        // Saving it again writes the current version, with the column.
         let again = saved(&back);
-        assert_eq!(read_manifest(again.path()).unwrap().format_version, 2);
+        assert_eq!(read_manifest(again.path()).unwrap().format_version, 3);
         assert_eq!(Dataset::load(again.path()).unwrap(), back);
     }
 
@@ -898,6 +932,7 @@ fn compatibility_lists_every_mismatch() {
     let mut env = spec(true);
     env.obs_layout = layout(4);
     env.vehicle = "truck".into();
+    env.control_dt = 0.1;
     env.reward.kind = "shaped".into();
     let err = ds.check_compatible(&env).unwrap_err();
     let DatasetError::Incompatible { mismatches, .. } = &err else {
@@ -910,6 +945,7 @@ fn compatibility_lists_every_mismatch() {
             "dataset recorded with reward `fenjiro2019`, this environment has `shaped`",
             "dataset recorded with no raster, this environment has raster 2x3x4",
             "dataset recorded with vehicle `sedan`, this environment uses `truck`",
+            "dataset recorded at a control period of 0.05 s, this environment steps 0.1 s (world.control_dt)",
         ]
     );
 

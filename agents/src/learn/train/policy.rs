@@ -163,15 +163,16 @@ impl NetPolicy {
         &self.net
     }
 
-    /// Refuses an env the policy cannot drive: another observation layout, raster or vehicle
-    /// (another reward is fine: the policy drives, and [`NetPolicy`]'s evaluation notes it).
+    /// Refuses an env the policy cannot drive: another observation layout, raster, vehicle or
+    /// control period (another reward is fine: the policy drives, and [`NetPolicy`]'s
+    /// evaluation notes it).
     pub fn check_env(&self, env: &Env) -> Result<(), PolicyError> {
         check_spec(&self.file.env_spec, env)
     }
 }
 
 /// Compares a policy's spec with an env's: what decides how it acts (the observation layout,
-/// the raster, the vehicle) must be the same, and the error lists every difference. The
+/// the raster, the vehicle, how long each action is held) must be the same, and the error lists every difference. The
 /// reward does not change how a policy acts, so a policy trained under another reward drives
 /// (its returns are then in the env's reward: [`spec_notes`] says so).
 pub(crate) fn check_spec(trained: &EnvSpec, env: &Env) -> Result<(), PolicyError> {
@@ -196,6 +197,12 @@ pub(crate) fn check_spec(trained: &EnvSpec, env: &Env) -> Result<(), PolicyError
         diffs.push(format!(
             "vehicle: trained on `{}`, this env uses `{}`",
             trained.vehicle, here.vehicle
+        ));
+    }
+    if trained.control_dt != here.control_dt {
+        diffs.push(format!(
+            "control period: trained acting every {} s, this env steps {} s (set world.control_dt = {})",
+            trained.control_dt, here.control_dt, trained.control_dt
         ));
     }
     if diffs.is_empty() {
