@@ -28,6 +28,7 @@ def test_a_collected_dataset_reads_as_numpy_arrays(dataset_dir):
     assert set(np.unique(ds.episode)) == {0, 1}
     assert ds.terminated.dtype == np.bool_ and ds.terminated.sum() == 2  # both reached the goal
     assert set(ds.reward_terms) == set(ds.manifest["reward"]["terms"])
+    assert ds.manifest["format_version"] == 3 and ds.control_dt == 0.05
     # With steering noise the applied action differs from the expert's label on some steps.
     assert (ds.actions != ds.applied_actions).any()
     # The first observation is what the env shows after the episode's reset (collect's

@@ -211,7 +211,7 @@ pub fn render(input: &ReportInput<'_>) -> String {
         s,
         "- build: {}",
         if cfg!(debug_assertions) {
-            "dev profile (`tools/run.sh`'s: sim, towns and vehicles at opt-level 3, \
+            "dev profile (`tools/run.sh`'s: sim, towns, vehicles and agents at opt-level 3, \
              dependencies at 3, the rest at 1)"
         } else {
             "release"

@@ -1,7 +1,7 @@
 """Demonstration datasets written by ``ocirl collect``, read as numpy arrays.
 
-A dataset is a directory with ``manifest.json`` and ``data.safetensors`` (format versions 1 and
-2; see ``agents/src/expert/dataset/mod.rs``). This reader checks what the Rust reader checks
+A dataset is a directory with ``manifest.json`` and ``data.safetensors`` (format versions 1 to
+3; see ``agents/src/expert/dataset/mod.rs``). This reader checks what the Rust reader checks
 that matters for using the arrays: the manifest's format, the data file's size and SHA-256, every
 tensor's dtype and shape. Arrays are read-only views of one memory map of the file (nothing is
 copied until you do).
@@ -20,7 +20,9 @@ import numpy as np
 from ocirl._ocirl import OcirlError
 
 FORMAT = "ocirl-dataset"
-VERSIONS = (1, 2)
+VERSIONS = (1, 2, 3)
+# The control period of a manifest older than version 3 (which records it): the default 20 Hz.
+DEFAULT_CONTROL_DT = 0.05
 DTYPES = {"F32": np.float32, "U8": np.uint8, "U32": np.uint32}
 
 
@@ -53,6 +55,11 @@ class Dataset:
 
     def __len__(self) -> int:
         return len(self.rewards)
+
+    @property
+    def control_dt(self) -> float:
+        """The control period the actions were held for, s (``world.control_dt``)."""
+        return float(self.manifest.get("control_dt", DEFAULT_CONTROL_DT))
 
 
 def _fail(path: Path, message: str):
