@@ -172,9 +172,10 @@ impl NetPolicy {
 }
 
 /// Compares a policy's spec with an env's: what decides how it acts (the observation layout,
-/// the raster, the vehicle, how long each action is held) must be the same, and the error lists every difference. The
-/// reward does not change how a policy acts, so a policy trained under another reward drives
-/// (its returns are then in the env's reward: [`spec_notes`] says so).
+/// the raster, the vehicle, how long each action is held) must be the same, and the error
+/// lists every difference. The reward does not change how a policy acts, so a policy trained
+/// under another reward drives (its returns are then in the env's reward: [`spec_notes`]
+/// says so).
 pub(crate) fn check_spec(trained: &EnvSpec, env: &Env) -> Result<(), PolicyError> {
     let here = env_spec(env);
     let mut diffs = Vec::new();
