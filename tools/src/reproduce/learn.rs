@@ -66,8 +66,8 @@ pub struct TrainedRun {
 }
 
 /// Collects `profile.episodes` autopilot demonstrations on `town` into `out`, recorded under
-/// `env`'s vehicle, sensors and reward (those of the runs that learn from them); `progress`
-/// gets the fraction done.
+/// `env`'s [`recorded_sections`] (those of the runs that learn from them); `progress` gets the
+/// fraction done.
 pub fn collect(
     town: &str,
     env: &EnvConfig,

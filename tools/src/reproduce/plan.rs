@@ -5,8 +5,9 @@
 //! ```text
 //! state.json, profile.toml          the runner's records; the profile in effect
 //! demos/                            autopilot demonstrations on the training town
-//! demos-KEY/                        the same, recorded under a variant's vehicle, sensors or
-//!                                   reward ([`demos_name`]: a dataset fits one env spec)
+//! demos-KEY/                        the same, recorded under a variant's vehicle, sensors,
+//!                                   reward or world ([`demos_name`]: a dataset fits one env
+//!                                   spec)
 //! runs/ALGO-sSEED/                  one training run (the learners' run folder) + curve.json
 //! runs/sweep-KIND-BETA-sSEED/       Fig. 7's A2CfDoC runs
 //! eval/POLICY/TOWN.MODE.json        one evaluation (an EvalReport with its episode rows)
@@ -269,11 +270,12 @@ pub fn train_config(profile: &Profile, label: &str, seed: u64) -> Result<TrainCo
 }
 
 /// The demonstrations folder (under the study's folder) a run trained in `env` learns from:
-/// `demos` when `env` records what the default env records (vehicle, sensors and reward are
-/// what a dataset's spec holds, and a dataset is refused by an env of another spec), else
-/// `demos-KEY`, `KEY` a hash of those three sections, so a variant that changes the reward
-/// (e.g. charging collisions by impulse) gets demonstrations recorded under its reward. The
-/// name depends on the settings alone, never on the order of the runs.
+/// `demos` when `env` records what the default env records (vehicle, sensors, reward and
+/// world, [`learn::recorded_sections`], decide a dataset's spec, and a dataset is refused by
+/// an env of another spec), else `demos-KEY`, `KEY` a hash of those sections, so a variant
+/// that changes the reward (e.g. charging collisions by impulse) or the control period gets
+/// demonstrations recorded under its settings. The name depends on the settings alone, never
+/// on the order of the runs.
 pub fn demos_name(env: &EnvConfig) -> String {
     let recorded = |e: &EnvConfig| {
         let e = learn::recorded_sections(e);
