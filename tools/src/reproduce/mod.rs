@@ -31,8 +31,10 @@ use self::stages::{Runner, write_atomic};
 #[derive(Debug, Args)]
 pub struct ReproduceArgs {
     /// The study's size: `quick` (2 seeds, small budgets; the README's first command), `full`
-    /// (5 seeds, the paper's budgets) or `ablate` (A2C and A2CfDoC with one variant per
-    /// candidate cause of their failures, 2 seeds, on a development evaluation seed).
+    /// (5 seeds, the paper's budgets; A2C with the departures the README tables),
+    /// `full-literal` (`full` with the paper's A2C as written) or `ablate` (A2C and A2CfDoC
+    /// with one variant per candidate cause of their failures, 2 seeds, on a development
+    /// evaluation seed).
     #[arg(long, default_value = "quick")]
     pub profile: String,
     /// A TOML file whose keys override the profile's (any subset of `DIR/profile.toml`).

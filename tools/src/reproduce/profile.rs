@@ -29,6 +29,24 @@ use super::plan;
 /// The algorithms a study may train, in Table 1's order.
 pub const ALGOS: [&str; 4] = ["bc", "a2c", "a2cfd", "a2cfdoc"];
 
+/// How the `full` profile's A2C departs from the paper's literal reading, chosen on
+/// development seeds (training seeds 0-3, evaluation seed 5; `tools/results/ablate-long`):
+/// it trains on the test task (60 s drives), pays for a crash by its impulse (1 unit per
+/// 100 N s) instead of an indicator, looks 10 s ahead (gamma 0.995, GAE 0.95, 16-step
+/// segments), lowers its learning rate linearly to 0, and takes 4M env steps (the paper:
+/// 450k). At 450k steps no variant reached 25%; at 4M with a constant learning rate the
+/// seeds split 14-100%; the linear schedule gave 79% / 78% on town1 / town2 (README).
+pub const A2C_DEPARTURES: [&str; 8] = [
+    "env.episode.kind=duration",
+    "env.reward.carla.collision_unit=intensity",
+    "env.reward.carla.intensity_scale=100",
+    "a2c.gamma=0.995",
+    "a2c.gae_lambda=0.95",
+    "a2c.n_steps=16",
+    "a2c.lr_schedule=linear",
+    "env_steps=4000000",
+];
+
 /// Everything that sizes a reproduction. `ocirl reproduce --profile quick` (default) or
 /// `full` picks the built-in values; `--config FILE.toml` and `--set key=value` change them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -256,12 +274,27 @@ impl Profile {
         };
         p.train.per_algo = BTreeMap::from([
             ("bc".to_string(), vec!["bc.updates=20000".to_string()]),
+            (
+                "a2c".to_string(),
+                A2C_DEPARTURES.iter().map(|s| s.to_string()).collect(),
+            ),
             ("a2cfd".to_string(), from_demos(20_000)),
             ("a2cfdoc".to_string(), from_demos(20_000)),
         ]);
         p.eval.seed = 11;
         p.eval.generated_episodes = 10;
         p.eval.navigation_episodes = 100;
+        p
+    }
+
+    /// The `full-literal` profile: `full` with A2C as the paper describes it (SB3's A2C on
+    /// route-mode episodes, eq. 10's collision as an indicator, 450k env steps), without
+    /// [`A2C_DEPARTURES`]: the reading the README's "paper's literal reading" numbers come
+    /// from.
+    pub fn full_literal() -> Self {
+        let mut p = Self::full();
+        p.name = "full-literal".into();
+        p.train.per_algo.remove("a2c");
         p
     }
 
@@ -272,7 +305,7 @@ impl Profile {
     /// (5), never the full profile's table seed (11). The pre-trained networks get their own
     /// row, so A2CfDoC's RL phase is measured against its start.
     pub fn ablate() -> Self {
-        let mut p = Self::full();
+        let mut p = Self::full_literal();
         p.name = "ablate".into();
         p.seeds = vec![0, 1];
         let duration = "env.episode.kind=duration";
@@ -378,8 +411,9 @@ impl Profile {
         match name {
             "quick" => Ok(Self::quick()),
             "full" => Ok(Self::full()),
+            "full-literal" => Ok(Self::full_literal()),
             "ablate" => Ok(Self::ablate()),
-            _ => bail!("unknown profile `{name}`: expected quick, full or ablate"),
+            _ => bail!("unknown profile `{name}`: expected quick, full, full-literal or ablate"),
         }
     }
 
@@ -613,7 +647,12 @@ mod tests {
 
     #[test]
     fn builtins_are_valid_and_round_trip_through_toml() {
-        for p in [Profile::quick(), Profile::full(), Profile::ablate()] {
+        for p in [
+            Profile::quick(),
+            Profile::full(),
+            Profile::full_literal(),
+            Profile::ablate(),
+        ] {
             p.validate().unwrap();
             let mut q = Profile::quick();
             q.overlay_toml(&p.to_toml(), "test").unwrap();
@@ -621,6 +660,24 @@ mod tests {
         }
         assert_eq!(Profile::full().seeds.len(), 5);
         assert!(Profile::named("huge").is_err());
+    }
+
+    #[test]
+    fn full_literal_is_full_without_the_a2c_departures() {
+        let (full, literal) = (Profile::full(), Profile::full_literal());
+        assert_eq!(full.train.per_algo["a2c"], A2C_DEPARTURES.map(String::from));
+        assert!(!literal.train.per_algo.contains_key("a2c"));
+        let mut same = literal.clone();
+        same.name = full.name.clone();
+        same.train.per_algo = full.train.per_algo.clone();
+        assert_eq!(same, full, "nothing else differs");
+        // The ablation's `a2c` row stays the literal one.
+        assert!(!Profile::ablate().train.per_algo.contains_key("a2c"));
+        let mut c = ocirl_agents::train::TrainConfig::defaults(ocirl_agents::train::Algo::A2c);
+        for kv in A2C_DEPARTURES {
+            c.set(kv).unwrap();
+        }
+        c.validate().unwrap();
     }
 
     #[test]

@@ -133,6 +133,14 @@ impl<'a> A2c<'a> {
         let (net, config) = (&self.net.net, self.config);
         self.envs.play(net, noise, config, &mut self.window)
     }
+
+    /// The interaction's learning rate for an update after `env_steps` of the budget
+    /// (`a2c.lr_schedule`).
+    pub fn set_interaction_lr(&mut self, env_steps: u64) {
+        let config = self.config;
+        self.opt
+            .set_lr(config.a2c.lr_at(env_steps, config.env_steps));
+    }
 }
 
 impl Learner for A2c<'_> {
@@ -182,6 +190,7 @@ impl Learner for A2c<'_> {
             .collect();
         let total = finite(u.number, "the loss", &onpolicy.total)?;
         terms.push(("total".into(), total));
+        self.set_interaction_lr(u.env_steps);
         let norm = self.opt.descend(&onpolicy.total, config.a2c.max_grad_norm);
         terms.push(("grad_norm".into(), norm));
         Ok(Step::played(&seg, terms))

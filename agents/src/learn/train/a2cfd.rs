@@ -181,6 +181,7 @@ impl Learner for A2cfd<'_> {
         }
         let seg = self.a2c.play(u.rng)?;
         let (total, mut terms) = self.loss(&seg, &[&seg], &mut u, "the loss")?;
+        self.a2c.set_interaction_lr(u.env_steps);
         let norm = self.a2c.opt.descend(&total, config.a2c.max_grad_norm);
         self.replay.commit_priorities()?;
         terms.push(("grad_norm".into(), norm));

@@ -294,6 +294,7 @@ impl A2cfdoc<'_> {
         terms.push(("grad_norm_clipped".into(), ex.opt.grad_norm()));
         // How often eq. 2's clip binds: the fraction of gradient components it changed.
         terms.push(("clip_fraction".into(), clipped));
+        ex.set_interaction_lr(u.env_steps);
         ex.opt.step();
         self.explorer.replay.commit_priorities()?;
         Ok((seg, expert_seg, terms))

@@ -123,6 +123,11 @@ pub struct A2cConfig {
     pub gae_lambda: f64,
     /// RMSprop learning rate. Default 7e-4.
     pub lr: f64,
+    /// How the interaction's learning rate moves over the env-step budget: `constant`
+    /// (default, SB3's A2C) or `linear` from `lr` down to 0 at `env_steps` (SB3's
+    /// `linear_schedule`, CleanRL's `anneal_lr`), so that the late updates stop moving a
+    /// policy that has found the road. Pre-training keeps `fd.pretrain_lr`.
+    pub lr_schedule: LrSchedule,
     /// RMSprop smoothing constant. Default 0.99.
     pub rms_alpha: f64,
     /// RMSprop epsilon. Default 1e-5.
@@ -136,10 +141,34 @@ pub struct A2cConfig {
     pub stochastic: bool,
 }
 
+/// The learning rate's course over the interaction (`a2c.lr_schedule`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    /// `a2c.lr` throughout.
+    #[default]
+    Constant,
+    /// `a2c.lr * (1 - env_steps_done / env_steps)`: 0 when the budget is spent.
+    Linear,
+}
+
 /// From this many envs, `a2c.env_threads = 0` steps them on one thread per core.
 pub const AUTO_PARALLEL_ENVS: usize = 16;
 
 impl A2cConfig {
+    /// The interaction's learning rate for an update that starts after `done` of the run's
+    /// `budget` env steps (a function of the env steps alone, so a resumed run continues
+    /// the same course).
+    pub fn lr_at(&self, done: u64, budget: u64) -> f64 {
+        match self.lr_schedule {
+            LrSchedule::Constant => self.lr,
+            LrSchedule::Linear => {
+                let remaining = 1.0 - done as f64 / budget.max(1) as f64;
+                self.lr * remaining.clamp(0.0, 1.0)
+            }
+        }
+    }
+
     /// The env-stepping threads `env_threads` stands for (see there); 0 = one per core.
     pub fn env_stepping_threads(&self) -> usize {
         match self.env_threads {
@@ -158,6 +187,7 @@ impl Default for A2cConfig {
             gamma: 0.99,
             gae_lambda: 1.0,
             lr: 7e-4,
+            lr_schedule: LrSchedule::Constant,
             rms_alpha: 0.99,
             rms_eps: 1e-5,
             max_grad_norm: 0.5,
@@ -602,6 +632,22 @@ mod tests {
         assert_eq!(c.algo, Algo::Bc);
         c.set("a2c.lr = 1e-3").unwrap();
         assert_eq!(c.a2c.lr, 1e-3);
+    }
+
+    #[test]
+    fn a_linear_learning_rate_falls_to_zero_over_the_budget() {
+        let mut c = TrainConfig::defaults(Algo::A2c);
+        assert_eq!(c.a2c.lr_at(900, 1000), c.a2c.lr, "constant by default");
+        c.set("a2c.lr_schedule=linear").unwrap();
+        assert_eq!(c.a2c.lr_at(0, 1000), c.a2c.lr);
+        assert!((c.a2c.lr_at(250, 1000) - 0.75 * c.a2c.lr).abs() < 1e-15);
+        assert_eq!(c.a2c.lr_at(1000, 1000), 0.0);
+        assert_eq!(
+            c.a2c.lr_at(1200, 1000),
+            0.0,
+            "never negative past the budget"
+        );
+        assert!(c.set("a2c.lr_schedule=cosine").is_err());
     }
 
     #[test]

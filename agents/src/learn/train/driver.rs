@@ -388,6 +388,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             total_updates: self.totals.1,
             mean_return: last.episode_return.or(last.eval_return),
             success_rate: last.success_rate.or(last.eval_success_rate),
+            rows: rows.clone(),
         };
         for r in rows {
             self.ctx.run.metrics.push(r)?;

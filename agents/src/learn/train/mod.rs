@@ -50,7 +50,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub use checkpoint::CHECKS_FILE;
-pub use config::{A2cConfig, Algo, BcConfig, BcLoss, DocConfig, FdConfig, LogConfig, TrainConfig};
+pub use config::{
+    A2cConfig, Algo, BcConfig, BcLoss, DocConfig, FdConfig, LogConfig, LrSchedule, TrainConfig,
+};
 pub use policy::{NetPolicy, PolicyFile, env_spec, load_policy};
 
 use crate::dataset::{Dataset, DatasetError};
@@ -211,6 +213,9 @@ pub struct TrainProgress {
     pub mean_return: Option<f64>,
     /// Success rate over the logging window (or the last evaluation for BC).
     pub success_rate: Option<f64>,
+    /// The rows just logged to `metrics.csv` (one per series: A2CfDoC's Explorer, then its
+    /// Expert), for a live view of every column (`ocirl train --rerun`).
+    pub rows: Vec<metrics::MetricsRow>,
 }
 
 /// Options of [`train`] that are not part of the experiment.
