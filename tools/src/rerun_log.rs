@@ -24,19 +24,25 @@
 //!
 //! | entity | archetype | when |
 //! |---|---|---|
-//! | `town/<name>/lane_lines` | LineStrips3D: lane boundaries (painted lines) | static |
-//! | `town/<name>/road_edges` | LineStrips3D: road edges (the curbs) | static |
-//! | `town/<name>/junctions` | LineStrips3D: each junction's outline | static |
-//! | `town/<name>/props` | Boxes3D: every prop, its size and yaw | static |
+//! | `town/<name>/surface/{lanes,junctions,sidewalks}`, `lane_lines`, `road_edges`, `junctions`, `props` | the town ([`crate::rerun_town`]) | static |
+//! | `legend` | TextDocument: what the colours and series mean | static |
 //! | `episodes/<label>/route` | LineStrips3D: the episode's route | episode start |
 //! | `episodes/<label>/car` | Transform3D (full 3D chassis pose) + Boxes3D the chassis's size | every step |
-//! | `episodes/<label>/rays/{lane,obstacle}` | LineStrips3D: each ray to its hit or its range | every step |
+//! | `episodes/<label>/rays/{lane,obstacle}` | LineStrips3D: each ray to its hit or its range (lane green, obstacle red) | every step |
 //! | `episodes/<label>/rays/{lane,obstacle}_hits` | Points3D: the hit points | every step |
 //! | `episodes/<label>/action/{steer,throttle_brake}` | Scalars: the applied action | every step |
 //! | `episodes/<label>/reward/total`, `reward/<term>` | Scalars: the reward and every term of both rewards | every step |
-//! | `episodes/<label>/speed_kmh`, `route_progress` | Scalars | every step |
+//! | `episodes/<label>/speed_kmh`, `route_progress_pct` | Scalars: km/h, % of the route | every step |
 //! | `episodes/<label>/events` | TextLog: start, collision, lane invasion, off road, success, end reason, summary | when they happen |
 //! | `episodes/<label>/raster` | Image (RGB) of the bird's-eye raster | every step, when the env renders one |
+//! | `training/<series>/...` | Scalars: learning curves, `ocirl train` only ([`CurveLogger`]) | every logged row |
+//!
+//! Every plotted series has a static `SeriesLines` with its name (and unit) and colour. The
+//! per-step geometry and scalars are buffered and sent as columns
+//! ([`crate::rerun_columns`]), every 200 steps and at the episode's end. With the data goes
+//! the default layout ([`crate::rerun_blueprint`]: a tab per episode, the 3D view following
+//! the car, the plots and the event log beside it, `episode_time` as the timeline); a file
+//! gets it when it is closed, a live viewer as each episode starts.
 //!
 //! `<label>` is the episode's label from the loop (`eval_0003_navigation`,
 //! `collect_0003_navigation`, ...), so every episode has its own entity path (a label seen
@@ -70,13 +76,16 @@ use ocirl_sim::{Action, Env, RasterChannel, Step};
 use ocirl_towns::Town;
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
+use crate::rerun_blueprint::MAX_EPISODE_TABS;
+use crate::rerun_columns::{EpisodeColumns, PoseRow};
+
 /// The application id of every ocirl recording.
 pub const APP_ID: &str = "ocirl";
 
 /// Height of the drawn rays above the ground, m.
 const RAY_Z: f32 = 0.5;
-/// Height of the drawn lane lines and outlines, m (just above the ground).
-const LINE_Z: f32 = 0.02;
+/// Height of the drawn route, m (above the town's lines).
+const ROUTE_Z: f32 = crate::rerun_town::LINE_Z + 0.02;
 
 /// The `--rerun` and `--rerun-spawn` flags, shared by every command that drives episodes
 /// (`#[command(flatten)]`).
@@ -122,6 +131,10 @@ struct EpisodeState {
     dt: f64,
     /// Whether the env renders a raster (so there is one to clear at the end).
     raster: bool,
+    /// The steps not yet sent.
+    columns: EpisodeColumns,
+    /// Episode time of the current step.
+    time: f64,
 }
 
 /// Records episodes into a Rerun stream (module docs). Log errors do not stop the run: the
@@ -140,6 +153,10 @@ pub struct RerunRecorder {
     /// Entity group of the next episodes (`episodes/<group>/<label>`), see
     /// [`RerunRecorder::set_group`].
     group: Option<String>,
+    /// The episodes the blueprint shows, in order.
+    tabs: Vec<crate::rerun_blueprint::EpisodeTab>,
+    /// Whether learning curves are logged ([`RerunRecorder::curves`]).
+    training: bool,
     error: Option<String>,
 }
 
@@ -230,6 +247,12 @@ impl RerunRecorder {
 
     fn new(rec: RecordingStream, target: Target) -> Result<Self> {
         rec.log_static("/", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
+            .and_then(|()| {
+                rec.log_static(
+                    crate::rerun_blueprint::LEGEND_ENTITY,
+                    &rerun::TextDocument::from_markdown(crate::rerun_blueprint::LEGEND),
+                )
+            })
             .context("writing the Rerun recording")?;
         Ok(Self {
             rec: Some(rec),
@@ -240,6 +263,8 @@ impl RerunRecorder {
             episodes: 0,
             labels: std::collections::HashMap::new(),
             group: None,
+            tabs: Vec::new(),
+            training: false,
             error: None,
         })
     }
@@ -281,6 +306,9 @@ impl RerunRecorder {
     /// written, the file synced and renamed to the requested name). Returns the first
     /// logging error, if any, after closing.
     pub fn finish(mut self) -> Result<()> {
+        if matches!(self.target, Target::File { .. }) {
+            self.send_blueprint();
+        }
         let closed = self.close();
         let published = match (&self.target, &closed) {
             (Target::File { path, tmp }, Ok(())) => std::fs::File::open(tmp)
@@ -327,10 +355,23 @@ impl RerunRecorder {
     }
 
     /// Sets both timelines for episode time `t` of the current episode.
-    fn set_time(&self, t: f64) {
-        if let (Some(rec), Some(ep)) = (&self.rec, &self.episode) {
-            rec.set_duration_secs("sim_time", ep.offset + t);
-            rec.set_duration_secs("episode_time", t);
+    fn set_time(&mut self, t: f64) {
+        if let Some(ep) = &mut self.episode {
+            ep.time = t;
+            if let Some(rec) = &self.rec {
+                rec.set_duration_secs("sim_time", ep.offset + t);
+                rec.set_duration_secs("episode_time", t);
+            }
+        }
+    }
+
+    /// Sends the current episode's buffered steps.
+    fn flush_columns(&mut self) {
+        let Some(ep) = &mut self.episode else { return };
+        let (root, mut columns) = (ep.root.clone(), std::mem::take(&mut ep.columns));
+        self.log(|rec| columns.flush(rec, &root));
+        if let Some(ep) = &mut self.episode {
+            ep.columns = columns;
         }
     }
 
@@ -345,85 +386,16 @@ impl RerunRecorder {
             root = format!("{root}_{}", &fp[..fp.len().min(8)]);
         }
         self.towns.push((fp, root.clone()));
-        let seg = |s: &ocirl_towns::Segment| {
-            vec![
-                [s.a[0] as f32, s.a[1] as f32, LINE_Z],
-                [s.b[0] as f32, s.b[1] as f32, LINE_Z],
-            ]
-        };
-        let lanes: Vec<Vec<[f32; 3]>> = town.lane_boundaries().iter().map(seg).collect();
-        let edges: Vec<Vec<[f32; 3]>> = town.road_edges().iter().map(seg).collect();
-        let junctions: Vec<Vec<[f32; 3]>> = town
-            .junctions()
-            .iter()
-            .filter(|j| j.boundary.len() >= 2)
-            .map(|j| {
-                let mut strip: Vec<[f32; 3]> = j
-                    .boundary
-                    .iter()
-                    .map(|p| [p[0] as f32, p[1] as f32, LINE_Z])
-                    .collect();
-                strip.push(strip[0]);
-                strip
-            })
-            .collect();
-        let props = town.props();
-        let centers: Vec<[f32; 3]> = props
-            .iter()
-            .map(|p| {
-                [
-                    p.center[0] as f32,
-                    p.center[1] as f32,
-                    0.5 * p.height as f32,
-                ]
-            })
-            .collect();
-        let halves: Vec<[f32; 3]> = props
-            .iter()
-            .map(|p| {
-                [
-                    p.half_extents[0] as f32,
-                    p.half_extents[1] as f32,
-                    0.5 * p.height as f32,
-                ]
-            })
-            .collect();
-        let quats: Vec<rerun::Quaternion> = props.iter().map(|p| yaw_quat(p.yaw)).collect();
-        let r = root.clone();
-        self.log(|rec| {
-            rec.log_static(
-                format!("{r}/lane_lines"),
-                &rerun::LineStrips3D::new(lanes)
-                    .with_colors([rerun::Color::from_rgb(230, 230, 230)])
-                    .with_radii([0.06]),
-            )?;
-            rec.log_static(
-                format!("{r}/road_edges"),
-                &rerun::LineStrips3D::new(edges)
-                    .with_colors([rerun::Color::from_rgb(255, 150, 40)])
-                    .with_radii([0.1]),
-            )?;
-            rec.log_static(
-                format!("{r}/junctions"),
-                &rerun::LineStrips3D::new(junctions)
-                    .with_colors([rerun::Color::from_rgb(240, 220, 60)])
-                    .with_radii([0.08]),
-            )?;
-            rec.log_static(
-                format!("{r}/props"),
-                &rerun::Boxes3D::from_centers_and_half_sizes(centers, halves)
-                    .with_quaternions(quats)
-                    .with_colors([rerun::Color::from_rgb(140, 100, 70)])
-                    .with_fill_mode(rerun::FillMode::Solid),
-            )
-        });
+        self.log(|rec| crate::rerun_town::log(rec, town, &root));
     }
-}
 
-/// The rotation by `yaw` about z.
-fn yaw_quat(yaw: f64) -> rerun::Quaternion {
-    let h = 0.5 * yaw;
-    rerun::Quaternion::from_xyzw([0.0, 0.0, h.sin() as f32, h.cos() as f32])
+    /// Sends the default blueprint ([`crate::rerun_blueprint`]) for what is recorded so far.
+    fn send_blueprint(&mut self) {
+        let towns: Vec<String> = self.towns.iter().map(|(_, r)| r.clone()).collect();
+        let tabs = self.tabs.clone();
+        let training = self.training;
+        self.log(|rec| crate::rerun_blueprint::send(rec, &towns, &tabs, training));
+    }
 }
 
 /// The raster (C × H × W, values 0..1) as an RGB image, one colour per channel, later
@@ -487,15 +459,30 @@ impl EpisodeObserver for RerunRecorder {
             last_time: 0.0,
             dt: env.control_dt(),
             raster: env.raster_shape().is_some(),
+            columns: EpisodeColumns::default(),
+            time: 0.0,
         });
         self.episodes += 1;
+        let p = env.pose();
+        self.tabs.push(crate::rerun_blueprint::EpisodeTab {
+            root: root.clone(),
+            title: root.rsplit('/').next().unwrap_or(&root).to_owned(),
+            start: [p.x, p.y, p.yaw],
+            raster: env.raster_shape().is_some(),
+        });
+        self.log_series_styles(&root);
+        self.log_ray_styles(&root);
+        // A live viewer gets the layout as episodes arrive; a file gets it once, when closed.
+        if matches!(self.target, Target::Spawn) && self.tabs.len() <= MAX_EPISODE_TABS {
+            self.send_blueprint();
+        }
         self.set_time(0.0);
         let route: Vec<[f32; 3]> = env
             .route()
             .path()
             .points()
             .iter()
-            .map(|p| [p[0] as f32, p[1] as f32, LINE_Z + 0.02])
+            .map(|p| [p[0] as f32, p[1] as f32, ROUTE_Z])
             .collect();
         let chassis = &env.vehicle_spec().chassis;
         let center = chassis.box_center.map(|v| v as f32);
@@ -553,7 +540,7 @@ impl EpisodeObserver for RerunRecorder {
                 .map(|(name, v)| (format!("reward/{name}"), v)),
         );
         scalars.push(("speed_kmh".into(), m.speed * 3.6));
-        scalars.push(("route_progress".into(), m.route_progress));
+        scalars.push(("route_progress_pct".into(), 100.0 * m.route_progress));
         // Events: the step each condition starts on, and the end.
         let mut events: Vec<(String, &str)> = Vec::new();
         let ep = self.episode.as_mut().expect("checked above");
@@ -613,6 +600,9 @@ impl EpisodeObserver for RerunRecorder {
                 },
             ));
         }
+        let (sim, t) = (ep.offset + ep.time, ep.time);
+        ep.columns.push_scalars(sim, t, scalars);
+        let full = ep.columns.full();
         let raster = env.config().sensors.raster.as_ref().and_then(|r| {
             let [_, h, w] = env.raster_shape()?;
             let data = env.raster();
@@ -620,9 +610,6 @@ impl EpisodeObserver for RerunRecorder {
                 .then(|| (raster_rgb(data, &r.channels, h, w), [w as u32, h as u32]))
         });
         self.log(|rec| {
-            for (name, v) in scalars {
-                rec.log(format!("{root}/{name}"), &rerun::Scalars::single(v))?;
-            }
             for (text, level) in events {
                 rec.log(
                     format!("{root}/events"),
@@ -637,9 +624,13 @@ impl EpisodeObserver for RerunRecorder {
             }
             Ok(())
         });
+        if full {
+            self.flush_columns();
+        }
     }
 
     fn end_episode(&mut self, row: &EpisodeRow) {
+        self.flush_columns();
         let Some(ep) = self.episode.take() else {
             return;
         };
@@ -691,8 +682,9 @@ impl EpisodeObserver for RerunRecorder {
 impl RerunRecorder {
     /// The car's transform and the ray fans of the env's current state.
     fn log_pose(&mut self, env: &Env) {
-        let Some(ep) = &self.episode else { return };
-        let root = ep.root.clone();
+        if self.episode.is_none() {
+            return;
+        }
         let pose = env.world().pose3();
         let tr = pose.translation.to_array();
         let q = pose.rotation.to_array();
@@ -716,36 +708,187 @@ impl RerunRecorder {
             sensors.obstacle.range,
             &obs[nl.min(obs.len())..(nl + no).min(obs.len())],
         );
+        let ep = self.episode.as_mut().expect("checked above");
+        let (sim, t) = (ep.offset + ep.time, ep.time);
+        ep.columns.push_pose(
+            sim,
+            t,
+            PoseRow {
+                translation: tr,
+                rotation: q,
+                lane,
+                lane_hits,
+                obstacle: obst,
+                obstacle_hits: obst_hits,
+            },
+        );
+    }
+
+    /// The rays' colours and sizes, static for the episode (the per-step columns hold only
+    /// the geometry): lane rays green, obstacle rays red, hits as small dots.
+    fn log_ray_styles(&mut self, root: &str) {
         self.log(|rec| {
-            rec.log(
-                format!("{root}/car"),
-                &rerun::Transform3D::from_translation_rotation(tr, rerun::Quaternion::from_xyzw(q)),
-            )?;
-            rec.log(
-                format!("{root}/rays/lane"),
-                &rerun::LineStrips3D::new(lane)
-                    .with_colors([rerun::Color::from_unmultiplied_rgba(80, 220, 120, 140)])
-                    .with_radii([0.03]),
-            )?;
-            rec.log(
-                format!("{root}/rays/lane_hits"),
-                &rerun::Points3D::new(lane_hits)
-                    .with_colors([rerun::Color::from_rgb(80, 220, 120)])
-                    .with_radii([0.15]),
-            )?;
-            rec.log(
-                format!("{root}/rays/obstacle"),
-                &rerun::LineStrips3D::new(obst)
-                    .with_colors([rerun::Color::from_unmultiplied_rgba(240, 80, 80, 110)])
-                    .with_radii([0.03]),
-            )?;
-            rec.log(
-                format!("{root}/rays/obstacle_hits"),
-                &rerun::Points3D::new(obst_hits)
-                    .with_colors([rerun::Color::from_rgb(240, 80, 80)])
-                    .with_radii([0.15]),
-            )
+            for (name, [r, g, b, a]) in [
+                ("lane", [80, 220, 120, 140]),
+                ("obstacle", [240, 80, 80, 110]),
+            ] {
+                rec.log_static(
+                    format!("{root}/rays/{name}"),
+                    &rerun::LineStrips3D::update_fields()
+                        .with_colors([rerun::Color::from_unmultiplied_rgba(r, g, b, a)])
+                        .with_radii([0.03]),
+                )?;
+                rec.log_static(
+                    format!("{root}/rays/{name}_hits"),
+                    &rerun::Points3D::update_fields()
+                        .with_colors([rerun::Color::from_rgb(r, g, b)])
+                        .with_radii([0.08]),
+                )?;
+            }
+            Ok(())
         });
+    }
+}
+
+impl RerunRecorder {
+    /// Names, colours and units of an episode's plotted series (static, so they hold for
+    /// the whole episode): the plots' legends then read "steer [-1, 1]", "speed (km/h)", ...
+    fn log_series_styles(&mut self, root: &str) {
+        let mut styles: Vec<(String, String, [u8; 3])> = vec![
+            (
+                "action/steer".into(),
+                "steer [-1 left, 1 right]".into(),
+                [90, 160, 255],
+            ),
+            (
+                "action/throttle_brake".into(),
+                "throttle (+) / brake (-) [-1, 1]".into(),
+                [255, 160, 60],
+            ),
+            ("speed_kmh".into(), "speed (km/h)".into(), [90, 160, 255]),
+            (
+                "route_progress_pct".into(),
+                "route progress (%)".into(),
+                [40, 200, 220],
+            ),
+        ];
+        let terms = ocirl_sim::RewardTerms::default();
+        for (k, (name, _)) in terms.named().into_iter().enumerate() {
+            let rgb = if name == "total" {
+                [250, 250, 250]
+            } else {
+                PALETTE[k % PALETTE.len()]
+            };
+            styles.push((format!("reward/{name}"), format!("reward: {name}"), rgb));
+        }
+        self.log(|rec| {
+            for (path, name, [r, g, b]) in styles {
+                rec.log_static(
+                    format!("{root}/{path}"),
+                    &rerun::SeriesLines::new()
+                        .with_names([name])
+                        .with_colors([rerun::Color::from_rgb(r, g, b)]),
+                )?;
+            }
+            Ok(())
+        });
+    }
+}
+
+/// Colours of the reward terms' lines (a qualitative palette, Tableau 10).
+const PALETTE: [[u8; 3]; 10] = [
+    [78, 121, 167],
+    [242, 142, 43],
+    [225, 87, 89],
+    [118, 183, 178],
+    [89, 161, 79],
+    [237, 201, 72],
+    [176, 122, 161],
+    [255, 157, 167],
+    [156, 117, 95],
+    [186, 176, 172],
+];
+
+/// Logs a training run's learning curves live into the recorder's stream (`ocirl train
+/// --rerun`): every column of the rows written to `metrics.csv`, on the `env_steps` and
+/// `updates` timelines, under `training/<series>/` (`policy`, or A2CfDoC's `explorer` and
+/// `expert`): `episode_return`, `success_rate_pct`, `eval_success_rate_pct`, `eval_return`,
+/// `env_steps_per_s` and `losses/<term>` (every loss term, `log_std`, the gradient norms,
+/// A2CfDoC's `clip_value`, `trust_accepted_total`, ...). A change of the trust-check totals is
+/// also an event in `training/trust_checks`.
+pub struct CurveLogger {
+    rec: RecordingStream,
+    /// (accepted, rejected) totals last seen.
+    trust: (u64, u64),
+}
+
+impl CurveLogger {
+    /// Logs the rows of one progress report; errors are ignored (the recorder keeps the
+    /// stream's first error for its own logging).
+    pub fn log(&mut self, p: &ocirl_agents::train::TrainProgress) {
+        let rec = &self.rec;
+        rec.set_time_sequence("env_steps", p.env_steps as i64);
+        rec.set_time_sequence("updates", p.updates as i64);
+        for row in &p.rows {
+            let root = format!("training/{}", slug(&row.series));
+            let mut scalars: Vec<(String, f64)> = Vec::new();
+            let mut put = |name: &str, v: Option<f64>| {
+                if let Some(v) = v.filter(|v| v.is_finite()) {
+                    scalars.push((format!("{root}/{name}"), v));
+                }
+            };
+            put("episode_return", row.episode_return);
+            put("success_rate_pct", row.success_rate.map(|s| 100.0 * s));
+            put(
+                "eval_success_rate_pct",
+                row.eval_success_rate.map(|s| 100.0 * s),
+            );
+            put("eval_return", row.eval_return);
+            put("env_steps_per_s", row.env_steps_per_s);
+            for (k, v) in &row.losses {
+                put(&format!("losses/{}", slug(k)), Some(*v));
+            }
+            for (path, v) in scalars {
+                let _ = rec.log(path, &rerun::Scalars::single(v));
+            }
+            let total = |k: &str| row.losses.get(k).map(|v| *v as u64);
+            if let (Some(a), Some(r)) =
+                (total("trust_accepted_total"), total("trust_rejected_total"))
+                && (a, r) != self.trust
+            {
+                let (da, dr) = (
+                    a.saturating_sub(self.trust.0),
+                    r.saturating_sub(self.trust.1),
+                );
+                self.trust = (a, r);
+                let level = if da > 0 {
+                    rerun::TextLogLevel::INFO
+                } else {
+                    rerun::TextLogLevel::WARN
+                };
+                let _ = rec.log(
+                    "training/trust_checks",
+                    &rerun::TextLog::new(format!(
+                        "trust checks at {} env steps: {da} accepted, {dr} rejected since the \
+                         last row ({a} accepted, {r} rejected in all)",
+                        p.env_steps
+                    ))
+                    .with_level(level),
+                );
+            }
+        }
+    }
+}
+
+impl RerunRecorder {
+    /// A logger of the learning curves into this recording ([`CurveLogger`]); the blueprint
+    /// then opens on a "training" tab.
+    pub fn curves(&mut self) -> Option<CurveLogger> {
+        self.training = true;
+        Some(CurveLogger {
+            rec: self.rec.clone()?,
+            trust: (0, 0),
+        })
     }
 }
 

@@ -120,7 +120,19 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         bar.set_style(style.progress_chars("=> "));
     }
     bar.set_prefix(format!("train {}", config.algo));
+    let mut recorder = args.rerun.recorder(&format!(
+        "ocirl train {} on {} -> {}",
+        config.algo,
+        config.town,
+        args.out.display()
+    ))?;
+    // The learning curves go into the recording live (the periodic evaluations' episodes
+    // through the observer below).
+    let mut curves = recorder.as_mut().and_then(|r| r.curves());
     let mut on_progress = |p: &TrainProgress| {
+        if let Some(c) = curves.as_mut() {
+            c.log(p);
+        }
         bar.set_length(p.total_updates.max(1));
         bar.set_position(p.updates);
         let ret = p.mean_return.map_or("-".to_string(), |r| format!("{r:.0}"));
@@ -133,12 +145,6 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             p.env_steps
         ));
     };
-    let mut recorder = args.rerun.recorder(&format!(
-        "ocirl train {} on {} -> {}",
-        config.algo,
-        config.town,
-        args.out.display()
-    ))?;
     let options = TrainOptions {
         resume: args.resume,
         progress: Some(&mut on_progress),
@@ -147,6 +153,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     };
     let summary = train(&config, demos.as_ref(), &args.out, options);
     bar.finish_and_clear();
+    // The curve logger holds a handle on the stream, which is closed (its footer written)
+    // only when the last handle goes (the progress closure only borrows it).
+    drop(curves);
     // Close the recording on every path, so a failed run leaves a complete file.
     let closed = recorder.map(|r| r.finish()).transpose();
     let summary = summary.with_context(|| format!("training into {}", args.out.display()))?;

@@ -31,6 +31,10 @@ struct Contents {
     timelines: BTreeSet<String>,
     /// RRD manifests read from footers.
     footers: usize,
+    /// Entity paths of the blueprint store (the layout sent with the recording).
+    blueprint: BTreeSet<String>,
+    /// Blueprint activations (`make_active` and `make_default` both set).
+    activations: usize,
 }
 
 /// Decodes `path` completely; an error for anything that is not a whole recording.
@@ -39,9 +43,20 @@ fn read(path: &Path) -> Result<Contents, String> {
     let mut it = DecoderApp::decode_eager(BufReader::new(file)).map_err(|e| e.to_string())?;
     let mut c = Contents::default();
     for msg in it.by_ref() {
-        if let LogMsg::ArrowMsg(_, arrow) = msg.map_err(|e| e.to_string())? {
+        let msg = msg.map_err(|e| e.to_string())?;
+        if let LogMsg::BlueprintActivationCommand(cmd) = &msg
+            && cmd.make_active
+            && cmd.make_default
+        {
+            c.activations += 1;
+        }
+        if let LogMsg::ArrowMsg(store, arrow) = msg {
             let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
             let entity = chunk.entity_path().to_string();
+            if store.kind() == rerun::StoreKind::Blueprint {
+                c.blueprint.insert(entity);
+                continue;
+            }
             *c.rows.entry(entity.clone()).or_default() += chunk.num_rows();
             if chunk.is_static() {
                 c.statics.insert(entity);
@@ -92,7 +107,15 @@ fn eval_records_the_town_the_car_its_rays_rewards_events_and_raster() {
     for t in ["sim_time", "episode_time"] {
         assert!(c.timelines.contains(t), "timeline {t} in {:?}", c.timelines);
     }
-    for e in ["lane_lines", "road_edges", "junctions", "props"] {
+    for e in [
+        "lane_lines",
+        "road_edges",
+        "junctions",
+        "props",
+        "surface/lanes",
+        "surface/junctions",
+        "surface/sidewalks",
+    ] {
         let path = format!("/town/figure8/{e}");
         assert!(
             c.statics.contains(&path),
@@ -118,6 +141,7 @@ fn eval_records_the_town_the_car_its_rays_rewards_events_and_raster() {
         "reward/steer",
         "reward/heading_cos",
         "speed_kmh",
+        "route_progress_pct",
         "events",
         "raster",
     ] {
@@ -125,9 +149,28 @@ fn eval_records_the_town_the_car_its_rays_rewards_events_and_raster() {
         assert!(c.rows.contains_key(&path), "{path} in {:?}", c.rows.keys());
     }
     // One pose per step plus the start (and the box and the end-of-episode clear); one
-    // scalar per step.
+    // scalar per step, and the series' name and colour.
     assert!(c.rows[&format!("{ep}/car")] > steps, "{:?}", c.rows);
-    assert_eq!(c.rows[&format!("{ep}/action/steer")], steps);
+    assert_eq!(c.rows[&format!("{ep}/action/steer")], steps + 1);
+    assert!(c.statics.contains(&format!("{ep}/action/steer")));
+    assert!(c.statics.contains("/legend"));
+
+    // The default layout: one activation; a viewport, the time panel, containers and views
+    // (the episode's tab and the legend's).
+    assert_eq!(
+        c.activations, 1,
+        "one blueprint, sent when the file is closed"
+    );
+    for e in ["/viewport", "/time_panel"] {
+        assert!(c.blueprint.contains(e), "{e} in {:?}", c.blueprint);
+    }
+    let count = |prefix: &str| c.blueprint.iter().filter(|e| e.starts_with(prefix)).count();
+    assert!(count("/container/") >= 3, "{:?}", c.blueprint);
+    assert!(
+        c.blueprint.iter().any(|e| e.ends_with("/EyeControls3D")),
+        "the 3D view's camera follows the car: {:?}",
+        c.blueprint
+    );
     assert_eq!(
         c.rows[&format!("{ep}/raster")],
         steps + 1,
@@ -172,6 +215,81 @@ fn collect_records_each_episode_under_its_own_path() {
         !c.rows.keys().any(|k| k.contains("raster")),
         "no raster configured"
     );
+}
+
+#[test]
+fn a2cfdoc_training_records_its_curves_trust_checks_and_evaluations() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    let o = ocirl(&[
+        "collect",
+        "--town",
+        "town1",
+        "--episodes",
+        "2",
+        "-o",
+        demos.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let rrd = dir.path().join("train.rrd");
+    let run = dir.path().join("run");
+    let mut args = vec![
+        "train",
+        "--algo",
+        "a2cfdoc",
+        "--town",
+        "town1",
+        "--demos",
+        demos.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--rerun",
+        rrd.to_str().unwrap(),
+        "--quiet",
+    ];
+    // A tiny run: 100 env steps of 2 envs x 5 steps, trust checks at 40 and 80 steps.
+    for set in [
+        "net.trunk.hidden=[16,16]",
+        "net.actor_hidden=[16]",
+        "net.critic_hidden=[16]",
+        "a2c.num_envs=2",
+        "env_steps=100",
+        "fd.pretrain_updates=10",
+        "per.capacity=20000",
+        "log.every_updates=5",
+        "log.checkpoint_every_updates=10",
+        "log.eval_episodes=1",
+        "doc.trust.window={ steps = 40 }",
+    ] {
+        args.extend_from_slice(&["--set", set]);
+    }
+    let o = ocirl(&args);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let c = read(&rrd).expect("a whole recording, footer included");
+    assert!(c.footers >= 1);
+    for t in ["env_steps", "updates", "sim_time", "episode_time"] {
+        assert!(c.timelines.contains(t), "timeline {t} in {:?}", c.timelines);
+    }
+    for e in [
+        // Pre-training's row, then the Explorer's and the Expert's (100 env steps end no
+        // training episode, so the rows have no training return here).
+        "/training/policy/losses/imitation_loss",
+        "/training/expert/eval_success_rate_pct",
+        "/training/explorer/losses/clip_value",
+        "/training/expert/losses/trust_accepted_total",
+        "/training/trust_checks",
+    ] {
+        assert!(c.rows.contains_key(e), "{e} in {:?}", c.rows.keys());
+    }
+    // The periodic evaluations' episodes, labelled by the update count.
+    assert!(
+        c.rows
+            .keys()
+            .any(|k| k.starts_with("/episodes/u") && k.ends_with("/car")),
+        "{:?}",
+        c.rows.keys()
+    );
+    assert_eq!(c.activations, 1);
 }
 
 #[test]
