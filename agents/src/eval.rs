@@ -342,6 +342,14 @@ pub trait EpisodeObserver {
     fn end_episode(&mut self, row: &EpisodeRow) {
         let _ = row;
     }
+
+    /// A2CfDoC checked its trust region: `check` is the decision, made after its two agents
+    /// drove the same episode for this observer (the Explorer's drive, then the Expert's,
+    /// labelled `trust_NNNN_explorer_...` and `trust_NNNN_expert_...`), with the weights the
+    /// check compared. By default nothing.
+    fn trust_check(&mut self, check: &crate::train::TrustCheckRow) {
+        let _ = check;
+    }
 }
 
 /// The observer that watches nothing.

@@ -52,6 +52,19 @@ pub struct EpisodeTab {
     pub raster: bool,
 }
 
+/// One of A2CfDoC's trust checks: the two agents' drives of the same episode.
+#[derive(Debug, Clone)]
+pub struct TwinTab {
+    /// The tab's title ("trust check 3: accepted").
+    pub title: String,
+    pub explorer: EpisodeTab,
+    pub expert: EpisodeTab,
+}
+
+/// Trust checks that get a twin tab (the first ones; the rest stay in the entity tree and
+/// in the `trust checks` log).
+pub const MAX_TWIN_TABS: usize = 12;
+
 /// The legend, logged as a text document at [`LEGEND_ENTITY`].
 pub const LEGEND: &str = "\
 # ocirl recording
@@ -79,12 +92,14 @@ pub const LEGEND_ENTITY: &str = "legend";
 
 /// Sends the default blueprint for `towns` (their entity roots, `town/<name>`) and
 /// `episodes` to `rec`, activating it and making it the default for ocirl's recordings; with
-/// `training`, a first tab shows the learning curves ([`crate::rerun_log::CurveLogger`]).
+/// `training`, a first tab shows the learning curves ([`crate::rerun_log::CurveLogger`]), then
+/// a tab per A2CfDoC trust check in `twins`.
 pub fn send(
     rec: &RecordingStream,
     towns: &[String],
     episodes: &[EpisodeTab],
     training: bool,
+    twins: &[TwinTab],
 ) -> RecordingStreamResult<()> {
     let (bp_rec, storage) = RecordingStreamBuilder::new(APP_ID).blueprint().memory()?;
     // The viewer identifies blueprint data by this timeline.
@@ -93,6 +108,9 @@ pub fn send(
     let mut tabs = Vec::new();
     if training {
         tabs.push(training_tab(&bp_rec, &mut ids)?);
+    }
+    for twin in twins.iter().take(MAX_TWIN_TABS) {
+        tabs.push(twin_tab(&bp_rec, &mut ids, towns, twin)?);
     }
     for ep in episodes.iter().take(MAX_EPISODE_TABS) {
         tabs.push(episode_tab(&bp_rec, &mut ids, towns, ep)?);
@@ -259,6 +277,14 @@ fn training_tab(rec: &RecordingStream, ids: &mut Ids) -> RecordingStreamResult<I
         view(
             rec,
             ids,
+            "TimeSeries",
+            "trust checks: window returns, |difference| vs beta",
+            "/",
+            &["/training/trust/**".to_string()],
+        )?,
+        view(
+            rec,
+            ids,
             "TextLog",
             "trust checks",
             "/",
@@ -272,7 +298,7 @@ fn training_tab(rec: &RecordingStream, ids: &mut Ids) -> RecordingStreamResult<I
         ContainerKind::Vertical,
         None,
         &right,
-        Some(&[3.0, 1.0, 1.0]),
+        Some(&[3.0, 1.0, 2.0, 1.0]),
     )?;
     container(
         rec,
@@ -284,21 +310,82 @@ fn training_tab(rec: &RecordingStream, ids: &mut Ids) -> RecordingStreamResult<I
     )
 }
 
-/// One episode's tab (module docs).
-fn episode_tab(
+/// A trust check's tab: both cars in one 3D view (the Explorer orange, the Expert blue, the
+/// camera on the Expert), their step rewards, speeds and events side by side.
+fn twin_tab(
     rec: &RecordingStream,
     ids: &mut Ids,
     towns: &[String],
-    ep: &EpisodeTab,
+    twin: &TwinTab,
 ) -> RecordingStreamResult<Item> {
-    let root = format!("/{}", ep.root);
-    let mut contents: Vec<String> = towns.iter().map(|t| format!("/{t}/**")).collect();
-    contents.extend(towns.iter().map(|t| format!("- /{t}/props")));
-    contents.push(format!("{root}/**"));
-    contents.push(format!("- {root}/raster"));
-    let scene = view(rec, ids, "3D", &format!("3D: {}", ep.title), "/", &contents)?;
-    // The first camera: 18 m behind the start and 11 m up, looking at the car, which it
-    // then follows (`tracking_entity`).
+    let roots = [&twin.explorer.root, &twin.expert.root].map(|r| format!("/{r}"));
+    let contents = scene_contents(towns, &roots);
+    let scene = view(
+        rec,
+        ids,
+        "3D",
+        &format!("3D: {}", twin.title),
+        "/",
+        &contents,
+    )?;
+    follow(rec, &scene, &twin.expert)?;
+    let both =
+        |leaf: &str| -> Vec<String> { roots.iter().map(|r| format!("{r}/{leaf}")).collect() };
+    let mut actions = both("action/steer");
+    actions.extend(both("action/throttle_brake"));
+    let side = vec![
+        view(
+            rec,
+            ids,
+            "TimeSeries",
+            "reward per step (explorer, expert)",
+            "/",
+            &both("reward/total"),
+        )?,
+        view(
+            rec,
+            ids,
+            "TimeSeries",
+            "speed (km/h)",
+            "/",
+            &both("speed_kmh"),
+        )?,
+        view(rec, ids, "TimeSeries", "action", "/", &actions)?,
+        view(
+            rec,
+            ids,
+            "TextLog",
+            "events (explorer, expert)",
+            "/",
+            &both("events"),
+        )?,
+    ];
+    let side = container(rec, ids, ContainerKind::Vertical, None, &side, None)?;
+    container(
+        rec,
+        ids,
+        ContainerKind::Horizontal,
+        Some(&twin.title),
+        &[scene, side],
+        Some(&[3.0, 2.0]),
+    )
+}
+
+/// What a 3D view shows: the towns without their props, and the episodes under `roots`
+/// without their raster images.
+fn scene_contents(towns: &[String], roots: &[String]) -> Vec<String> {
+    let mut q: Vec<String> = towns.iter().map(|t| format!("/{t}/**")).collect();
+    q.extend(towns.iter().map(|t| format!("- /{t}/props")));
+    for r in roots {
+        q.push(format!("{r}/**"));
+        q.push(format!("- {r}/raster"));
+    }
+    q
+}
+
+/// The first camera of `scene`: 18 m behind `ep`'s start and 11 m up, looking at its car,
+/// which it then follows (`tracking_entity`).
+fn follow(rec: &RecordingStream, scene: &Item, ep: &EpisodeTab) -> RecordingStreamResult<()> {
     let [x, y, yaw] = ep.start;
     let (s, c) = yaw.sin_cos();
     let eye = [(x - 18.0 * c) as f32, (y - 18.0 * s) as f32, 11.0];
@@ -308,8 +395,21 @@ fn episode_tab(
             .with_position(eye)
             .with_look_target([x as f32, y as f32, 0.0])
             .with_eye_up([0.0, 0.0, 1.0])
-            .with_tracking_entity(format!("{root}/car").as_str()),
-    )?;
+            .with_tracking_entity(format!("/{}/car", ep.root).as_str()),
+    )
+}
+
+/// One episode's tab (module docs).
+fn episode_tab(
+    rec: &RecordingStream,
+    ids: &mut Ids,
+    towns: &[String],
+    ep: &EpisodeTab,
+) -> RecordingStreamResult<Item> {
+    let root = format!("/{}", ep.root);
+    let contents = scene_contents(towns, std::slice::from_ref(&root));
+    let scene = view(rec, ids, "3D", &format!("3D: {}", ep.title), "/", &contents)?;
+    follow(rec, &scene, ep)?;
     let plot = |rec: &RecordingStream, ids: &mut Ids, name: &str, q: &[&str]| {
         let q: Vec<String> = q.iter().map(|e| format!("{root}/{e}")).collect();
         view(rec, ids, "TimeSeries", name, "/", &q)

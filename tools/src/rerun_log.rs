@@ -36,6 +36,8 @@
 //! | `episodes/<label>/events` | TextLog: start, collision, lane invasion, off road, success, end reason, summary | when they happen |
 //! | `episodes/<label>/raster` | Image (RGB) of the bird's-eye raster | every step, when the env renders one |
 //! | `training/<series>/...` | Scalars: learning curves, `ocirl train` only ([`CurveLogger`]) | every logged row |
+//! | `training/trust/{r_explorer,r_expert,difference,threshold}`, `training/trust_checks` | Scalars, TextLog: A2CfDoC's trust checks | each check |
+//! | `episodes/trust_NNNN_{explorer,expert}_<label>/...` | both agents' drive of the same episode at check NNNN, as any episode | each check |
 //!
 //! Every plotted series has a static `SeriesLines` with its name (and unit) and colour. The
 //! per-step geometry and scalars are buffered and sent as columns
@@ -157,6 +159,8 @@ pub struct RerunRecorder {
     tabs: Vec<crate::rerun_blueprint::EpisodeTab>,
     /// Whether learning curves are logged ([`RerunRecorder::curves`]).
     training: bool,
+    /// A2CfDoC's twin drives, one pair per trust check.
+    twins: Vec<crate::rerun_blueprint::TwinTab>,
     error: Option<String>,
 }
 
@@ -265,6 +269,7 @@ impl RerunRecorder {
             group: None,
             tabs: Vec::new(),
             training: false,
+            twins: Vec::new(),
             error: None,
         })
     }
@@ -394,7 +399,8 @@ impl RerunRecorder {
         let towns: Vec<String> = self.towns.iter().map(|(_, r)| r.clone()).collect();
         let tabs = self.tabs.clone();
         let training = self.training;
-        self.log(|rec| crate::rerun_blueprint::send(rec, &towns, &tabs, training));
+        let twins = self.twins.clone();
+        self.log(|rec| crate::rerun_blueprint::send(rec, &towns, &tabs, training, &twins));
     }
 }
 
@@ -470,7 +476,8 @@ impl EpisodeObserver for RerunRecorder {
             start: [p.x, p.y, p.yaw],
             raster: env.raster_shape().is_some(),
         });
-        self.log_series_styles(&root);
+        let agent = twin_agent(label);
+        self.log_series_styles(&root, agent);
         self.log_ray_styles(&root);
         // A live viewer gets the layout as episodes arrive; a file gets it once, when closed.
         if matches!(self.target, Target::Spawn) && self.tabs.len() <= MAX_EPISODE_TABS {
@@ -497,6 +504,11 @@ impl EpisodeObserver for RerunRecorder {
             env.info().seed,
             env.time_limit()
         );
+        // A2CfDoC's Explorer drives orange beside the Expert's blue.
+        let car_color = match agent {
+            Some("explorer") => rerun::Color::from_rgb(255, 140, 30),
+            _ => rerun::Color::from_rgb(60, 110, 255),
+        };
         self.log(|rec| {
             rec.log(
                 format!("{root}/route"),
@@ -507,7 +519,7 @@ impl EpisodeObserver for RerunRecorder {
             rec.log(
                 format!("{root}/car"),
                 &rerun::Boxes3D::from_centers_and_half_sizes([center], [half])
-                    .with_colors([rerun::Color::from_rgb(60, 110, 255)])
+                    .with_colors([car_color])
                     .with_fill_mode(rerun::FillMode::Solid),
             )?;
             rec.log(
@@ -627,6 +639,64 @@ impl EpisodeObserver for RerunRecorder {
         if full {
             self.flush_columns();
         }
+    }
+
+    /// Pairs the two drives just recorded into a twin tab and logs the check's window
+    /// returns (`training/trust/{r_explorer,r_expert,difference,threshold}` on `env_steps`) and
+    /// its decision as an event.
+    fn trust_check(&mut self, check: &ocirl_agents::train::TrustCheckRow) {
+        let n = self.twins.len();
+        let d = check.r_explorer - check.r_expert;
+        let verdict = if check.accepted {
+            "accepted"
+        } else {
+            "rejected"
+        };
+        let text = format!(
+            "trust check {n} at {} env steps: {verdict}: R_explorer {:.1}, R_expert {:.1}, \
+             |difference| {:.1} vs beta {:.1} (margin {:.1})",
+            check.step,
+            check.r_explorer,
+            check.r_expert,
+            d.abs(),
+            check.threshold,
+            check.threshold - d.abs()
+        );
+        let k = self.tabs.len();
+        if k >= 2
+            && [&self.tabs[k - 2], &self.tabs[k - 1]]
+                .iter()
+                .all(|t| t.root.contains("/trust_"))
+        {
+            let expert = self.tabs.pop().expect("two tabs");
+            let explorer = self.tabs.pop().expect("two tabs");
+            self.twins.push(crate::rerun_blueprint::TwinTab {
+                title: format!("trust check {n}: {verdict}"),
+                explorer,
+                expert,
+            });
+        }
+        self.log(|rec| {
+            rec.set_time_sequence("env_steps", check.step as i64);
+            for (name, v) in [
+                ("r_explorer", check.r_explorer),
+                ("r_expert", check.r_expert),
+                ("difference", d),
+                ("threshold", check.threshold),
+            ] {
+                if v.is_finite() {
+                    rec.log(format!("training/trust/{name}"), &rerun::Scalars::single(v))?;
+                }
+            }
+            rec.log(
+                "training/trust_checks",
+                &rerun::TextLog::new(text).with_level(if check.accepted {
+                    rerun::TextLogLevel::INFO
+                } else {
+                    rerun::TextLogLevel::WARN
+                }),
+            )
+        });
     }
 
     fn end_episode(&mut self, row: &EpisodeRow) {
@@ -753,11 +823,11 @@ impl RerunRecorder {
 impl RerunRecorder {
     /// Names, colours and units of an episode's plotted series (static, so they hold for
     /// the whole episode): the plots' legends then read "steer [-1, 1]", "speed (km/h)", ...
-    fn log_series_styles(&mut self, root: &str) {
+    fn log_series_styles(&mut self, root: &str, agent: Option<&str>) {
         let mut styles: Vec<(String, String, [u8; 3])> = vec![
             (
                 "action/steer".into(),
-                "steer [-1 left, 1 right]".into(),
+                "steer [-1 right, +1 left]".into(),
                 [90, 160, 255],
             ),
             (
@@ -781,6 +851,12 @@ impl RerunRecorder {
             };
             styles.push((format!("reward/{name}"), format!("reward: {name}"), rgb));
         }
+        // A twin drive's series say whose they are (the twin tab plots both agents').
+        if let Some(agent) = agent {
+            for (_, name, _) in &mut styles {
+                *name = format!("{agent} {name}");
+            }
+        }
         self.log(|rec| {
             for (path, name, [r, g, b]) in styles {
                 rec.log_static(
@@ -793,6 +869,16 @@ impl RerunRecorder {
             Ok(())
         });
     }
+}
+
+/// The agent of one of A2CfDoC's twin drives, from its label (`trust_0003_explorer_...`,
+/// see [`ocirl_agents::eval::EpisodeObserver::trust_check`]); `None` for any other episode.
+fn twin_agent(label: &str) -> Option<&'static str> {
+    let rest = label.strip_prefix("trust_")?;
+    let (_, rest) = rest.split_once('_')?;
+    ["explorer", "expert"]
+        .into_iter()
+        .find(|a| rest.starts_with(&format!("{a}_")))
 }
 
 /// Colours of the reward terms' lines (a qualitative palette, Tableau 10).
@@ -814,18 +900,16 @@ const PALETTE: [[u8; 3]; 10] = [
 /// `updates` timelines, under `training/<series>/` (`policy`, or A2CfDoC's `explorer` and
 /// `expert`): `episode_return`, `success_rate_pct`, `eval_success_rate_pct`, `eval_return`,
 /// `env_steps_per_s` and `losses/<term>` (every loss term, `log_std`, the gradient norms,
-/// A2CfDoC's `clip_value`, `trust_accepted_total`, ...). A change of the trust-check totals is
-/// also an event in `training/trust_checks`.
+/// A2CfDoC's `clip_value`, `trust_accepted_total`, ...). Each trust check itself comes through
+/// [`RerunRecorder`]'s `trust_check` (window returns, decision, the twin drives).
 pub struct CurveLogger {
     rec: RecordingStream,
-    /// (accepted, rejected) totals last seen.
-    trust: (u64, u64),
 }
 
 impl CurveLogger {
     /// Logs the rows of one progress report; errors are ignored (the recorder keeps the
     /// stream's first error for its own logging).
-    pub fn log(&mut self, p: &ocirl_agents::train::TrainProgress) {
+    pub fn log(&self, p: &ocirl_agents::train::TrainProgress) {
         let rec = &self.rec;
         rec.set_time_sequence("env_steps", p.env_steps as i64);
         rec.set_time_sequence("updates", p.updates as i64);
@@ -851,31 +935,6 @@ impl CurveLogger {
             for (path, v) in scalars {
                 let _ = rec.log(path, &rerun::Scalars::single(v));
             }
-            let total = |k: &str| row.losses.get(k).map(|v| *v as u64);
-            if let (Some(a), Some(r)) =
-                (total("trust_accepted_total"), total("trust_rejected_total"))
-                && (a, r) != self.trust
-            {
-                let (da, dr) = (
-                    a.saturating_sub(self.trust.0),
-                    r.saturating_sub(self.trust.1),
-                );
-                self.trust = (a, r);
-                let level = if da > 0 {
-                    rerun::TextLogLevel::INFO
-                } else {
-                    rerun::TextLogLevel::WARN
-                };
-                let _ = rec.log(
-                    "training/trust_checks",
-                    &rerun::TextLog::new(format!(
-                        "trust checks at {} env steps: {da} accepted, {dr} rejected since the \
-                         last row ({a} accepted, {r} rejected in all)",
-                        p.env_steps
-                    ))
-                    .with_level(level),
-                );
-            }
         }
     }
 }
@@ -887,7 +946,6 @@ impl RerunRecorder {
         self.training = true;
         Some(CurveLogger {
             rec: self.rec.clone()?,
-            trust: (0, 0),
         })
     }
 }

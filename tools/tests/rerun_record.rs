@@ -265,6 +265,22 @@ fn a2cfdoc_training_records_its_curves_trust_checks_and_evaluations() {
     }
     let o = ocirl(&args);
     assert!(o.status.success(), "stderr: {}", stderr(&o));
+    // Recording changes no result: the same run without --rerun ends bit-identical.
+    let plain = dir.path().join("plain");
+    let mut plain_args: Vec<&str> = args.clone();
+    let at = plain_args.iter().position(|a| *a == "--rerun").unwrap();
+    plain_args.drain(at..at + 2);
+    let out_at = plain_args.iter().position(|a| *a == "--out").unwrap();
+    plain_args[out_at + 1] = plain.to_str().unwrap();
+    let o = ocirl(&plain_args);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    for f in ["checks.csv", "policy.safetensors"] {
+        let (a, b) = (
+            std::fs::read(run.join(f)).unwrap(),
+            std::fs::read(plain.join(f)).unwrap(),
+        );
+        assert!(a == b, "{f} differs with --rerun");
+    }
     let c = read(&rrd).expect("a whole recording, footer included");
     assert!(c.footers >= 1);
     for t in ["env_steps", "updates", "sim_time", "episode_time"] {
@@ -278,6 +294,13 @@ fn a2cfdoc_training_records_its_curves_trust_checks_and_evaluations() {
         "/training/explorer/losses/clip_value",
         "/training/expert/losses/trust_accepted_total",
         "/training/trust_checks",
+        "/training/trust/r_explorer",
+        "/training/trust/r_expert",
+        "/training/trust/threshold",
+        // Both agents drove the same episode at each check (two checks: 40 and 80 steps).
+        "/episodes/trust_0000_explorer_eval_0000_navigation/car",
+        "/episodes/trust_0000_expert_eval_0000_navigation/car",
+        "/episodes/trust_0001_expert_eval_0000_navigation/reward/total",
     ] {
         assert!(c.rows.contains_key(e), "{e} in {:?}", c.rows.keys());
     }

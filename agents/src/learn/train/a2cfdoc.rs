@@ -47,13 +47,16 @@
 use std::path::{Path, PathBuf};
 
 use crate::dataset::Dataset;
+use crate::eval::{EpisodeObserver, EvalConfig, evaluate_observed};
 use crate::nets::copy_weights;
 use crate::train::a2c::rmsprop;
 use crate::train::a2cfd::{self, A2cfd};
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
-use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, row};
+use crate::train::driver::{
+    Counters, Eval, Labelled, Learner, Losses, Net, Plan, Step, Terms, Update, row,
+};
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
-use crate::train::policy::obs_shape;
+use crate::train::policy::{BorrowedPolicy, obs_shape};
 use crate::train::rollout::{Rollouts, Segment, draw_noise};
 use crate::train::{Phase, TrainConfig, TrainError, TrustCheckRow};
 use crate::trust::{TrustCheck, TrustDecision, TrustRegion};
@@ -133,7 +136,9 @@ impl Learner for A2cfdoc<'_> {
         let (seg, expert_seg, mut terms) = self.interact(&mut u)?;
         let expert_reward = expert_seg.reward_per_step();
         terms.push(("expert_reward_per_step".into(), expert_reward));
-        let (accepted, rejected) = self.trust_region(&seg, &expert_seg, u.ends_segment)?;
+        let observer = u.observer.take();
+        let (accepted, rejected) =
+            self.trust_region(&seg, &expert_seg, u.ends_segment, observer)?;
         terms.push(("trust_accepted".into(), accepted as f64));
         terms.push(("trust_rejected".into(), rejected as f64));
         Ok(Step::played(&seg, terms))
@@ -307,6 +312,7 @@ impl A2cfdoc<'_> {
         seg: &Segment,
         expert_seg: &Segment,
         segment_ends: bool,
+        mut observer: Option<&mut dyn EpisodeObserver>,
     ) -> Result<(u64, u64), TrainError> {
         let (mut accepted, mut rejected) = (0, 0);
         for t in 0..seg.t {
@@ -319,6 +325,15 @@ impl A2cfdoc<'_> {
                     cut || seg.ended(t, b),
                     cut || expert_seg.ended(t, b),
                 );
+                // Before the weights move: the observer sees the two networks the check
+                // compared drive the same episode.
+                if let (
+                    Some(obs),
+                    TrustDecision::Accept(c) | TrustDecision::Reject { check: c, .. },
+                ) = (observer.as_deref_mut(), &decision)
+                {
+                    self.twin_drives(obs, &check_row(c))?;
+                }
                 match decision {
                     TrustDecision::Continue => continue,
                     TrustDecision::Accept(c) => {
@@ -341,6 +356,42 @@ impl A2cfdoc<'_> {
             write_checks(&self.run_dir, &self.checks)?;
         }
         Ok((accepted, rejected))
+    }
+}
+
+impl A2cfdoc<'_> {
+    /// The Explorer and the Expert each drive the same episode (the run's evaluation town,
+    /// `log.eval_seed`, a navigation route: the same one at every check, so that checks
+    /// compare), shown to `observer` as `trust_NNNN_explorer_...` and `trust_NNNN_expert_...`,
+    /// then the check itself. Evaluation envs and no training randomness: the run's results do
+    /// not change.
+    fn twin_drives(
+        &self,
+        observer: &mut dyn EpisodeObserver,
+        check: &TrustCheckRow,
+    ) -> Result<(), TrainError> {
+        let config = self.config;
+        let mut eval = EvalConfig::new(&config.town, 1, config.log.eval_seed);
+        eval.env = config.env_config();
+        eval.tasks = vec![ocirl_towns::RouteKind::Navigation];
+        let spec = crate::train::env_spec(self.explorer.a2c.envs.env());
+        let n = self.checks.len();
+        for (agent, net) in [
+            ("explorer", &self.explorer.a2c.net),
+            ("expert", &self.expert),
+        ] {
+            let mut policy = BorrowedPolicy {
+                net: &net.net,
+                spec: &spec,
+            };
+            let mut labelled = Labelled {
+                inner: &mut *observer,
+                prefix: format!("trust_{n:04}_{agent}"),
+            };
+            evaluate_observed(&eval, &mut policy, |_| {}, &mut labelled)?;
+        }
+        observer.trust_check(check);
+        Ok(())
     }
 }
 

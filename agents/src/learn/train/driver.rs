@@ -128,6 +128,8 @@ pub(crate) struct Update<'r> {
     pub ends_segment: bool,
     /// The run's generator.
     pub rng: &'r mut ChaCha8Rng,
+    /// The run's observer, if any (A2CfDoC shows it its agents' drives at a trust check).
+    pub observer: Option<&'r mut dyn EpisodeObserver>,
 }
 
 /// What one update did: its loss terms (averaged into the next rows) and its env steps.
@@ -332,6 +334,12 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
                     env_steps: self.c.env_steps,
                     ends_segment,
                     rng: &mut self.rng,
+                    observer: self
+                        .ctx
+                        .options
+                        .observer
+                        .as_deref_mut()
+                        .map(|o| o as &mut dyn EpisodeObserver),
                 })?;
                 losses.add(&step.terms);
                 self.c.updates += 1;
@@ -419,7 +427,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             Some(inner) => {
                 let mut labelled = Labelled {
                     inner: &mut **inner,
-                    updates: self.c.updates,
+                    prefix: format!("u{:08}", self.c.updates),
                 };
                 evaluate_observed(&eval, &mut policy, |_| {}, &mut labelled)?
             }
@@ -474,17 +482,19 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
     }
 }
 
-/// Prefixes episode labels with the update count: every periodic evaluation drives the same
-/// held-out episodes, whose own labels would repeat within a run.
-struct Labelled<'a> {
-    inner: &'a mut dyn EpisodeObserver,
-    updates: u64,
+/// Prefixes episode labels (with the update count: every periodic evaluation drives the same
+/// held-out episodes, whose own labels would repeat within a run; with the trust check and
+/// the agent for A2CfDoC's twin drives).
+pub(crate) struct Labelled<'a> {
+    pub inner: &'a mut dyn EpisodeObserver,
+    /// Put before each episode's label, with a `_`.
+    pub prefix: String,
 }
 
 impl EpisodeObserver for Labelled<'_> {
     fn begin_episode(&mut self, label: &str, env: &ocirl_sim::Env) {
         self.inner
-            .begin_episode(&format!("u{:08}_{label}", self.updates), env);
+            .begin_episode(&format!("{}_{label}", self.prefix), env);
     }
 
     fn step(&mut self, env: &ocirl_sim::Env, action: &ocirl_sim::Action, step: &ocirl_sim::Step) {
@@ -493,6 +503,10 @@ impl EpisodeObserver for Labelled<'_> {
 
     fn end_episode(&mut self, row: &crate::eval::EpisodeRow) {
         self.inner.end_episode(row);
+    }
+
+    fn trust_check(&mut self, check: &TrustCheckRow) {
+        self.inner.trust_check(check);
     }
 }
 
