@@ -191,7 +191,7 @@ fn temp_path(path: &Path) -> Result<PathBuf> {
 
 /// An entity-path-safe version of a name: ASCII letters, digits, `_` and `-`; anything else
 /// becomes `_`.
-fn slug(name: &str) -> String {
+pub(crate) fn slug(name: &str) -> String {
     let s: String = name
         .chars()
         .map(|c| {

@@ -288,6 +288,53 @@ fn the_study_stage_by_stage_gives_the_whole_runs_table() {
     assert!(stderr(&o).contains("different profile"), "{}", stderr(&o));
 }
 
+#[test]
+fn a_recorded_study_writes_a_recording_per_stage_and_the_same_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tmp.path().join("tiny.toml");
+    std::fs::write(&config, TINY_BC).unwrap();
+    let (plain, recorded, rrd) = (
+        tmp.path().join("plain"),
+        tmp.path().join("recorded"),
+        tmp.path().join("rrd"),
+    );
+    let o = reproduce(&config, &plain, &["--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = reproduce(
+        &config,
+        &recorded,
+        &["--quiet", "--rerun", rrd.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(plain.join("table1.json")).unwrap(),
+        std::fs::read(recorded.join("table1.json")).unwrap(),
+        "recording changes no result"
+    );
+    let mut names: Vec<String> = std::fs::read_dir(&rrd)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    // One per training and evaluation stage (a generated town's `seed:N` becomes `seed_N`).
+    for want in [
+        "eval_bc-s0_seed_5000_duration.rrd",
+        "train_bc-s0.rrd",
+        "eval_bc-s0_town2_duration.rrd",
+        "eval_autopilot_town2_duration.rrd",
+    ] {
+        assert!(names.iter().any(|n| n == want), "{want} in {names:?}");
+    }
+    assert!(
+        names.iter().all(|n| n.ends_with(".rrd")),
+        "no temporary file left: {names:?}"
+    );
+    for n in &names {
+        let bytes = std::fs::read(rrd.join(n)).unwrap();
+        assert_eq!(&bytes[..4], b"RRF2", "{n} is a Rerun file");
+    }
+}
+
 /// A tiny study with trainings (BC and A2CfDoC, one seed) for the kill test.
 const TINY_TRAINED: &str = r#"
 algos = ["bc", "a2cfdoc"]

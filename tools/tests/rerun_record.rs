@@ -7,6 +7,8 @@ use std::io::BufReader;
 use std::path::Path;
 use std::process::{Command, Output};
 
+mod common;
+
 use re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
 
@@ -220,17 +222,7 @@ fn collect_records_each_episode_under_its_own_path() {
 #[test]
 fn a2cfdoc_training_records_its_curves_trust_checks_and_evaluations() {
     let dir = tempfile::tempdir().unwrap();
-    let demos = dir.path().join("demos");
-    let o = ocirl(&[
-        "collect",
-        "--town",
-        "town1",
-        "--episodes",
-        "2",
-        "-o",
-        demos.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let demos = common::demos(dir.path(), false);
     let rrd = dir.path().join("train.rrd");
     let run = dir.path().join("run");
     let mut args = vec![

@@ -13,12 +13,13 @@ use ocirl_agents::autopilot::SteerNoise;
 use ocirl_agents::collect::{CollectConfig, collect_demos};
 use ocirl_agents::dataset::Dataset;
 use ocirl_agents::dataset::SaveOptions;
-use ocirl_agents::eval::Policy;
+use ocirl_agents::eval::{EpisodeObserver, Policy};
 use ocirl_agents::train::{Algo, Phase, TrainConfig, TrainOptions, TrainProgress};
 use ocirl_sim::EnvConfig;
 use serde::{Deserialize, Serialize};
 
 use super::profile::CollectProfile;
+use crate::rerun_log::RerunRecorder;
 
 /// One training run of the study: its algorithm and seed (the run's identity) and the
 /// learners' config, built and validated when the plan is made.
@@ -116,8 +117,13 @@ fn pretrain_updates(config: &TrainConfig) -> u64 {
     }
 }
 
-/// Trains `job`; `progress` gets the fraction done.
-pub fn train(job: &TrainJob, progress: &dyn Fn(f64)) -> Result<TrainedRun> {
+/// Trains `job`; `progress` gets the fraction done; `recorder`, when given, gets the periodic
+/// evaluations' episodes, the learning curves and A2CfDoC's trust checks (`--rerun DIR`).
+pub fn train(
+    job: &TrainJob,
+    progress: &dyn Fn(f64),
+    mut recorder: Option<&mut RerunRecorder>,
+) -> Result<TrainedRun> {
     let config = &job.config;
     let demos =
         if config.algo.needs_demos() {
@@ -134,7 +140,11 @@ pub fn train(job: &TrainJob, progress: &dyn Fn(f64)) -> Result<TrainedRun> {
         std::fs::remove_dir_all(&job.run_dir)
             .with_context(|| format!("clearing {}", job.run_dir.display()))?;
     }
+    let curves = recorder.as_mut().and_then(|r| r.curves());
     let mut on_progress = |p: &TrainProgress| {
+        if let Some(c) = &curves {
+            c.log(p);
+        }
         if p.total_updates > 0 {
             progress(p.updates as f64 / p.total_updates as f64);
         }
@@ -146,6 +156,7 @@ pub fn train(job: &TrainJob, progress: &dyn Fn(f64)) -> Result<TrainedRun> {
         TrainOptions {
             resume,
             progress: Some(&mut on_progress),
+            observer: recorder.map(|r| r as &mut dyn EpisodeObserver),
             ..TrainOptions::default()
         },
     )
@@ -157,6 +168,8 @@ pub fn train(job: &TrainJob, progress: &dyn Fn(f64)) -> Result<TrainedRun> {
             job.run_dir.display()
         )
     })?;
+    // The curve logger holds a handle on the recording, closed when the last one goes.
+    drop(curves);
     let k = pretrain_updates(config) as f64;
     let curve = summary
         .curve

@@ -66,6 +66,12 @@ pub struct ReproduceArgs {
     /// the results.
     #[arg(long, value_name = "ID", conflicts_with = "resume")]
     pub stage: Option<String>,
+    /// Write a Rerun recording of every training and evaluation stage that runs into this
+    /// folder (`train_a2c-s0.rrd`, `eval_bc-s0_town2_duration.rrd`, ...; view one with `rerun
+    /// FILE.rrd`). Recording changes no result and is not part of the profile; stages already
+    /// done in `--out` are not rerun, so they get none.
+    #[arg(long, value_name = "DIR")]
+    pub rerun: Option<PathBuf>,
 }
 
 /// The profile these flags make.
@@ -92,14 +98,26 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     if args.plan_only {
         return print_plan(&args.out, &profile, args.json);
     }
+    if let Some(dir) = &args.rerun {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the recordings folder {}", dir.display()))?;
+    }
+    let rerun = args.rerun.as_deref();
     if let Some(id) = &args.stage {
-        let stages = plan::stages(&args.out, &profile)?;
+        let stages = plan::stages_recorded(&args.out, &profile, rerun)?;
         let fingerprint = fingerprint(&profile);
         let line = records::run_stage(&args.out, &fingerprint, stages, id, args.quiet)?;
         return crate::eval::print_stdout(&format!("{line}\n"));
     }
     let command: Vec<String> = std::env::args().collect();
-    let outcome = run_study(&args.out, &profile, args.resume, args.quiet, &command)?;
+    let outcome = run_study(
+        &args.out,
+        &profile,
+        args.resume,
+        args.quiet,
+        &command,
+        rerun,
+    )?;
     crate::eval::print_stdout(&outcome)
 }
 
@@ -134,18 +152,20 @@ fn print_plan(dir: &Path, profile: &Profile, json: bool) -> Result<()> {
     crate::eval::print_stdout(&text)
 }
 
-/// Runs (or resumes) the study in `dir` and writes the results; returns the text for the
-/// terminal (Table 1 and where the files are).
+/// Runs (or resumes) the study in `dir` and writes the results, the stages that run
+/// recorded into `rerun` when given; returns the text for the terminal (Table 1 and where the
+/// files are).
 pub fn run_study(
     dir: &Path,
     profile: &Profile,
     resume: bool,
     quiet: bool,
     command: &[String],
+    rerun: Option<&Path>,
 ) -> Result<String> {
     // The plan first: every training config is built and checked before the folder is
     // touched.
-    let stages = plan::stages(dir, profile)?;
+    let stages = plan::stages_recorded(dir, profile, rerun)?;
     let toml = profile.to_toml();
     let runner = Runner::open(dir, &fingerprint(profile), resume, quiet)?;
     write_atomic(&dir.join("profile.toml"), toml.as_bytes())?;

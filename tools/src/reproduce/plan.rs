@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, ensure};
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig};
-use ocirl_agents::eval::{EvalConfig, EvalReport, Policy, evaluate_with};
+use ocirl_agents::eval::{EvalConfig, EvalReport, Policy, evaluate_observed, evaluate_with};
 use ocirl_agents::overrides::set_dotted;
 use ocirl_agents::train::{Algo, TrainConfig};
 use ocirl_agents::trust::BetaScale;
@@ -34,6 +34,7 @@ use super::learn::{self, TrainJob};
 use super::profile::Profile;
 use super::stages::{Stage, StageCtx, StageKind, write_atomic};
 use super::table1;
+use crate::rerun_log::RerunRecorder;
 
 /// How an evaluation drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -456,6 +457,16 @@ fn eval_cost(profile: &Profile, mode: Mode, episodes: usize) -> f64 {
 /// config is built here ([`training_runs`]), so a bad profile is an error before any stage
 /// runs.
 pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>> {
+    stages_recorded(dir, profile, None)
+}
+
+/// [`stages`] whose training and evaluation stages each write a Rerun recording into
+/// `rerun` (`ocirl reproduce --rerun DIR`: [`recording_path`]); recording changes no result.
+pub fn stages_recorded<'s>(
+    dir: &'s Path,
+    profile: &'s Profile,
+    rerun: Option<&'s Path>,
+) -> Result<Vec<Stage<'s>>> {
     let mut out = Vec::new();
     let runs = training_runs(dir, profile)?;
     // A policy is evaluated in the world it was trained in (its control period is part of
@@ -498,14 +509,20 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>>
         if job.algo.needs_demos() {
             after.insert(0, collect_stage_id(&demos_name(&job.config.env)));
         }
+        let stage_id = format!("train/{id}");
         out.push(Stage {
             kind: StageKind::Train,
             outputs: vec![PathBuf::from("runs").join(&id)],
-            id: format!("train/{id}"),
+            id: stage_id.clone(),
             after,
             cost: learn::estimated_cost(&job.config),
             work: Box::new(move |ctx: &StageCtx<'_>| {
-                let run = learn::train(&job, &|f| ctx.set_fraction(f))?;
+                let mut recorder = recorder(rerun, &stage_id)?;
+                let run = learn::train(&job, &|f| ctx.set_fraction(f), recorder.as_mut());
+                // Closed on every path, so a failed stage leaves a whole recording.
+                let closed = recorder.map(RerunRecorder::finish).transpose();
+                let run = run?;
+                closed?;
                 let json = serde_json::to_string_pretty(&run)?;
                 write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
                 Ok(format!(
@@ -532,8 +549,9 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>>
                 let world = worlds.get(&policy).cloned().unwrap_or_default();
                 let policy = policy.clone();
                 let town = town.clone();
+                let stage_id = format!("eval/{policy}/{town}/{}", mode.name());
                 out.push(Stage {
-                    id: format!("eval/{policy}/{town}/{}", mode.name()),
+                    id: stage_id.clone(),
                     kind: StageKind::Eval,
                     after,
                     outputs: vec![eval_path(&policy, &town, mode)],
@@ -542,7 +560,11 @@ pub fn stages<'s>(dir: &'s Path, profile: &'s Profile) -> Result<Vec<Stage<'s>>>
                         let mut p = make_policy(ctx.dir, &policy)?;
                         let mut config = eval_config(profile, &town, mode, episodes);
                         config.env.world = world.clone();
-                        let report = run_eval(ctx, &config, p.as_mut())?;
+                        let mut recorder = recorder(rerun, &stage_id)?;
+                        let report = run_eval(ctx, &config, p.as_mut(), recorder.as_mut());
+                        let closed = recorder.map(RerunRecorder::finish).transpose();
+                        let report = report?;
+                        closed?;
                         let path = ctx.dir.join(eval_path(&policy, &town, mode));
                         write_atomic(&path, report.to_json().as_bytes())?;
                         let ok = report
@@ -583,20 +605,39 @@ fn make_policy(dir: &Path, id: &str) -> Result<Box<dyn Policy>> {
     }
 }
 
-/// Evaluates with per-episode progress.
+/// Evaluates with per-episode progress, showing the episodes to `recorder` if any.
 fn run_eval(
     ctx: &StageCtx<'_>,
     config: &EvalConfig,
     policy: &mut dyn Policy,
+    recorder: Option<&mut RerunRecorder>,
 ) -> Result<EvalReport> {
     let mut done = 0usize;
     let n = config.episodes.max(1);
-    let report = evaluate_with(config, policy, |_| {
+    let on_episode = |_: &ocirl_agents::eval::EpisodeRow| {
         done += 1;
         ctx.set_fraction(done as f64 / n as f64);
-    })
+    };
+    let report = match recorder {
+        Some(r) => evaluate_observed(config, policy, on_episode, r),
+        None => evaluate_with(config, policy, on_episode),
+    }
     .with_context(|| format!("evaluating on {}", config.env.town))?;
     Ok(report)
+}
+
+/// Where stage `id`'s recording goes in `dir`: `train/a2c-s0` -> `DIR/train_a2c-s0.rrd`,
+/// `eval/bc-s0/seed:5000/duration` -> `DIR/eval_bc-s0_seed_5000_duration.rrd` (a file name
+/// of letters, digits, `-` and `_` only).
+pub fn recording_path(dir: &Path, id: &str) -> PathBuf {
+    dir.join(format!("{}.rrd", crate::rerun_log::slug(id)))
+}
+
+/// The recorder of stage `id` when the study records (`rerun`), else `None`.
+fn recorder(rerun: Option<&Path>, id: &str) -> Result<Option<RerunRecorder>> {
+    rerun
+        .map(|d| RerunRecorder::to_file(&recording_path(d, id), &format!("ocirl reproduce {id}")))
+        .transpose()
 }
 
 /// Reads a stored evaluation.
