@@ -128,9 +128,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     ))?;
     // The learning curves go into the recording live (the periodic evaluations' episodes
     // through the observer below).
-    let mut curves = recorder.as_mut().and_then(|r| r.curves());
+    let curves = recorder.as_mut().and_then(|r| r.curves());
     let mut on_progress = |p: &TrainProgress| {
-        if let Some(c) = curves.as_mut() {
+        if let Some(c) = &curves {
             c.log(p);
         }
         bar.set_length(p.total_updates.max(1));

@@ -168,8 +168,6 @@ pub fn train(
             job.run_dir.display()
         )
     })?;
-    // The curve logger holds a handle on the recording, closed when the last one goes.
-    drop(curves);
     let k = pretrain_updates(config) as f64;
     let curve = summary
         .curve

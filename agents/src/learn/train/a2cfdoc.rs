@@ -47,13 +47,13 @@
 use std::path::{Path, PathBuf};
 
 use crate::dataset::Dataset;
-use crate::eval::{EpisodeObserver, EvalConfig, evaluate_observed};
+use crate::eval::{EpisodeObserver, evaluate_observed};
 use crate::nets::copy_weights;
 use crate::train::a2c::rmsprop;
 use crate::train::a2cfd::{self, A2cfd};
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
 use crate::train::driver::{
-    Counters, Eval, Labelled, Learner, Losses, Net, Plan, Step, Terms, Update, row,
+    Counters, Eval, Labelled, Learner, Losses, Net, Plan, Step, Terms, Update, row, run_eval_config,
 };
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
 use crate::train::policy::{BorrowedPolicy, obs_shape};
@@ -357,9 +357,7 @@ impl A2cfdoc<'_> {
         }
         Ok((accepted, rejected))
     }
-}
 
-impl A2cfdoc<'_> {
     /// The Explorer and the Expert each drive the same episode (the run's evaluation town,
     /// `log.eval_seed`, a navigation route: the same one at every check, so that checks
     /// compare), shown to `observer` as `trust_NNNN_explorer_...` and `trust_NNNN_expert_...`,
@@ -370,9 +368,7 @@ impl A2cfdoc<'_> {
         observer: &mut dyn EpisodeObserver,
         check: &TrustCheckRow,
     ) -> Result<(), TrainError> {
-        let config = self.config;
-        let mut eval = EvalConfig::new(&config.town, 1, config.log.eval_seed);
-        eval.env = config.env_config();
+        let mut eval = run_eval_config(self.config, 1);
         eval.tasks = vec![ocirl_towns::RouteKind::Navigation];
         let spec = crate::train::env_spec(self.explorer.a2c.envs.env());
         let n = self.checks.len();

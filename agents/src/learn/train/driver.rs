@@ -415,9 +415,7 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
         if config.log.eval_episodes == 0 {
             return Ok(None);
         }
-        let mut eval =
-            EvalConfig::new(&config.town, config.log.eval_episodes, config.log.eval_seed);
-        eval.env = config.env_config();
+        let eval = run_eval_config(config, config.log.eval_episodes);
         let mut policy = BorrowedPolicy {
             net: &self.learner.evaluated().net,
             spec: &self.spec,
@@ -480,6 +478,14 @@ impl<L: Learner> Driver<'_, '_, '_, L> {
             wall_s: 0.0,
         }
     }
+}
+
+/// The evaluation a run makes of its own networks: `episodes` on its town from `log.eval_seed`,
+/// in its env (the periodic evaluations; A2CfDoC's twin drives).
+pub(crate) fn run_eval_config(config: &TrainConfig, episodes: usize) -> EvalConfig {
+    let mut eval = EvalConfig::new(&config.town, episodes, config.log.eval_seed);
+    eval.env = config.env_config();
+    eval
 }
 
 /// Prefixes episode labels (with the update count: every periodic evaluation drives the same
