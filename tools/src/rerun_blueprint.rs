@@ -50,6 +50,8 @@ pub struct EpisodeTab {
     pub start: [f64; 3],
     /// Whether the episode logs a raster image.
     pub raster: bool,
+    /// For one of A2CfDoC's twin drives, whose: `"explorer"` or `"expert"`.
+    pub agent: Option<&'static str>,
 }
 
 /// One of A2CfDoC's trust checks: the two agents' drives of the same episode.

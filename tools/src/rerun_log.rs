@@ -470,13 +470,14 @@ impl EpisodeObserver for RerunRecorder {
         });
         self.episodes += 1;
         let p = env.pose();
+        let agent = twin_agent(label);
         self.tabs.push(crate::rerun_blueprint::EpisodeTab {
             root: root.clone(),
             title: root.rsplit('/').next().unwrap_or(&root).to_owned(),
             start: [p.x, p.y, p.yaw],
             raster: env.raster_shape().is_some(),
+            agent,
         });
-        let agent = twin_agent(label);
         self.log_series_styles(&root, agent);
         self.log_ray_styles(&root);
         // A live viewer gets the layout as episodes arrive; a file gets it once, when closed.
@@ -662,11 +663,11 @@ impl EpisodeObserver for RerunRecorder {
             check.threshold,
             check.threshold - d.abs()
         );
+        // The two drives just recorded, the Explorer's then the Expert's (`twin_agent`).
         let k = self.tabs.len();
         if k >= 2
-            && [&self.tabs[k - 2], &self.tabs[k - 1]]
-                .iter()
-                .all(|t| t.root.contains("/trust_"))
+            && self.tabs[k - 2].agent == Some("explorer")
+            && self.tabs[k - 1].agent == Some("expert")
         {
             let expert = self.tabs.pop().expect("two tabs");
             let explorer = self.tabs.pop().expect("two tabs");
