@@ -417,6 +417,48 @@ fn training_is_deterministic_and_resume_equals_an_uninterrupted_run() {
     }
 }
 
+/// `bc.lr_schedule` and `fd.pretrain_lr_schedule` change the updates they govern, and a run
+/// stopped and resumed follows the same course (the rate is a function of the update number).
+#[test]
+fn offline_learning_rate_schedules_apply_and_resume_on_course() {
+    let _torch = lock();
+    let data = demos(2, 300);
+    for (algo, key) in [
+        (Algo::Bc, "bc.lr_schedule"),
+        (Algo::A2cfd, "fd.pretrain_lr_schedule"),
+    ] {
+        let mut constant = tiny(algo);
+        if algo == Algo::A2cfd {
+            // Pre-training only: the interaction's rate is another setting.
+            constant.set("env_steps=0").unwrap();
+        }
+        let mut linear = constant.clone();
+        linear.set(&format!("{key}=linear")).unwrap();
+        let (a, b, r) = (
+            tempfile::tempdir().unwrap(),
+            tempfile::tempdir().unwrap(),
+            tempfile::tempdir().unwrap(),
+        );
+        train(&constant, Some(&data), a.path(), TrainOptions::default()).unwrap();
+        train(&linear, Some(&data), b.path(), TrainOptions::default()).unwrap();
+        assert!(
+            !same(&weights(a.path()), &weights(b.path())),
+            "{key}=linear trained the same network as a constant rate"
+        );
+        let stop = TrainOptions {
+            stop_after_updates: Some(10),
+            ..TrainOptions::default()
+        };
+        train(&linear, Some(&data), r.path(), stop).unwrap();
+        let resume = TrainOptions {
+            resume: true,
+            ..TrainOptions::default()
+        };
+        train(&linear, Some(&data), r.path(), resume).unwrap();
+        assert_same_weights(b.path(), r.path());
+    }
+}
+
 #[test]
 fn run_dir_config_and_checkpoint_errors_are_clear() {
     let _torch = lock();

@@ -3,7 +3,8 @@
 //! 1. **Pre-training** (`fd.pretrain_updates` = k updates, `A2cfd::update`): the replay
 //!    holds only the demonstrations; each update samples a prioritized mini-batch and minimises
 //!    the A2C loss on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with
-//!    RMSprop at `fd.pretrain_lr` and the gradient-norm clip.
+//!    RMSprop at `fd.pretrain_lr` (constant, or falling linearly to 0 over the k updates:
+//!    `fd.pretrain_lr_schedule`) and the gradient-norm clip.
 //! 2. **Training while interacting**: A2C's update ([`crate::train::a2c`]), where every update
 //!    also stores the segment's transitions in the replay (replacing the oldest, or the
 //!    lowest-priority, self-generated ones; demonstrations stay) and adds the loss of a
@@ -173,6 +174,11 @@ impl Learner for A2cfd<'_> {
             let (loss, mut terms) =
                 replay.step_loss(&self.a2c.net.net, config, u.rng, u.env_steps)?;
             let total = finite(u.number, "the pre-training loss", &loss)?;
+            let fd = &config.fd;
+            let lr = fd
+                .pretrain_lr_schedule
+                .at(fd.pretrain_lr, u.number, fd.pretrain_updates);
+            self.a2c.opt.set_lr(lr);
             let norm = self.a2c.opt.descend(&loss, config.a2c.max_grad_norm);
             replay.commit_priorities()?;
             terms.push(("total".into(), total));

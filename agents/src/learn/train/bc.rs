@@ -2,7 +2,7 @@
 //!
 //! The demonstration episodes are split into training and validation sets by whole episodes
 //! (`bc.validation_fraction`, shuffled with a seed derived from the run's). Each of `bc.updates`
-//! Adam updates draws a uniform mini-batch of training rows with the run's generator and
+//! Adam updates (at `bc.lr`, constant or falling linearly to 0: `bc.lr_schedule`) draws a uniform mini-batch of training rows with the run's generator and
 //! minimises either the negative log-likelihood of the expert action under the Gaussian policy
 //! (mean and log-std both learn) or the squared error of the mean (`bc.loss`), in training mode
 //! (dropout, batch statistics). The validation loss (same loss, evaluation mode, all held-out
@@ -175,6 +175,8 @@ impl Learner for Bc<'_> {
         let batch = bc.batch_size.min(n.max(2));
         let idx: Vec<usize> = (0..batch).map(|_| u.rng.random_range(0..n)).collect();
         let (o, a) = self.train_rows.batch(&idx);
+        self.opt
+            .set_lr(bc.lr_schedule.at(bc.lr, u.number, bc.updates));
         let loss = {
             let _s = crate::train::profile::span(crate::train::profile::Part::LossBackward);
             let _generator = torch_generator();

@@ -141,15 +141,30 @@ pub struct A2cConfig {
     pub stochastic: bool,
 }
 
-/// The learning rate's course over the interaction (`a2c.lr_schedule`).
+/// A learning rate's course over a budget (`a2c.lr_schedule` over the env steps,
+/// `bc.lr_schedule` and `fd.pretrain_lr_schedule` over the updates).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum LrSchedule {
-    /// `a2c.lr` throughout.
+    /// The configured rate throughout.
     #[default]
     Constant,
-    /// `a2c.lr * (1 - env_steps_done / env_steps)`: 0 when the budget is spent.
+    /// `lr * (1 - done / budget)`: 0 when the budget is spent.
     Linear,
+}
+
+impl LrSchedule {
+    /// The rate for a step that starts after `done` of `budget` (a function of the count
+    /// alone, so a resumed run continues the same course).
+    pub fn at(self, lr: f64, done: u64, budget: u64) -> f64 {
+        match self {
+            LrSchedule::Constant => lr,
+            LrSchedule::Linear => {
+                let remaining = 1.0 - done as f64 / budget.max(1) as f64;
+                lr * remaining.clamp(0.0, 1.0)
+            }
+        }
+    }
 }
 
 /// From this many envs, `a2c.env_threads = 0` steps them on one thread per core.
@@ -160,13 +175,7 @@ impl A2cConfig {
     /// `budget` env steps (a function of the env steps alone, so a resumed run continues
     /// the same course).
     pub fn lr_at(&self, done: u64, budget: u64) -> f64 {
-        match self.lr_schedule {
-            LrSchedule::Constant => self.lr,
-            LrSchedule::Linear => {
-                let remaining = 1.0 - done as f64 / budget.max(1) as f64;
-                self.lr * remaining.clamp(0.0, 1.0)
-            }
-        }
+        self.lr_schedule.at(self.lr, done, budget)
     }
 
     /// The env-stepping threads `env_threads` stands for (see there); 0 = one per core.
@@ -207,6 +216,10 @@ pub struct BcConfig {
     pub batch_size: usize,
     /// Adam learning rate. Default 1e-3.
     pub lr: f64,
+    /// How the learning rate moves over the updates: `constant` (default) or `linear` from
+    /// `lr` down to 0 at `updates`, so that the final network is not one noisy step of many
+    /// (closed-loop driving is sensitive to small changes of an imitating policy).
+    pub lr_schedule: LrSchedule,
     /// The loss. Default NLL.
     pub loss: BcLoss,
     /// Fraction of the demonstration episodes held out for the validation loss (split by
@@ -220,6 +233,7 @@ impl Default for BcConfig {
             updates: 20_000,
             batch_size: 256,
             lr: 1e-3,
+            lr_schedule: LrSchedule::Constant,
             loss: BcLoss::Nll,
             validation_fraction: 0.1,
         }
@@ -238,6 +252,9 @@ pub struct FdConfig {
     pub batch_size: usize,
     /// RMSprop learning rate of the pre-training phase. Default 7e-4.
     pub pretrain_lr: f64,
+    /// How the pre-training's learning rate moves over its `pretrain_updates`: `constant`
+    /// (default, the paper says nothing) or `linear` from `pretrain_lr` down to 0.
+    pub pretrain_lr_schedule: LrSchedule,
     /// `lambda_E`, margin (0.8) and the optional Q-filter of the imitation term. Default
     /// lambda_E 1.0, margin 0.8, no Q-filter.
     pub imitation: ImitationConfig,
@@ -263,6 +280,7 @@ impl Default for FdConfig {
             pretrain_updates: 150_000,
             batch_size: 64,
             pretrain_lr: 7e-4,
+            pretrain_lr_schedule: LrSchedule::Constant,
             imitation: ImitationConfig::default(),
             onpolicy_coef: 1.0,
             pretrained: None,
@@ -648,6 +666,13 @@ mod tests {
             "never negative past the budget"
         );
         assert!(c.set("a2c.lr_schedule=cosine").is_err());
+        for key in ["bc.lr_schedule", "fd.pretrain_lr_schedule"] {
+            c.set(&format!("{key}=linear")).unwrap();
+            assert!(c.set(&format!("{key}=cosine")).is_err(), "{key}");
+        }
+        assert_eq!(c.bc.lr_schedule, LrSchedule::Linear);
+        assert_eq!(c.fd.pretrain_lr_schedule, LrSchedule::Linear);
+        assert_eq!(LrSchedule::Linear.at(2.0, 1, 4), 1.5);
     }
 
     #[test]
