@@ -18,7 +18,10 @@
 //! and a legend tab. Props (buildings up to ~30 m that hide the car) stay in the recording
 //! but out of the 3D view; tick `town/<name>/props` in the viewer's blueprint panel to show
 //! them. The time panel opens on `episode_time`, each episode's own clock, so a tab plays
-//! its episode from 0 (the views of a tab only query that episode's entities).
+//! its episode from 0 (the views of a tab only query that episode's entities); a training
+//! recording's on `env_steps`, for its first tab, the learning curves (a plot's x axis is the
+//! time panel's timeline: switch it to `episode_time` for the episode tabs). The blueprint,
+//! selection and time panels open collapsed, so the views get the window.
 //!
 //! The Rust SDK's builder ([`rerun::blueprint`]) cannot set a 3D view's eye, so the
 //! blueprint store is written here from the same archetypes: containers at
@@ -29,8 +32,10 @@
 use rerun::external::re_log_types::{BlueprintActivationCommand, LogMsg};
 use rerun::external::re_sdk_types::blueprint::archetypes as bp;
 use rerun::external::re_sdk_types::blueprint::components::{
-    ContainerKind, IncludedContent, QueryExpression, RootContainer, ViewClass,
+    ContainerKind, IncludedContent, PanelState, PlayState, QueryExpression, RootContainer,
+    ViewClass,
 };
+use rerun::external::re_types_core::datatypes::TimeRange;
 use rerun::{RecordingStream, RecordingStreamBuilder, RecordingStreamResult};
 
 use crate::rerun_log::APP_ID;
@@ -86,7 +91,9 @@ route progress (%).
 summary.
 
 **Timelines**: `episode_time` (s, each episode from 0; the default) and `sim_time` (s, the \
-episodes one after another).
+episodes one after another) for the episodes; `env_steps` and `updates` for a training run's \
+learning curves and trust checks (a training recording opens on `env_steps`; switch the time \
+panel to `episode_time` to play its episodes). Each plot's x axis is the time panel's timeline.
 ";
 
 /// Entity of the legend document.
@@ -134,10 +141,34 @@ pub fn send(
             .with_auto_layout(false)
             .with_auto_views(false),
     )?;
+    // The views get the window: the blueprint and selection panels start folded away (one
+    // click opens them), the time panel as its one-line scrubber.
+    for panel in ["blueprint_panel", "selection_panel"] {
+        bp_rec.log(
+            panel,
+            &bp::PanelBlueprint::new().with_state(PanelState::Collapsed),
+        )?;
+    }
+    // A view plots against the time panel's timeline: a training recording opens on its
+    // learning curves (`env_steps`), anything else on the episodes' own clock.
     bp_rec.log(
         "time_panel",
-        &bp::TimePanelBlueprint::new().with_timeline("episode_time"),
+        &bp::TimePanelBlueprint::new()
+            .with_timeline(if training {
+                "env_steps"
+            } else {
+                "episode_time"
+            })
+            .with_state(PanelState::Collapsed),
     )?;
+    if training {
+        // At the newest row: a live run shows its curves as they come, a file all of them
+        // (playing from 0 would draw them step by step). Static, as the viewer keeps it.
+        bp_rec.log_static(
+            "time_panel",
+            &bp::TimePanelBlueprint::update_fields().with_play_state(PlayState::Following),
+        )?;
+    }
     let msgs: Vec<LogMsg> = storage.take();
     let Some(blueprint_id) = msgs.first().map(|m| m.store_id().clone()) else {
         return Ok(());
@@ -159,21 +190,35 @@ struct Item {
     uuid: [u8; 16],
 }
 
-/// Deterministic UUIDs, one per item.
+/// Deterministic UUIDs, one per item: a counter and the item's role (its class or kind and
+/// its name). The viewer keeps a view's state (camera, zoom) by its id, across recordings and
+/// across runs of the viewer, so a counter alone would hand an eval recording's 3D view the
+/// state of a training recording's plot that had the same number ("Failed to downcast view's
+/// state"); views with the same role share state, which is what they would want anyway.
 #[derive(Default)]
 struct Ids(u64);
 
 impl Ids {
-    fn next(&mut self) -> [u8; 16] {
+    fn next(&mut self, role: &str) -> [u8; 16] {
         self.0 += 1;
         let mut b = [0u8; 16];
-        // "0c1e1000-..." prefix (ocirl), RFC 4122 version 4 / variant bits, then the counter.
-        b[..4].copy_from_slice(&[0x0c, 0x1e, 0x10, 0x00]);
+        // "0c1e..." (ocirl), 48 bits of the role's hash, RFC 4122 version 4 / variant bits,
+        // then the counter.
+        let h = fnv1a(role.as_bytes()).to_be_bytes();
+        b[..2].copy_from_slice(&[0x0c, 0x1e]);
+        b[2..8].copy_from_slice(&h[..6]);
         b[8..16].copy_from_slice(&self.0.to_be_bytes());
-        b[6] = 0x40;
+        b[6] = 0x40 | (b[6] & 0x0f);
         b[8] |= 0x80;
         b
     }
+}
+
+/// FNV-1a, 64 bits: a hash that is the same on every build and platform.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &x| {
+        (h ^ u64::from(x)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 /// `bytes` as a hyphenated UUID.
@@ -199,7 +244,7 @@ fn view(
     origin: &str,
     contents: &[String],
 ) -> RecordingStreamResult<Item> {
-    let uuid = ids.next();
+    let uuid = ids.next(&format!("view {class} {name}"));
     let path = format!("view/{}", uuid_text(&uuid));
     rec.log(
         format!("{path}/ViewContents"),
@@ -211,6 +256,15 @@ fn view(
             .with_display_name(name)
             .with_space_origin(origin),
     )?;
+    if class == "TimeSeries" {
+        // The whole run or episode on the x axis: the viewer's default shows only the time
+        // cursor +-1000 on a sequence timeline longer than 2000 (env steps) and +-30 s on a
+        // clock longer than a minute.
+        rec.log(
+            format!("{path}/TimeAxis"),
+            &bp::TimeAxis::new().with_view_range(TimeRange::EVERYTHING),
+        )?;
+    }
     Ok(Item { path, uuid })
 }
 
@@ -223,7 +277,7 @@ fn container(
     items: &[Item],
     shares: Option<&[f32]>,
 ) -> RecordingStreamResult<Item> {
-    let uuid = ids.next();
+    let uuid = ids.next(&format!("container {kind:?} {}", name.unwrap_or("")));
     let path = format!("container/{}", uuid_text(&uuid));
     let mut arch = bp::ContainerBlueprint::new(kind).with_contents(
         items
@@ -385,8 +439,9 @@ fn scene_contents(towns: &[String], roots: &[String]) -> Vec<String> {
     q
 }
 
-/// The first camera of `scene`: 18 m behind `ep`'s start and 11 m up, looking at its car,
-/// which it then follows (`tracking_entity`).
+/// The first camera of `scene`: behind `ep`'s start and up, looking at its car, which it
+/// then follows at about 21 m (`tracking_entity`: the car's invisible
+/// [`crate::rerun_log::CAMERA_FRAME`], whose size sets the distance).
 fn follow(rec: &RecordingStream, scene: &Item, ep: &EpisodeTab) -> RecordingStreamResult<()> {
     let [x, y, yaw] = ep.start;
     let (s, c) = yaw.sin_cos();
@@ -397,7 +452,9 @@ fn follow(rec: &RecordingStream, scene: &Item, ep: &EpisodeTab) -> RecordingStre
             .with_position(eye)
             .with_look_target([x as f32, y as f32, 0.0])
             .with_eye_up([0.0, 0.0, 1.0])
-            .with_tracking_entity(format!("/{}/car", ep.root).as_str()),
+            .with_tracking_entity(
+                format!("/{}/{}", ep.root, crate::rerun_log::CAMERA_FRAME).as_str(),
+            ),
     )
 }
 
@@ -469,13 +526,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ids_are_distinct_uuids() {
+    fn ids_are_distinct_uuids_that_differ_by_role() {
         let mut ids = Ids::default();
-        let (a, b) = (uuid_text(&ids.next()), uuid_text(&ids.next()));
+        let (a, b) = (uuid_text(&ids.next("x")), uuid_text(&ids.next("x")));
         assert_ne!(a, b);
         for u in [&a, &b] {
             assert_eq!(u.len(), 36, "{u}");
             assert_eq!(u.matches('-').count(), 4, "{u}");
+            assert_eq!(&u[14..15], "4", "version 4: {u}");
         }
+        // The first item of two layouts: the same id only for the same role.
+        let first = |role: &str| uuid_text(&Ids::default().next(role));
+        assert_eq!(first("view 3D a"), first("view 3D a"));
+        assert_ne!(first("view 3D a"), first("view TimeSeries a"));
     }
 }

@@ -28,6 +28,7 @@
 //! | `legend` | TextDocument: what the colours and series mean | static |
 //! | `episodes/<label>/route` | LineStrips3D: the episode's route | episode start |
 //! | `episodes/<label>/car` | Transform3D (full 3D chassis pose) + Boxes3D the chassis's size | every step |
+//! | `episodes/<label>/car/camera_frame` | Points3D, invisible: what the 3D view's camera follows ([`CAMERA_FRAME`]) | static |
 //! | `episodes/<label>/rays/{lane,obstacle}` | LineStrips3D: each ray to its hit or its range (lane green, obstacle red) | every step |
 //! | `episodes/<label>/rays/{lane,obstacle}_hits` | Points3D: the hit points | every step |
 //! | `episodes/<label>/action/{steer,throttle_brake}` | Scalars: the applied action | every step |
@@ -81,6 +82,20 @@ use rerun::{RecordingStream, RecordingStreamBuilder};
 use crate::rerun_blueprint::MAX_EPISODE_TABS;
 use crate::rerun_columns::{EpisodeColumns, PoseRow};
 
+/// The entity, under an episode's root, that the blueprint's 3D view tracks: four invisible
+/// points 10 m ahead, behind and to each side of the car, moving with it. Rerun places a
+/// camera that starts tracking an entity at 1.5 times the radius of the entity's bounding
+/// sphere; tracking the car's own box (4.5 m) puts the eye inside the bonnet, so the camera
+/// follows this frame instead and orbits the car at about 21 m.
+pub const CAMERA_FRAME: &str = "car/camera_frame";
+
+/// The points of [`CAMERA_FRAME`] in the car's frame, fully transparent.
+fn camera_frame() -> rerun::Points3D {
+    let r = 10.0;
+    rerun::Points3D::new([[r, 0.0, 0.0], [-r, 0.0, 0.0], [0.0, r, 0.0], [0.0, -r, 0.0]])
+        .with_radii([0.01])
+        .with_colors([rerun::Color::from_unmultiplied_rgba(0, 0, 0, 0)])
+}
 /// The application id of every ocirl recording.
 pub const APP_ID: &str = "ocirl";
 
@@ -364,6 +379,7 @@ impl RerunRecorder {
         if let Some(ep) = &mut self.episode {
             ep.time = t;
             if let Some(rec) = &self.rec {
+                on_episode_timelines(rec);
                 rec.set_duration_secs("sim_time", ep.offset + t);
                 rec.set_duration_secs("episode_time", t);
             }
@@ -523,6 +539,7 @@ impl EpisodeObserver for RerunRecorder {
                     .with_colors([car_color])
                     .with_fill_mode(rerun::FillMode::Solid),
             )?;
+            rec.log(format!("{root}/{CAMERA_FRAME}"), &camera_frame())?;
             rec.log(
                 format!("{root}/events"),
                 &rerun::TextLog::new(text).with_level(rerun::TextLogLevel::INFO),
@@ -678,6 +695,7 @@ impl EpisodeObserver for RerunRecorder {
             });
         }
         self.log(|rec| {
+            on_training_timelines(rec);
             rec.set_time_sequence("env_steps", check.step as i64);
             for (name, v) in [
                 ("r_explorer", check.r_explorer),
@@ -852,10 +870,20 @@ impl RerunRecorder {
             };
             styles.push((format!("reward/{name}"), format!("reward: {name}"), rgb));
         }
-        // A twin drive's series say whose they are (the twin tab plots both agents').
+        // A twin drive's series say whose they are, in the agent's colour (the twin tab plots
+        // both agents' on the same axes: the Explorer orange, the Expert blue, as their cars).
         if let Some(agent) = agent {
-            for (_, name, _) in &mut styles {
+            let (strong, light) = match agent {
+                "explorer" => ([255, 140, 30], [255, 205, 140]),
+                _ => ([60, 110, 255], [150, 185, 255]),
+            };
+            for (path, name, rgb) in &mut styles {
                 *name = format!("{agent} {name}");
+                match path.as_str() {
+                    "action/steer" | "speed_kmh" | "reward/total" => *rgb = strong,
+                    "action/throttle_brake" | "route_progress_pct" => *rgb = light,
+                    _ => {}
+                }
             }
         }
         self.log(|rec| {
@@ -869,6 +897,25 @@ impl RerunRecorder {
             }
             Ok(())
         });
+    }
+}
+
+/// Timelines a stream's time is set on, in pairs: a training row is stamped with the
+/// training counters only, an episode's data with the episode clocks only (a stream keeps
+/// the last time set on every timeline, so without this the learning curves would carry the
+/// last episode's clock and an episode the env steps at which it was driven).
+const EPISODE_TIMELINES: [&str; 2] = ["sim_time", "episode_time"];
+const TRAINING_TIMELINES: [&str; 2] = ["env_steps", "updates"];
+
+fn on_training_timelines(rec: &RecordingStream) {
+    for t in EPISODE_TIMELINES {
+        rec.disable_timeline(t);
+    }
+}
+
+fn on_episode_timelines(rec: &RecordingStream) {
+    for t in TRAINING_TIMELINES {
+        rec.disable_timeline(t);
     }
 }
 
@@ -912,6 +959,7 @@ impl CurveLogger {
     /// stream's first error for its own logging).
     pub fn log(&self, p: &ocirl_agents::train::TrainProgress) {
         let rec = &self.rec;
+        on_training_timelines(rec);
         rec.set_time_sequence("env_steps", p.env_steps as i64);
         rec.set_time_sequence("updates", p.updates as i64);
         for row in &p.rows {

@@ -31,6 +31,8 @@ struct Contents {
     /// Static entities.
     statics: BTreeSet<String>,
     timelines: BTreeSet<String>,
+    /// The timelines each entity's temporal data is stamped with.
+    entity_timelines: BTreeMap<String, BTreeSet<String>>,
     /// RRD manifests read from footers.
     footers: usize,
     /// Entity paths of the blueprint store (the layout sent with the recording).
@@ -61,10 +63,11 @@ fn read(path: &Path) -> Result<Contents, String> {
             }
             *c.rows.entry(entity.clone()).or_default() += chunk.num_rows();
             if chunk.is_static() {
-                c.statics.insert(entity);
+                c.statics.insert(entity.clone());
             }
-            c.timelines
-                .extend(chunk.timelines().keys().map(|t| t.as_str().to_owned()));
+            let names = chunk.timelines().keys().map(|t| t.as_str().to_owned());
+            c.timelines.extend(names.clone());
+            c.entity_timelines.entry(entity).or_default().extend(names);
         }
     }
     c.footers = it.rrd_manifests().map_err(|e| e.to_string())?.len();
@@ -153,6 +156,11 @@ fn eval_records_the_town_the_car_its_rays_rewards_events_and_raster() {
     // One pose per step plus the start (and the box and the end-of-episode clear); one
     // scalar per step, and the series' name and colour.
     assert!(c.rows[&format!("{ep}/car")] > steps, "{:?}", c.rows);
+    assert!(
+        c.rows.contains_key(&format!("{ep}/car/camera_frame")),
+        "the frame the camera follows: {:?}",
+        c.rows.keys()
+    );
     assert_eq!(c.rows[&format!("{ep}/action/steer")], steps + 1);
     assert!(c.statics.contains(&format!("{ep}/action/steer")));
     assert!(c.statics.contains("/legend"));
@@ -163,7 +171,12 @@ fn eval_records_the_town_the_car_its_rays_rewards_events_and_raster() {
         c.activations, 1,
         "one blueprint, sent when the file is closed"
     );
-    for e in ["/viewport", "/time_panel"] {
+    for e in [
+        "/viewport",
+        "/time_panel",
+        "/blueprint_panel",
+        "/selection_panel",
+    ] {
         assert!(c.blueprint.contains(e), "{e} in {:?}", c.blueprint);
     }
     let count = |prefix: &str| c.blueprint.iter().filter(|e| e.starts_with(prefix)).count();
@@ -295,6 +308,26 @@ fn a2cfdoc_training_records_its_curves_trust_checks_and_evaluations() {
         "/episodes/trust_0001_expert_eval_0000_navigation/reward/total",
     ] {
         assert!(c.rows.contains_key(e), "{e} in {:?}", c.rows.keys());
+    }
+    // Learning curves on the training counters only, episodes on their clocks only (a stream
+    // keeps every timeline's last time unless told otherwise).
+    for (entity, timelines) in &c.entity_timelines {
+        let training = entity.starts_with("/training/");
+        let episode = entity.starts_with("/episodes/");
+        let has = |t: &str| timelines.contains(t);
+        if training {
+            assert!(
+                !has("episode_time") && !has("sim_time"),
+                "{entity}: {timelines:?}"
+            );
+            assert!(has("env_steps"), "{entity}: {timelines:?}");
+        }
+        if episode {
+            assert!(
+                !has("env_steps") && !has("updates"),
+                "{entity}: {timelines:?}"
+            );
+        }
     }
     // The periodic evaluations' episodes, labelled by the update count.
     assert!(
