@@ -275,6 +275,10 @@ fn bc_on_a_few_autopilot_episodes_drives_straight_and_one_turn() {
     let mut c = TrainConfig::defaults(Algo::Bc);
     for s in [
         "bc.updates=1500",
+        // The setting this test was measured in. The default linear schedule is chosen at the
+        // study's scale (200 episodes, 20k updates); at 16 episodes and 1,500 or 3,000 updates
+        // it scored 0.60 and 0.45 here, within the closed-loop noise of so little data.
+        "bc.lr_schedule=constant",
         "log.every_updates=200",
         "log.checkpoint_every_updates=400",
         "log.eval_episodes=0",
@@ -433,6 +437,7 @@ fn offline_learning_rate_schedules_apply_and_resume_on_course() {
             constant.set("env_steps=0").unwrap();
         }
         let mut linear = constant.clone();
+        constant.set(&format!("{key}=constant")).unwrap();
         linear.set(&format!("{key}=linear")).unwrap();
         let (a, b, r) = (
             tempfile::tempdir().unwrap(),

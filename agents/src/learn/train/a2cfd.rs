@@ -3,7 +3,7 @@
 //! 1. **Pre-training** (`fd.pretrain_updates` = k updates, `A2cfd::update`): the replay
 //!    holds only the demonstrations; each update samples a prioritized mini-batch and minimises
 //!    the A2C loss on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with
-//!    RMSprop at `fd.pretrain_lr` (constant, or falling linearly to 0 over the k updates:
+//!    RMSprop at `fd.pretrain_lr` (by default falling linearly to 0 over the k updates:
 //!    `fd.pretrain_lr_schedule`) and the gradient-norm clip.
 //! 2. **Training while interacting**: A2C's update ([`crate::train::a2c`]), where every update
 //!    also stores the segment's transitions in the replay (replacing the oldest, or the

@@ -2,7 +2,8 @@
 //!
 //! The demonstration episodes are split into training and validation sets by whole episodes
 //! (`bc.validation_fraction`, shuffled with a seed derived from the run's). Each of `bc.updates`
-//! Adam updates (at `bc.lr`, constant or falling linearly to 0: `bc.lr_schedule`) draws a uniform mini-batch of training rows with the run's generator and
+//! Adam updates (at `bc.lr`, by default falling linearly to 0 over the updates:
+//! `bc.lr_schedule`) draws a uniform mini-batch of training rows with the run's generator and
 //! minimises either the negative log-likelihood of the expert action under the Gaussian policy
 //! (mean and log-std both learn) or the squared error of the mean (`bc.loss`), in training mode
 //! (dropout, batch statistics). The validation loss (same loss, evaluation mode, all held-out

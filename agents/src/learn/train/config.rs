@@ -216,9 +216,11 @@ pub struct BcConfig {
     pub batch_size: usize,
     /// Adam learning rate. Default 1e-3.
     pub lr: f64,
-    /// How the learning rate moves over the updates: `constant` (default) or `linear` from
-    /// `lr` down to 0 at `updates`, so that the final network is not one noisy step of many
-    /// (closed-loop driving is sensitive to small changes of an imitating policy).
+    /// How the learning rate moves over the updates: `linear` (default) from `lr` down to 0
+    /// at `updates`, or `constant`. At a constant 1e-3 the final network is one noisy step of
+    /// many and closed-loop driving is sensitive to it: over training seeds 0-3 BC drove 54% /
+    /// 50% (town1 / town2; per seed 14-86%), falling linearly 96% / 96% (92-100%)
+    /// (README, "Imitation that every seed learns").
     pub lr_schedule: LrSchedule,
     /// The loss. Default NLL.
     pub loss: BcLoss,
@@ -233,7 +235,7 @@ impl Default for BcConfig {
             updates: 20_000,
             batch_size: 256,
             lr: 1e-3,
-            lr_schedule: LrSchedule::Constant,
+            lr_schedule: LrSchedule::Linear,
             loss: BcLoss::Nll,
             validation_fraction: 0.1,
         }
@@ -252,8 +254,10 @@ pub struct FdConfig {
     pub batch_size: usize,
     /// RMSprop learning rate of the pre-training phase. Default 7e-4.
     pub pretrain_lr: f64,
-    /// How the pre-training's learning rate moves over its `pretrain_updates`: `constant`
-    /// (default, the paper says nothing) or `linear` from `pretrain_lr` down to 0.
+    /// How the pre-training's learning rate moves over its `pretrain_updates`: `linear`
+    /// (default) from `pretrain_lr` down to 0, or `constant` (the paper says nothing). Over
+    /// training seeds 0-3 at 20k updates the pre-trained network drove 68% / 67% at a
+    /// constant rate (one seed 0%), 98% / 98% (90-100%) falling linearly.
     pub pretrain_lr_schedule: LrSchedule,
     /// `lambda_E`, margin (0.8) and the optional Q-filter of the imitation term. Default
     /// lambda_E 1.0, margin 0.8, no Q-filter.
@@ -280,7 +284,7 @@ impl Default for FdConfig {
             pretrain_updates: 150_000,
             batch_size: 64,
             pretrain_lr: 7e-4,
-            pretrain_lr_schedule: LrSchedule::Constant,
+            pretrain_lr_schedule: LrSchedule::Linear,
             imitation: ImitationConfig::default(),
             onpolicy_coef: 1.0,
             pretrained: None,
@@ -666,12 +670,14 @@ mod tests {
             "never negative past the budget"
         );
         assert!(c.set("a2c.lr_schedule=cosine").is_err());
+        assert_eq!(c.bc.lr_schedule, LrSchedule::Linear, "BC falls by default");
+        assert_eq!(c.fd.pretrain_lr_schedule, LrSchedule::Linear);
         for key in ["bc.lr_schedule", "fd.pretrain_lr_schedule"] {
-            c.set(&format!("{key}=linear")).unwrap();
+            c.set(&format!("{key}=constant")).unwrap();
             assert!(c.set(&format!("{key}=cosine")).is_err(), "{key}");
         }
-        assert_eq!(c.bc.lr_schedule, LrSchedule::Linear);
-        assert_eq!(c.fd.pretrain_lr_schedule, LrSchedule::Linear);
+        assert_eq!(c.bc.lr_schedule, LrSchedule::Constant);
+        assert_eq!(c.fd.pretrain_lr_schedule, LrSchedule::Constant);
         assert_eq!(LrSchedule::Linear.at(2.0, 1, 4), 1.5);
     }
 
