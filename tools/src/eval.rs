@@ -55,9 +55,32 @@ pub struct EvalArgs {
     /// An env config (TOML); `--town` and `--vehicle` override its values.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Also report the success rate counting only drives whose mean speed is at least this
+    /// (km/h): Table 1's fixed-duration success, which `ocirl reproduce` scores with
+    /// `eval.min_speed_kmh` (10), so a row is re-measured exactly.
+    #[arg(long, value_parser = parse_min_speed)]
+    pub min_speed_kmh: Option<f64>,
     /// Rerun recording.
     #[command(flatten)]
     pub rerun: RerunArgs,
+}
+
+fn parse_min_speed(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!(
+            "`{s}` is not a speed in km/h (a finite number >= 0)"
+        )),
+    }
+}
+
+/// The fraction of `rows` that succeeded at a mean speed of at least `min_kmh`.
+fn success_at_speed(rows: &[ocirl_agents::eval::EpisodeRow], min_kmh: f64) -> f64 {
+    let ok = rows
+        .iter()
+        .filter(|r| r.success && r.mean_speed_kmh >= min_kmh)
+        .count();
+    ok as f64 / rows.len().max(1) as f64
 }
 
 /// Reads `--config` (or the default env config) and applies `--town` and `--vehicle`.
@@ -143,10 +166,25 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if let Some(csv) = &args.csv {
         ocirl_agents::fsio::write_atomic(csv, report.to_csv().as_bytes())?;
     }
+    let at_speed = args
+        .min_speed_kmh
+        .map(|v| (v, success_at_speed(&report.rows, v)));
     let mut text = if args.json {
-        format!("{}\n", report.to_json())
+        let mut json = serde_json::to_value(&report).context("serialising the report")?;
+        if let (Some((v, rate)), Some(obj)) = (at_speed, json.as_object_mut()) {
+            obj.insert("min_speed_kmh".into(), v.into());
+            obj.insert("success_rate_at_min_speed".into(), rate.into());
+        }
+        format!("{json}\n")
     } else {
-        report.to_string()
+        let mut t = report.to_string();
+        if let Some((v, rate)) = at_speed {
+            t.push_str(&format!(
+                "success at a mean speed of at least {v} km/h: {:.1}% (Table 1's)\n",
+                100.0 * rate
+            ));
+        }
+        t
     };
     if !args.json
         && let Some(csv) = &args.csv

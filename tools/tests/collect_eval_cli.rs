@@ -61,6 +61,52 @@ fn eval_json_has_the_keys_and_is_deterministic() {
     assert_eq!(text, stdout(&b), "the same command prints the same object");
 }
 
+/// `--min-speed-kmh`: Table 1's success beside the sim's (the autopilot drives ~25 km/h, so
+/// it keeps every success at 10 km/h and none at 200), in the table and in the JSON.
+#[test]
+fn eval_reports_the_success_at_a_minimum_mean_speed() {
+    let run = |min: &str| {
+        let o = ocirl(&[
+            "eval",
+            "--town",
+            "figure8",
+            "--episodes",
+            "2",
+            "--seed",
+            "3",
+            "--json",
+            "--min-speed-kmh",
+            min,
+        ]);
+        assert!(o.status.success(), "stderr: {}", stderr(&o));
+        serde_json::from_str::<serde_json::Value>(stdout(&o).trim()).expect("valid JSON")
+    };
+    let (slow, fast) = (run("10"), run("200"));
+    assert_eq!(slow["min_speed_kmh"], 10.0);
+    assert_eq!(slow["success_rate_at_min_speed"], slow["success_rate"]);
+    assert_eq!(fast["success_rate_at_min_speed"], 0.0);
+    let o = ocirl(&[
+        "eval",
+        "--town",
+        "figure8",
+        "--episodes",
+        "1",
+        "--min-speed-kmh",
+        "200",
+    ]);
+    assert!(
+        stdout(&o).contains("success at a mean speed of at least 200 km/h: 0.0%"),
+        "{}",
+        stdout(&o)
+    );
+    for bad in ["-1", "nan", "fast"] {
+        let arg = format!("--min-speed-kmh={bad}");
+        let o = ocirl(&["eval", "--town", "figure8", &arg]);
+        assert!(!o.status.success(), "{bad}");
+        assert!(stderr(&o).contains("km/h"), "{bad}: {}", stderr(&o));
+    }
+}
+
 #[test]
 fn eval_writes_the_csv_and_prints_a_table() {
     let dir = tempfile::tempdir().unwrap();
