@@ -221,8 +221,8 @@ pub struct BcConfig {
     /// many and closed-loop driving is sensitive to it: over training seeds 0-3 BC drove 54% /
     /// 50% (town1 / town2; per seed 14-86%), falling linearly 96% / 96% (92-100%); on seeds
     /// 4-7, which the choice did not use, falling linearly 4-100% (60% / 62%): it removes the
-    /// noise between checkpoints, not the spread between seeds (README, "Imitation that every
-    /// seed learns").
+    /// noise between checkpoints, not the spread between seeds (README, "Imitation at a learning
+    /// rate that falls to zero").
     pub lr_schedule: LrSchedule,
     /// The loss. Default NLL.
     pub loss: BcLoss,
