@@ -254,6 +254,15 @@ pub struct EpisodeRow {
     pub mean_speed_kmh: f64,
 }
 
+impl EpisodeRow {
+    /// Whether the episode succeeded at a mean speed of at least `min_kmh`: Table 1's success
+    /// of a fixed-duration drive (`ocirl reproduce`'s `eval.min_speed_kmh`, `ocirl eval
+    /// --min-speed-kmh`), where a car that stands still would never collide.
+    pub fn succeeded_at_speed(&self, min_kmh: f64) -> bool {
+        self.success && self.mean_speed_kmh >= min_kmh
+    }
+}
+
 /// Aggregates of one task.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TaskSummary {

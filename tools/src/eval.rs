@@ -78,7 +78,7 @@ fn parse_min_speed(s: &str) -> Result<f64, String> {
 fn success_at_speed(rows: &[ocirl_agents::eval::EpisodeRow], min_kmh: f64) -> f64 {
     let ok = rows
         .iter()
-        .filter(|r| r.success && r.mean_speed_kmh >= min_kmh)
+        .filter(|r| r.succeeded_at_speed(min_kmh))
         .count();
     ok as f64 / rows.len().max(1) as f64
 }

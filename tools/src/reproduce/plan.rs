@@ -591,7 +591,7 @@ pub fn stages_recorded<'s>(
 pub fn success(profile: &Profile, mode: Mode, e: &ocirl_agents::eval::EpisodeRow) -> bool {
     match mode {
         Mode::Navigation => e.success,
-        Mode::Duration => e.success && e.mean_speed_kmh >= profile.eval.min_speed_kmh,
+        Mode::Duration => e.succeeded_at_speed(profile.eval.min_speed_kmh),
     }
 }
 
