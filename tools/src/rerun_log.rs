@@ -28,7 +28,7 @@
 //! | `legend` | TextDocument: what the colours and series mean | static |
 //! | `episodes/<label>/route` | LineStrips3D: the episode's route | episode start |
 //! | `episodes/<label>/car` | Transform3D (full 3D chassis pose) + Boxes3D the chassis's size | every step |
-//! | `episodes/<label>/car/camera_frame` | Points3D, invisible: what the 3D view's camera follows ([`CAMERA_FRAME`]) | static |
+//! | `episodes/<label>/car/camera_frame` | Points3D, invisible: what the 3D view's camera follows ([`CAMERA_FRAME`]) | episode start |
 //! | `episodes/<label>/rays/{lane,obstacle}` | LineStrips3D: each ray to its hit or its range (lane green, obstacle red) | every step |
 //! | `episodes/<label>/rays/{lane,obstacle}_hits` | Points3D: the hit points | every step |
 //! | `episodes/<label>/action/{steer,throttle_brake}` | Scalars: the applied action | every step |
