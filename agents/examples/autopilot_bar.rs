@@ -7,8 +7,9 @@
 //!     TOWN...
 //! ```
 //!
-//! A TOWN is a town spec ("town1", "town2", "seed:N", a layout path) or a range of generated
-//! towns "seed:A..B" (B excluded). Prints each town's report and its failed episodes, then
+//! A TOWN is a town spec ("town1", "town2", "seed:N", "track:N", a layout path) or a range of
+//! generated towns or tracks "seed:A..B", "track:A..B" (B excluded); `--lap` drives one lap
+//! per episode (the CarRacing task, for tracks). Prints each town's report and its failed episodes, then
 //! the pooled totals; `--json` prints one JSON report per line instead. `--config` reads an
 //! `AutopilotConfig` as JSON; `--noise` turns on the default steering noise (the applied,
 //! noisy action drives); `--vehicle` picks the vehicle ("sedan" by default).
@@ -33,6 +34,7 @@ use std::time::Instant;
 
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig, SteerNoise};
 use ocirl_agents::eval::{EvalConfig, EvalReport, evaluate_with, wilson_interval};
+use ocirl_sim::EpisodeKind;
 
 fn main() {
     if let Err(e) = run() {
@@ -48,6 +50,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut config = AutopilotConfig::default();
     let mut towns: Vec<String> = Vec::new();
     let mut vehicle: Option<String> = None;
+    let mut lap = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -66,10 +69,14 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 })
             }
             "--vehicle" => vehicle = Some(args.next().ok_or("--vehicle NAME")?),
+            "--lap" => lap = true,
             t => {
-                if let Some((a, b)) = t.strip_prefix("seed:").and_then(|r| r.split_once("..")) {
-                    let (a, b): (u64, u64) = (a.parse()?, b.parse()?);
-                    towns.extend((a..b).map(|s| format!("seed:{s}")));
+                let range = ["seed:", "track:"].into_iter().find_map(|prefix| {
+                    let (a, b) = t.strip_prefix(prefix)?.split_once("..")?;
+                    Some((prefix, a.parse::<u64>(), b.parse::<u64>()))
+                });
+                if let Some((prefix, a, b)) = range {
+                    towns.extend((a?..b?).map(|s| format!("{prefix}{s}")));
                 } else {
                     towns.push(t.to_owned());
                 }
@@ -87,6 +94,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let mut eval = EvalConfig::new(town, episodes, seed);
         if let Some(v) = &vehicle {
             eval.env.vehicle = v.clone();
+        }
+        if lap {
+            eval.env.episode.kind = EpisodeKind::Lap;
         }
         let report = evaluate_with(&eval, &mut pilot, |_| {})?;
         if json {

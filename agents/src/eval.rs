@@ -45,7 +45,7 @@
 use std::fmt;
 use std::sync::Arc;
 
-use ocirl_sim::{Action, EndReason, Env, EnvAssets, EnvConfig, Obs, SimError, Step};
+use ocirl_sim::{Action, EndReason, Env, EnvAssets, EnvConfig, EpisodeKind, Obs, SimError, Step};
 use ocirl_towns::{RouteKind, Town, TownError};
 use serde::{Deserialize, Serialize};
 
@@ -224,7 +224,7 @@ pub struct EpisodeRow {
     pub episode: usize,
     /// The reset seed ([`eval_episode_seed`]).
     pub seed: u64,
-    /// The task: "straight", "one_turn", "navigation".
+    /// The task: "straight", "one_turn", "navigation", or "lap" (a lap of a race track).
     pub kind: String,
     /// Paper §6.3: the route (or duration) done without a blocking collision.
     pub success: bool,
@@ -401,11 +401,17 @@ pub fn evaluate_observed(
     eval_episode_seed(config.seed, config.episodes.saturating_sub(1))?;
     config.env.validate()?;
     let town = Arc::new(Town::from_spec(&config.env.town)?);
-    let mut envs = TaskEnvs::new(&config.env, &config.tasks, &town)?;
-    let notes = policy.notes(envs.get(config.tasks[0]));
+    // A lap is one task whatever the route kinds: the circuit has no junctions to turn at.
+    let tasks = if config.env.episode.kind == EpisodeKind::Lap {
+        &config.tasks[..1]
+    } else {
+        &config.tasks[..]
+    };
+    let mut envs = TaskEnvs::new(&config.env, tasks, &town)?;
+    let notes = policy.notes(envs.get(tasks[0]));
     let mut rows = Vec::with_capacity(config.episodes);
     for i in 0..config.episodes {
-        let kind = config.tasks[i % config.tasks.len()];
+        let kind = tasks[i % tasks.len()];
         let seed = eval_episode_seed(config.seed, i)?;
         let env = envs.get(kind);
         let row = run_episode(env, policy, i, seed, kind, observer)?;
@@ -520,7 +526,11 @@ impl EpisodeTracker {
         Some(EpisodeRow {
             episode: self.episode,
             seed: self.seed,
-            kind: self.kind.name().to_owned(),
+            kind: if env.config().episode.kind == EpisodeKind::Lap {
+                "lap".to_owned()
+            } else {
+                self.kind.name().to_owned()
+            },
             success: info.success,
             end_reason: end.name().to_owned(),
             route_length_m: self.route_length_m,

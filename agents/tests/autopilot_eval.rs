@@ -259,3 +259,26 @@ fn a_non_finite_autopilot_action_is_named_before_it_is_applied() {
     let obs = env.obs();
     assert!(pilot.act(&obs, &env).is_err());
 }
+
+#[test]
+fn on_race_tracks_the_autopilot_drives_laps_reported_as_one_task() {
+    for track in ["track:1000", "track:1001"] {
+        let mut c = EvalConfig::new(track, 2, 0);
+        c.env.episode.kind = ocirl_sim::EpisodeKind::Lap;
+        let report = evaluate(&c, &mut autopilot()).unwrap();
+        assert_eq!(report.successes, 2, "{report}");
+        assert!(report.rows.iter().all(|r| r.kind == "lap"));
+        assert!(report.rows.iter().all(|r| r.route_completion == 1.0));
+        // A lap is the circuit's length, from a start each seed draws.
+        let lap = ocirl_towns::Town::from_spec(track)
+            .unwrap()
+            .drivable_length();
+        assert!(
+            report
+                .rows
+                .iter()
+                .all(|r| (r.route_length_m - lap).abs() < 1e-6)
+        );
+        assert_ne!(report.rows[0].seed, report.rows[1].seed);
+    }
+}

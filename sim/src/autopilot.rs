@@ -307,7 +307,12 @@ impl Autopilot {
         let curvature = curvature(&route, &self.config);
         let profile = speed_profile(&route, &curvature, &self.config);
         let line = driving_line(&route, &curvature, env, &self.config);
-        let s_rear = line.project(rear_axle(env)).0;
+        // Near the car's route position: a lap's line ends where it starts, and the rear
+        // axle, behind the start, is nearest to the line's end.
+        let s_car = env.measurements().route_s;
+        let s_rear = line
+            .project_window(rear_axle(env), s_car - 30.0, s_car + 60.0)
+            .0;
         let rng = self.config.noise.as_ref().map(|n| {
             // One stream per noise seed, one seed per episode.
             ChaCha8Rng::seed_from_u64(keyed(n.seed, env.info().seed))

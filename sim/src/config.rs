@@ -88,13 +88,17 @@ pub enum EpisodeKind {
     /// Drive for a fixed duration along a long sampled route (as in the paper); success = the
     /// duration elapsed (truncated) without a blocking collision or other failure.
     Duration,
+    /// Drive one lap of a race track (`track:N` or a `[track]` layout), from a start point
+    /// the reset seed draws; success = back at the start within the time limit without
+    /// leaving the track (the CarRacing task; route progress is the lap completed).
+    Lap,
 }
 
 /// Episode settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EpisodeConfig {
-    /// Route or fixed duration (default route).
+    /// Route, fixed duration or lap (default route).
     pub kind: EpisodeKind,
     /// The route task (default `Navigation`: at least two turns).
     pub route_kind: RouteKind,

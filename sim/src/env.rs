@@ -385,7 +385,9 @@ impl Env {
         self.time_limit = match (e.time_limit_s, e.kind) {
             (Some(t), _) => t,
             (None, EpisodeKind::Duration) => e.duration_s,
-            (None, EpisodeKind::Route) => route.length() / (e.time_limit_speed_kmh / 3.6) + 10.0,
+            (None, EpisodeKind::Route | EpisodeKind::Lap) => {
+                route.length() / (e.time_limit_speed_kmh / 3.6) + 10.0
+            }
         };
         self.route = route;
         self.world.reset(start);
@@ -739,6 +741,18 @@ fn sample_route(
     seed: u64,
 ) -> Result<Route, SimError> {
     let min_length = match e.kind {
+        EpisodeKind::Lap => {
+            if !town.is_circuit() {
+                return Err(SimError::Town(format!(
+                    "episode.kind = \"lap\" needs a race track (track:N or a layout with a \
+                     [track]); town `{}` is not one",
+                    town.name()
+                )));
+            }
+            let mut rng = ChaCha8Rng::seed_from_u64(crate::seed::lap_start(seed));
+            let lap = town.lanes()[0].length();
+            return Ok(town.lap(rng.random_range(0.0..lap)));
+        }
         EpisodeKind::Route => e.min_route_length,
         EpisodeKind::Duration => e
             .min_route_length

@@ -145,7 +145,7 @@ impl Env {
             Some(EndReason::Backwards)
         } else if rp.distance > e.max_route_deviation {
             Some(EndReason::LeftRoute)
-        } else if goal && e.kind == EpisodeKind::Route {
+        } else if goal && e.kind != EpisodeKind::Duration {
             Some(EndReason::GoalReached)
         } else if goal {
             Some(EndReason::RouteExhausted)

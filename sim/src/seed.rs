@@ -74,6 +74,12 @@ pub(crate) const fn start_noise(seed: u64) -> u64 {
     seed ^ 0x005E_ED0F_57A2
 }
 
+/// The stream of the start point of a lap ([`crate::EpisodeKind::Lap`]) reset with `seed`:
+/// `seed ^ 0x1A95_7A27`.
+pub(crate) const fn lap_start(seed: u64) -> u64 {
+    seed ^ 0x1A95_7A27
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

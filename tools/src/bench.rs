@@ -43,7 +43,7 @@ pub struct BenchArgs {
     /// (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
-    /// The town spec: town1, town2, seed:N or a layout file.
+    /// The town spec: town1, town2, seed:N, track:N or a layout file.
     #[arg(long, default_value = "town1")]
     pub town: String,
     /// The vehicle: sedan, van or a .urdf file.

@@ -28,7 +28,7 @@ pub struct EvalArgs {
     #[arg(long, default_value = "autopilot")]
     pub policy: String,
     /// A preset (town1, town2, figure8), CARLA's `carla:Town01` / `carla:Town02`, `seed:N` for a
-    /// generated town, or a layout (`.toml`) or OpenDRIVE (`.xodr`) file.
+    /// generated town, `track:N` for a generated race track, or a layout (`.toml`) or OpenDRIVE (`.xodr`) file.
     #[arg(long)]
     pub town: String,
     /// Number of episodes (of the `--tasks` in turn).

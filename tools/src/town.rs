@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use ocirl_towns::{GenParams, JunctionKind, RouteKind, Town, TownError, layout};
+use ocirl_towns::{GenParams, JunctionKind, RouteKind, Town, TownError, TrackParams, layout};
 use serde_json::json;
 
 use crate::render_map::{self, MapStyle};
@@ -37,8 +37,8 @@ pub enum TownCommand {
 /// Flags of `ocirl town export`.
 #[derive(Debug, Args)]
 pub struct ExportArgs {
-    /// A preset (town1, town2, figure8, carla:Town01, carla:Town02), `seed:N`, or a layout or
-    /// OpenDRIVE file.
+    /// A preset (town1, town2, figure8, carla:Town01, carla:Town02), `seed:N`, `track:N` (a
+    /// race track), or a layout or OpenDRIVE file.
     #[arg(long)]
     pub town: String,
     /// The .xodr file to write (written to a temporary file, then renamed).
@@ -50,7 +50,7 @@ pub struct ExportArgs {
 #[derive(Debug, Args)]
 pub struct StatsArgs {
     /// A preset (town1, town2, figure8, carla:Town01, carla:Town02), `seed:N` for a generated
-    /// town, or a layout or OpenDRIVE (.xodr) file.
+    /// town, `track:N` for a generated race track, or a layout or OpenDRIVE (.xodr) file.
     #[arg(long)]
     pub town: String,
     /// Print one JSON object.
@@ -83,7 +83,7 @@ impl From<RouteKindArg> for RouteKind {
 #[derive(Debug, Args)]
 pub struct RenderArgs {
     /// A preset (town1, town2, figure8, carla:Town01, carla:Town02), `seed:N` for a generated
-    /// town, or a layout or OpenDRIVE (.xodr) file.
+    /// town, `track:N` for a generated race track, or a layout or OpenDRIVE (.xodr) file.
     #[arg(long)]
     pub town: String,
     /// The PNG to write.
@@ -113,8 +113,12 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub seed: u64,
     /// Target drivable length, km (default: the generator's, 2.0).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "track")]
     pub target_km: Option<f64>,
+    /// Write a generated race track (a CarRacing-like circuit, the town `track:SEED`)
+    /// instead of a town.
+    #[arg(long)]
+    pub track: bool,
     /// The layout file to write (written to a temporary file, then renamed).
     #[arg(short, long)]
     pub output: PathBuf,
@@ -159,6 +163,16 @@ fn kinds_summary(town: &Town) -> String {
 }
 
 fn summary(town: &Town) -> String {
+    if let Some(t) = ocirl_towns::track::shape(town) {
+        return format!(
+            "track `{}`: {:.3} km circuit, {:.1} m wide, tightest bend {:.1} m, fingerprint {}",
+            town.name(),
+            town.drivable_length() / 1000.0,
+            t.width,
+            t.tightest_bend,
+            town.fingerprint()
+        );
+    }
     format!(
         "town `{}`: {:.3} km, {} junctions ({}), {} roads, {} lanes, fingerprint {}",
         town.name(),
@@ -197,6 +211,7 @@ fn stats(a: &StatsArgs) -> Result<()> {
             "props": town.props().len(),
             "bounds": { "min": lo, "max": hi },
             "strongly_connected": connected,
+            "track": ocirl_towns::track::shape(&town),
         });
         println!("{v}");
     } else {
@@ -216,6 +231,16 @@ fn stats(a: &StatsArgs) -> Result<()> {
             town.lanes().len()
         );
         println!("  props              {}", town.props().len());
+        if let Some(t) = ocirl_towns::track::shape(&town) {
+            println!(
+                "  track              circuit, {:.1} m wide, tightest bend {:.1} m at ({:.1}, {:.1}), curbs {}",
+                t.width,
+                t.tightest_bend,
+                t.tightest_at[0],
+                t.tightest_at[1],
+                if t.curbs { "yes" } else { "no" }
+            );
+        }
         println!(
             "  bounds             ({:.1}, {:.1}) to ({:.1}, {:.1}) m, {:.0} x {:.0} m",
             lo[0],
@@ -289,8 +314,13 @@ fn generate(a: &GenerateArgs) -> Result<()> {
     if let Some(km) = a.target_km {
         params.target_km = km;
     }
-    let town = Town::generate(&params, a.seed)
-        .with_context(|| format!("cannot generate a town with seed {}", a.seed))?;
+    let town = if a.track {
+        Town::track(&TrackParams::default(), a.seed)
+            .with_context(|| format!("cannot generate a track with seed {}", a.seed))?
+    } else {
+        Town::generate(&params, a.seed)
+            .with_context(|| format!("cannot generate a town with seed {}", a.seed))?
+    };
     let text = town
         .layout()
         .context("a generated town always has a layout")?

@@ -35,7 +35,7 @@ pub struct TrainArgs {
     /// The algorithm: bc, a2c, a2cfd or a2cfdoc.
     #[arg(long)]
     pub algo: Algo,
-    /// The training town: a preset (town1, town2, figure8), `seed:N`, or a layout file.
+    /// The training town: a preset (town1, town2, figure8), `seed:N`, `track:N`, or a layout file.
     #[arg(long)]
     pub town: String,
     /// Demonstrations (a dataset directory from `ocirl collect`); needed by bc, a2cfd, a2cfdoc.

@@ -224,3 +224,71 @@ fn export_writes_opendrive_that_validates_and_reimports() {
     assert!(!o.status.success());
     assert!(text(&o).1.contains("not a finite number"));
 }
+
+#[test]
+fn a_race_track_generates_validates_renders_and_reports_its_shape() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("track.toml");
+    let f = file.to_str().unwrap();
+    let o = ocirl(&["town", "generate", "--track", "--seed", "11", "-o", f]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        out.contains("track `track:11`") && out.contains("km circuit"),
+        "{out}"
+    );
+    let layout = std::fs::read_to_string(&file).unwrap();
+    assert!(layout.contains("[track]"), "{layout}");
+
+    let o = ocirl(&["town", "validate", f]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains(": ok, track `track:11`"), "{out}");
+
+    // The file and the spec are the same town.
+    let fp = |town: &str| {
+        let o = ocirl(&["town", "stats", "--town", town, "--json"]);
+        assert!(o.status.success(), "{}", text(&o).1);
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let (a, b) = (fp(f), fp("track:11"));
+    assert_eq!(a["fingerprint"], b["fingerprint"]);
+    assert_eq!(b["junctions"], 0);
+    assert_eq!(b["lanes"], 1);
+    let bend = b["track"]["tightest_bend"].as_f64().unwrap();
+    assert!(bend >= 15.0, "{b}");
+    let o = ocirl(&["town", "stats", "--town", "track:11"]);
+    assert!(
+        text(&o)
+            .0
+            .contains("track              circuit, 13.3 m wide"),
+        "{}",
+        text(&o).0
+    );
+
+    let png = dir.path().join("track.png");
+    let o = ocirl(&[
+        "town",
+        "render",
+        "--town",
+        "track:11",
+        "--route",
+        "2",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+
+    // A broken track file names the problem and its line.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "format = 1\nname = \"bad\"\n\n[track]\npoints = [[0, 0], [1, 0], [0, 1]]\n",
+    )
+    .unwrap();
+    let o = ocirl(&["town", "validate", bad.to_str().unwrap()]);
+    let (_, err) = text(&o);
+    assert!(!o.status.success());
+    assert!(err.contains("bad.toml:4:1: track:"), "{err}");
+}

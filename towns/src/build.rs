@@ -121,6 +121,9 @@ fn diags_err(d: Vec<Diagnostic>) -> Result<(), LayoutError> {
 /// problems reports all of them and the build stops there.
 pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
     layout.check()?;
+    if let Some(def) = &layout.track {
+        return crate::track::build(layout, def);
+    }
     let plan = Plan::new(layout);
     let trim = plan.junction_radii()?;
     let lines = plan.reference_lines(&trim)?;
@@ -448,7 +451,12 @@ pub(crate) fn push_line(v: &mut Vec<Segment>, pts: &[Vec2]) {
 }
 
 /// Appends the quads between two polylines sampled alike, quad `k` tagged `tag(k)`.
-fn quads(cells: &mut Vec<Cell>, inner: &[Vec2], outer: &[Vec2], tag: &dyn Fn(usize) -> CellTag) {
+pub(crate) fn quads(
+    cells: &mut Vec<Cell>,
+    inner: &[Vec2],
+    outer: &[Vec2],
+    tag: &dyn Fn(usize) -> CellTag,
+) {
     for k in 0..inner.len().saturating_sub(1) {
         cells.push(Cell::new(
             tag(k),
@@ -557,8 +565,8 @@ impl Network {
         self.roads.push(Road {
             id: RoadId(i as u32),
             name: r.id.clone(),
-            from: JunctionId(plan.jidx[r.from.as_str()] as u32),
-            to: JunctionId(plan.jidx[r.to.as_str()] as u32),
+            from: Some(JunctionId(plan.jidx[r.from.as_str()] as u32)),
+            to: Some(JunctionId(plan.jidx[r.to.as_str()] as u32)),
             lanes_per_direction: nl,
             lane_width: w,
             sidewalk_width: sw,
@@ -710,7 +718,8 @@ impl Network {
         check_crossings(layout, roads, &plan.half, &mut diags);
         for (j, jn) in junctions.iter().enumerate() {
             for (i, r) in roads.iter().enumerate() {
-                if r.from.0 as usize == j || r.to.0 as usize == j {
+                let here = Some(JunctionId(j as u32));
+                if r.from == here || r.to == here {
                     continue;
                 }
                 let (_, _, _, d) = r.centerline.project(jn.center);
@@ -838,7 +847,7 @@ pub(crate) fn with_scenery(mut town: Town, sc: &crate::layout::Scenery) -> Town 
 
 /// Props: the automatic scenery, then the hand-placed ones (checked: none on the road); then
 /// the town's bounds and fingerprint.
-fn place_props(layout: &Layout, mut town: Town) -> Result<Town, LayoutError> {
+pub(crate) fn place_props(layout: &Layout, mut town: Town) -> Result<Town, LayoutError> {
     let mut diags = Vec::new();
     let mut props = Vec::new();
     if let Some(sc) = &layout.scenery {
@@ -922,7 +931,13 @@ fn compute_bounds(town: &Town) -> (Vec2, Vec2) {
         lo = [lo[0].min(p[0]), lo[1].min(p[1])];
         hi = [hi[0].max(p[0]), hi[1].max(p[1])];
     };
-    for s in town.road_edges.iter().chain(town.sidewalk_edges.iter()) {
+    // Lane boundaries count for a track without curbs, whose painted edges bound it.
+    for s in town
+        .road_edges
+        .iter()
+        .chain(town.sidewalk_edges.iter())
+        .chain(town.lane_boundaries.iter())
+    {
         add_pt(s.a);
         add_pt(s.b);
     }

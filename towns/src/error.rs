@@ -190,6 +190,11 @@ pub enum ErrorKind {
         /// Its centre, metres.
         y: f64,
     },
+    /// A race track that cannot be built: too few points, a bend tighter than its
+    /// `min_curve_radius`, parts of the circuit too close to each other, junctions or roads
+    /// beside it.
+    #[error("track: {0}")]
+    Track(String),
     /// The layout has no roads.
     #[error("the layout has no roads")]
     Empty,

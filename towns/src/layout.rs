@@ -42,6 +42,12 @@ pub struct Defaults {
     pub corner_radius: f64,
 }
 
+impl Defaults {
+    fn is_default(&self) -> bool {
+        *self == Defaults::default()
+    }
+}
+
 impl Default for Defaults {
     fn default() -> Self {
         Defaults {
@@ -94,6 +100,43 @@ pub struct RoadDef {
     /// Bend radius at `via` points, metres (default: `defaults.curve_radius`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub curve_radius: Option<f64>,
+}
+
+/// A race track: a closed one-lane circuit through `points`, driven in their order
+/// (CarRacing-like; see [`crate::track`]). A layout with a `[track]` has no junctions or roads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackDef {
+    /// Control points of the centreline, metres, in driving order; the last joins the first.
+    /// The centreline is the closed centripetal Catmull-Rom spline through them. At least 3.
+    pub points: Vec<Vec2>,
+    /// Width of the track, metres (default 40/3, CarRacing's); 4 to 40.
+    #[serde(default = "TrackDef::default_width")]
+    pub width: f64,
+    /// Physical curbs along both edges (default false: grass beyond painted edge lines, as in
+    /// CarRacing).
+    #[serde(default)]
+    pub curbs: bool,
+    /// Tightest bend allowed on the centreline, metres (default 15); more than half the
+    /// width plus 1 m, so the edges never fold.
+    #[serde(default = "TrackDef::default_min_curve_radius")]
+    pub min_curve_radius: f64,
+}
+
+impl TrackDef {
+    /// CarRacing's track width: twice its `TRACK_WIDTH` of 40/6 units, a unit being about a
+    /// metre (its car is about 4.6 x 2.8 units).
+    pub const DEFAULT_WIDTH: f64 = 40.0 / 3.0;
+    /// The default tightest bend, metres.
+    pub const DEFAULT_MIN_CURVE_RADIUS: f64 = 15.0;
+
+    fn default_width() -> f64 {
+        Self::DEFAULT_WIDTH
+    }
+
+    fn default_min_curve_radius() -> f64 {
+        Self::DEFAULT_MIN_CURVE_RADIUS
+    }
 }
 
 /// Kind of a static prop.
@@ -171,6 +214,7 @@ pub(crate) struct Locs {
     pub(crate) junctions: Vec<Loc>,
     pub(crate) roads: Vec<RoadLocs>,
     pub(crate) props: Vec<Loc>,
+    pub(crate) track: Option<Loc>,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -196,14 +240,17 @@ pub struct Layout {
     /// Name of the town.
     pub name: String,
     /// Defaults for roads and junctions.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Defaults::is_default")]
     pub defaults: Defaults,
     /// The junctions.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub junctions: Vec<JunctionDef>,
     /// The roads.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub roads: Vec<RoadDef>,
+    /// A race track instead of junctions and roads.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<TrackDef>,
     /// Automatic props, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scenery: Option<Scenery>,
@@ -223,6 +270,7 @@ impl Layout {
             defaults: Defaults::default(),
             junctions: Vec::new(),
             roads: Vec::new(),
+            track: None,
             scenery: None,
             props: Vec::new(),
             locs: Locs::default(),
@@ -256,6 +304,10 @@ impl Layout {
 
     pub(crate) fn prop_loc(&self, i: usize) -> Option<Loc> {
         self.locs.props.get(i).copied()
+    }
+
+    pub(crate) fn track_loc(&self) -> Option<Loc> {
+        self.locs.track
     }
 
     /// Lanes per direction of road `i`.
@@ -343,7 +395,9 @@ impl Layout {
         }
         let mut ends = vec![0usize; self.junctions.len()];
         let mut road_ids: HashMap<&str, usize> = HashMap::new();
-        if self.roads.is_empty() {
+        if let Some(t) = &self.track {
+            self.check_track(t, &mut diags);
+        } else if self.roads.is_empty() {
             diags.push(self.diag(None, ErrorKind::Empty));
         }
         for (i, r) in self.roads.iter().enumerate() {
@@ -473,6 +527,57 @@ impl Layout {
         }
     }
 
+    /// A `[track]`'s own ranges, and no junctions or roads beside it.
+    fn check_track(&self, t: &TrackDef, diags: &mut Vec<Diagnostic>) {
+        let loc = self.track_loc();
+        if !self.junctions.is_empty() || !self.roads.is_empty() {
+            diags.push(self.diag(
+                loc,
+                ErrorKind::Track(format!(
+                    "a layout with a [track] has no junctions or roads (found {} junctions, {} roads)",
+                    self.junctions.len(),
+                    self.roads.len()
+                )),
+            ));
+        }
+        if self.scenery.is_some() {
+            diags.push(self.diag(
+                loc,
+                ErrorKind::Track(
+                    "[scenery] places buildings along streets; a track takes hand-placed [[props]] only"
+                        .to_string(),
+                ),
+            ));
+        }
+        if t.points.len() < 3 {
+            diags.push(self.diag(
+                loc,
+                ErrorKind::Track(format!(
+                    "`points` needs at least 3 control points, found {}",
+                    t.points.len()
+                )),
+            ));
+        }
+        for p in &t.points {
+            for v in p {
+                self.check_range("track", "points", *v, -COORD_MAX, COORD_MAX, loc, diags);
+            }
+        }
+        self.check_range("track", "width", t.width, 4.0, 40.0, loc, diags);
+        let lo = 0.5 * t.width + 1.0;
+        if t.width.is_finite() {
+            self.check_range(
+                "track",
+                "min_curve_radius",
+                t.min_curve_radius,
+                lo,
+                10_000.0,
+                loc,
+                diags,
+            );
+        }
+    }
+
     fn check_lane_width(&self, what: &str, w: f64, loc: Option<Loc>, diags: &mut Vec<Diagnostic>) {
         let (min, max) = LANE_WIDTH_RANGE;
         if !(w >= min && w <= max) {
@@ -554,6 +659,8 @@ struct RawLayout {
     junctions: Vec<Spanned<RawJunction>>,
     #[serde(default)]
     roads: Vec<Spanned<RawRoad>>,
+    #[serde(default)]
+    track: Option<Spanned<TrackDef>>,
     #[serde(default)]
     scenery: Option<Scenery>,
     #[serde(default)]
@@ -683,12 +790,17 @@ pub fn parse(text: &str, source_name: &str) -> Result<Layout, LayoutError> {
             p.into_inner()
         })
         .collect();
+    let track = raw.track.map(|t| {
+        locs.track = Some(loc(t.span()));
+        t.into_inner()
+    });
     let layout = Layout {
         format: raw.format,
         name: raw.name,
         defaults,
         junctions,
         roads,
+        track,
         scenery: raw.scenery,
         props,
         locs,

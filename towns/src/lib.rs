@@ -1,5 +1,6 @@
 //! Road networks, the procedural town generator, the Town1/Town2 presets, layout files,
-//! OpenDRIVE import and export ([`odr`], with CARLA's Town01 and Town02) and routes.
+//! OpenDRIVE import and export ([`odr`], with CARLA's Town01 and Town02), race tracks
+//! ([`track`], CarRacing-like circuits) and routes.
 //!
 //! A [`Town`] is built from a [`layout::Layout`] (a preset, a generated plan or a layout
 //! file) or imported from an OpenDRIVE file, and is immutable afterwards. It holds the road network (junctions, two-way roads,
@@ -33,6 +34,7 @@ pub mod presets;
 pub mod route;
 pub(crate) mod scenery;
 mod town;
+pub mod track;
 
 use serde::{Deserialize, Serialize};
 
@@ -45,6 +47,7 @@ pub use town::{
     Area, Junction, JunctionKind, Lane, LaneKind, LaneProjection, Prop, Road, SurfacePatch, Town,
     Turn,
 };
+pub use track::TrackParams;
 
 /// A point or vector in the ground plane, metres: `[x, y]`.
 pub type Vec2 = [f64; 2];

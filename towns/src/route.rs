@@ -350,6 +350,11 @@ impl Town {
                 "min_length must be a non-negative number of metres, got {min_length}"
             )));
         }
+        if self.is_circuit() {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7261_6365_7472_6b00);
+            let s0 = rng.random_range(0.0..self.lanes[0].length());
+            return Ok(self.circuit_route(s0, min_length.max(1.0)));
+        }
         let road_lanes: Vec<LaneId> = self
             .lanes
             .iter()
@@ -384,6 +389,32 @@ impl Town {
             kind.name(),
             self.name
         )))
+    }
+
+    /// On a race track ([`Town::is_circuit`]): the drive of `length` metres from `s0` along
+    /// the circuit, around as many times as it takes. [`Town::lap`] is one lap.
+    /// [`RouteKind::Straight`]: a circuit has no junctions. Panics on a town that is not a
+    /// circuit.
+    pub fn circuit_route(&self, s0: f64, length: f64) -> Route {
+        assert!(self.is_circuit(), "town `{}` is not a circuit", self.name);
+        let lane = LaneId(0);
+        let lap = self.lanes[0].length();
+        let s0 = s0.rem_euclid(lap);
+        let end = s0 + length.max(0.0);
+        let laps = (end / lap).ceil().max(1.0) as usize;
+        let goal_s = end - (laps - 1) as f64 * lap;
+        Route::new(
+            self,
+            vec![lane; laps],
+            LanePos { lane, s: s0 },
+            LanePos { lane, s: goal_s },
+            Some(RouteKind::Straight),
+        )
+    }
+
+    /// On a race track: one full lap starting (and ending) at arc length `s0` of the circuit.
+    pub fn lap(&self, s0: f64) -> Route {
+        self.circuit_route(s0, self.lanes[0].length())
     }
 
     fn walk(

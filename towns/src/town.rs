@@ -99,17 +99,17 @@ impl Lane {
     }
 }
 
-/// A two-way road between two junctions.
+/// A two-way road between two junctions, or the one-way lane of a race track.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Road {
     /// Its id (index in [`Town::roads`]).
     pub id: RoadId,
     /// Its id in the layout file.
     pub name: String,
-    /// Start junction.
-    pub from: JunctionId,
-    /// End junction.
-    pub to: JunctionId,
+    /// Start junction (`None` on a race track, a circuit that meets no junction).
+    pub from: Option<JunctionId>,
+    /// End junction (`None` on a race track).
+    pub to: Option<JunctionId>,
     /// Lanes per direction.
     pub lanes_per_direction: u8,
     /// Lane width, metres.
@@ -117,7 +117,8 @@ pub struct Road {
     /// Sidewalk width on each side, metres.
     pub sidewalk_width: f64,
     /// The centre line between the two directions, from the mouth of `from` to the mouth of
-    /// `to` (the part outside the junctions).
+    /// `to` (the part outside the junctions). On a one-way race track, which has no backward
+    /// lanes: its left edge, closed (OpenDRIVE's reference line of a right-hand lane).
     pub centerline: Polyline,
     /// Length of the road's reference line from junction centre to junction centre, metres
     /// (what [`Town::drivable_length`] sums).
@@ -131,6 +132,9 @@ pub struct Road {
 impl Road {
     /// Width of the carriageway (all lanes), metres.
     pub fn width(&self) -> f64 {
+        if self.backward_lanes.is_empty() {
+            return self.forward_lanes.len() as f64 * self.lane_width;
+        }
         2.0 * self.lanes_per_direction as f64 * self.lane_width
     }
 }
@@ -368,12 +372,21 @@ pub struct Town {
 
 impl Town {
     /// "town1" | "town2" | "figure8" (a preset) | "carla:Town01" | "carla:Town02" (CARLA's
-    /// maps, imported from OpenDRIVE) | "seed:N" (generated, default params) | a path to a
-    /// layout file (`.toml`) or an OpenDRIVE file (`.xodr`).
+    /// maps, imported from OpenDRIVE) | "seed:N" (generated, default params) | "track:N" (a
+    /// generated race track, default params) | a path to a layout file (`.toml`) or an
+    /// OpenDRIVE file (`.xodr`).
     pub fn from_spec(spec: &str) -> Result<Town, TownError> {
         let spec_t = spec.trim();
         if spec_t.starts_with("carla:") {
             return crate::odr::carla(spec_t);
+        }
+        if let Some(seed) = spec_t.strip_prefix("track:") {
+            let seed: u64 = seed.trim().parse().map_err(|_| TownError::BadSpec {
+                spec: spec.to_string(),
+                reason: "`track:` must be followed by an unsigned integer, e.g. track:7"
+                    .to_string(),
+            })?;
+            return Town::track(&crate::TrackParams::default(), seed);
         }
         if let Some(seed) = spec_t.strip_prefix("seed:") {
             let seed: u64 = seed.trim().parse().map_err(|_| TownError::BadSpec {
@@ -392,7 +405,7 @@ impl Town {
         Err(TownError::BadSpec {
             spec: spec.to_string(),
             reason: format!(
-                "not a preset ({}, {}), not `seed:N`, and no such file",
+                "not a preset ({}, {}), not `seed:N` or `track:N`, and no such file",
                 crate::presets::NAMES.join(", "),
                 crate::odr::CARLA_PRESETS.join(", ")
             ),
@@ -408,6 +421,16 @@ impl Town {
     /// A generated town (see [`crate::generate`]); deterministic in `(params, seed)`.
     pub fn generate(params: &GenParams, seed: u64) -> Result<Town, TownError> {
         crate::generate::generate(params, seed)
+    }
+
+    /// A generated race track (see [`crate::track`]); deterministic in `(params, seed)`.
+    pub fn track(params: &crate::TrackParams, seed: u64) -> Result<Town, TownError> {
+        crate::track::generate(params, seed)
+    }
+
+    /// Whether it is a race track: one lane that is its own successor (a closed circuit).
+    pub fn is_circuit(&self) -> bool {
+        self.lanes.len() == 1 && self.lanes[0].successors == [LaneId(0)]
     }
 
     /// Reads, validates and builds a layout file, or imports an OpenDRIVE file (by its

@@ -53,8 +53,9 @@ fn carla_towns_match_their_published_figures() {
             assert_eq!(r.lanes_per_direction, 1);
             let f = town.lane(r.forward_lanes[0]);
             let start = f.centerline.points()[0];
-            let from = town.junctions()[r.from.0 as usize].center;
-            let to = town.junctions()[r.to.0 as usize].center;
+            let from =
+                town.junctions()[r.from.expect("a town road has junctions").0 as usize].center;
+            let to = town.junctions()[r.to.expect("a town road has junctions").0 as usize].center;
             let end = *f.centerline.points().last().unwrap();
             assert!(
                 ocirl_towns::geom::dist(start, from) < ocirl_towns::geom::dist(start, to)

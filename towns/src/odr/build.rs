@@ -515,8 +515,8 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
                 .map(|&r| m.roads[r].id.as_str())
                 .collect::<Vec<_>>()
                 .join("+"),
-            from: JunctionId(jf as u32),
-            to: JunctionId(jt as u32),
+            from: Some(JunctionId(jf as u32)),
+            to: Some(JunctionId(jt as u32)),
             lanes_per_direction,
             lane_width,
             sidewalk_width,
@@ -803,9 +803,10 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         .iter()
         .map(|r| {
             let pts = r.centerline.points();
-            r.length
-                + dist(pts[0], junctions[r.from.0 as usize].center)
-                + dist(pts[pts.len() - 1], junctions[r.to.0 as usize].center)
+            let reach = |j: Option<JunctionId>, p: Vec2| {
+                j.map_or(0.0, |j| dist(p, junctions[j.0 as usize].center))
+            };
+            r.length + reach(r.from, pts[0]) + reach(r.to, pts[pts.len() - 1])
         })
         .collect::<Vec<f64>>()
         .iter()

@@ -82,9 +82,18 @@ pub fn to_xodr(town: &Town) -> String {
             lane_xml(&mut lanes, -k, "sidewalk", sw, None, None);
         }
         lanes.push_str("                </right>\n");
+        let link = |j: Option<crate::JunctionId>, contact: &str| match j {
+            Some(j) => format!("elementType=\"junction\" elementId=\"{}\"", j.0),
+            // A race track's circuit continues into itself.
+            None => format!(
+                "elementType=\"road\" elementId=\"{}\" contactPoint=\"{contact}\"",
+                r.id.0
+            ),
+        };
         let links = format!(
-            "            <predecessor elementType=\"junction\" elementId=\"{}\"/>\n            <successor elementType=\"junction\" elementId=\"{}\"/>\n",
-            r.from.0, r.to.0
+            "            <predecessor {}/>\n            <successor {}/>\n",
+            link(r.from, "end"),
+            link(r.to, "start")
         );
         road_xml(
             &mut out,

@@ -1,0 +1,116 @@
+//! The CarRacing task on race tracks: laps, eq. 9, leaving the track, the raster.
+
+use ocirl_sim::{
+    Action, Autopilot, AutopilotConfig, EndReason, Env, EnvConfig, EpisodeKind, RasterChannel,
+    RasterConfig, RewardKind, check_env,
+};
+
+fn lap_config(town: &str) -> EnvConfig {
+    let mut c = EnvConfig {
+        town: town.into(),
+        ..EnvConfig::default()
+    };
+    c.episode.kind = EpisodeKind::Lap;
+    c.reward.kind = RewardKind::CarRacing;
+    c
+}
+
+#[test]
+fn check_env_passes_on_tracks_with_and_without_the_raster() {
+    check_env(&lap_config("track:1"), 3, 300).unwrap();
+    let mut raster = lap_config("track:2");
+    raster.sensors.raster = Some(RasterConfig::default());
+    check_env(&raster, 4, 150).unwrap();
+}
+
+#[test]
+fn the_autopilot_drives_a_lap_from_where_the_seed_starts_it() {
+    let mut env = Env::new(lap_config("track:4")).unwrap();
+    let lap = env.town().lanes()[0].length();
+    let mut starts = Vec::new();
+    for seed in [1u64, 2] {
+        env.reset(seed);
+        assert!((env.route().length() - lap).abs() < 1e-6);
+        starts.push(env.route().start.s);
+        let mut pilot = Autopilot::new(AutopilotConfig::default()).unwrap();
+        let mut total = 0.0;
+        let step = loop {
+            let a = pilot.control(&env).applied;
+            let step = env.step(a).unwrap();
+            total += step.reward;
+            // Eq. 9 while on the track: cos θ − λ|sin θ| − |d|/w is at most 1.
+            assert!(step.reward <= 1.0 + 1e-12, "{}", step.reward);
+            if step.terminated || step.truncated {
+                break step;
+            }
+        };
+        assert_eq!(step.info.end, Some(EndReason::GoalReached), "seed {seed}");
+        assert!(step.info.success);
+        assert!(step.info.measurements.route_progress > 0.99);
+        // Close to the centre line all the way: most steps earn close to 1.
+        let steps = f64::from(step.info.steps);
+        assert!(total > 0.8 * steps, "{total} over {steps} steps");
+    }
+    assert_ne!(starts[0], starts[1], "the seed draws the start");
+}
+
+#[test]
+fn leaving_the_track_ends_the_lap_with_eq_9s_penalty() {
+    let mut env = Env::new(lap_config("track:6")).unwrap();
+    env.reset(3);
+    // Full throttle and full left: off the track onto the grass.
+    let mut last = None;
+    for _ in 0..2000 {
+        let step = env.step(Action::new(1.0, 0.6)).unwrap();
+        if step.terminated || step.truncated {
+            last = Some(step);
+            break;
+        }
+    }
+    let step = last.expect("the episode ends");
+    assert!(
+        matches!(
+            step.info.end,
+            Some(EndReason::OffRoad | EndReason::LeftRoute | EndReason::Backwards)
+        ),
+        "{:?}",
+        step.info.end
+    );
+    assert!(step.terminated && !step.info.success);
+    assert_eq!(step.reward, -2.0);
+    assert_eq!(step.info.terms.off_track, -2.0);
+}
+
+#[test]
+fn a_lap_needs_a_track() {
+    let err = Env::new(lap_config("town2")).unwrap_err().to_string();
+    assert!(
+        err.contains("needs a race track") && err.contains("town2"),
+        "{err}"
+    );
+}
+
+#[test]
+fn the_raster_shows_the_track_and_grass() {
+    let mut c = lap_config("track:8");
+    c.sensors.raster = Some(RasterConfig::default());
+    let mut env = Env::new(c).unwrap();
+    env.reset(0);
+    let [_, h, w] = env.raster_shape().unwrap();
+    let channels = env
+        .config()
+        .sensors
+        .raster
+        .as_ref()
+        .unwrap()
+        .channels
+        .clone();
+    let k = channels
+        .iter()
+        .position(|&c| c == RasterChannel::Drivable)
+        .unwrap();
+    let road = &env.raster()[k * h * w..(k + 1) * h * w];
+    let on: usize = road.iter().filter(|&&v| v > 0.5).count();
+    // A 13.3 m track across a 32 m window: some road, some grass.
+    assert!(on > h * w / 8 && on < h * w * 7 / 8, "{on} of {}", h * w);
+}
