@@ -931,3 +931,73 @@ fn per_beta_anneals_over_interaction_env_steps() {
     }
     assert!(interaction >= 2, "{rows:?}");
 }
+
+/// The paper's CarRacing network (conv + batch norm + ReLU, dropout in the head) on the
+/// bird's-eye raster, on a race track: demonstrations record the raster, BC on a few laps'
+/// worth learns to keep the car on the track (its checkpoint reloads as a CNN and drives),
+/// and A2C and A2CfD train through the same trunk.
+#[test]
+fn a_cnn_on_the_raster_learns_a_track_from_demonstrations_and_trains_with_rl() {
+    let _torch = lock();
+    let raster_cnn = [
+        "env.sensors.raster={size=24, resolution=1.0}",
+        "env.episode.kind=\"lap\"",
+        "env.reward.kind=\"car_racing\"",
+        "net.trunk={kind=\"cnn\", convs=[{out_channels=8, kernel=4, stride=2}, \
+         {out_channels=16, kernel=3, stride=2}], hidden=[64]}",
+        "net.actor_hidden=[64]",
+        "net.critic_hidden=[64]",
+    ];
+    let mut base = TrainConfig::defaults(Algo::Bc);
+    base.town = "track:20".into();
+    for s in raster_cnn {
+        base.set(s).unwrap();
+    }
+    let mut collect = CollectConfig::new("track:20", 3, 0);
+    collect.env = base.env_config();
+    collect.noise = Some(SteerNoise::default());
+    let data = collect_demos(&collect, |_| {}, None).unwrap();
+    let shape = data.spec().raster.expect("the raster is recorded");
+    assert_eq!((shape.height, shape.width), (24, 24));
+
+    let dir = tempfile::tempdir().unwrap();
+    let mut bc = base.clone();
+    for s in [
+        "bc.updates=600",
+        "log.every_updates=100",
+        "log.checkpoint_every_updates=300",
+        "log.eval_episodes=0",
+    ] {
+        bc.set(s).unwrap();
+    }
+    train(&bc, Some(&data), dir.path(), TrainOptions::default()).unwrap();
+    let names = weights(dir.path());
+    assert!(
+        names.keys().any(|k| k.contains("conv0_bn")),
+        "{:?}",
+        names.keys()
+    );
+    let mut policy = load_policy(dir.path()).unwrap();
+    let mut eval = EvalConfig::new("track:20", 2, 1);
+    eval.env = base.env_config();
+    let report = evaluate(&eval, &mut policy).unwrap();
+    // The expert completes every lap; a BC that learned nothing leaves the track within a few
+    // seconds (a few per cent of the lap). Measured: both laps completed, at 27 km/h.
+    assert!(
+        report.rows.iter().all(|r| r.route_completion > 0.5),
+        "BC on the raster:\n{report}"
+    );
+
+    for algo in [Algo::A2c, Algo::A2cfd] {
+        let mut c = tiny(algo);
+        c.town = "track:20".into();
+        for s in raster_cnn {
+            c.set(s).unwrap();
+        }
+        let run = tempfile::tempdir().unwrap();
+        let demos = algo.needs_demos().then_some(&data);
+        let summary = train(&c, demos, run.path(), TrainOptions::default()).unwrap();
+        assert!(summary.finished && summary.env_steps >= 400, "{algo}");
+        load_policy(run.path()).unwrap();
+    }
+}

@@ -7,8 +7,9 @@
 //! (A2C, A2CfD, A2CfDoC) are timed over their interaction phase alone (no pre-training: it is
 //! timed separately as A2CfD's offline updates), BC over its updates.
 //!
-//! **GFLOP/s.** An update's floating-point work is counted from the network's linear layers:
-//! `2 * rows * in * out` for a layer's forward pass and twice that for its backward pass
+//! **GFLOP/s.** An update's floating-point work is counted from the network's linear and
+//! convolution layers: `2 * rows * in * out` for a linear layer's forward pass (a convolution:
+//! `2 * rows * out_h * out_w * out_c * k * k * in_c`) and twice that for its backward pass
 //! (gradients of the input and of the weights), over the rows the update evaluates (the
 //! on-policy segment, the replayed mini-batch, and for A2CfD the mini-batch's `V(s')` forward).
 //! Achieved GFLOP/s is that work over the "loss + backward" time. The machine's reference is
@@ -23,6 +24,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::collect::{CollectConfig, collect_demos};
 use crate::dataset::Dataset;
+use crate::nets::{ObsShape, TrunkConfig};
 use crate::train::profile::{Profile, TimeSplit};
 use crate::train::{Algo, TrainConfig, TrainError, TrainOptions, train};
 
@@ -124,14 +126,6 @@ pub fn run_train_bench(
     config: &TrainBenchConfig,
     mut progress: impl FnMut(&str),
 ) -> Result<TrainBench, TrainError> {
-    let needs_demos = config.algos.iter().any(|a| a.needs_demos());
-    let demos = if needs_demos {
-        progress("recording the demonstrations");
-        let collect = CollectConfig::new(&config.town, config.demo_episodes, 0);
-        Some(collect_demos(&collect, |_| {}, None).map_err(|e| TrainError::Demos(e.to_string()))?)
-    } else {
-        None
-    };
     let base = |algo: Algo| -> Result<TrainConfig, TrainError> {
         let mut c = TrainConfig::defaults(algo);
         c.town = config.town.clone();
@@ -143,6 +137,16 @@ pub fn run_train_bench(
         Ok(c)
     };
     let first = base(config.algos.first().copied().unwrap_or(Algo::A2c))?;
+    let needs_demos = config.algos.iter().any(|a| a.needs_demos());
+    let demos = if needs_demos {
+        progress("recording the demonstrations");
+        // In the learners' env (the overrides may switch on the raster or change the task).
+        let mut collect = CollectConfig::new(&config.town, config.demo_episodes, 0);
+        collect.env = first.env_config();
+        Some(collect_demos(&collect, |_| {}, None).map_err(|e| TrainError::Demos(e.to_string()))?)
+    } else {
+        None
+    };
     tch::set_num_threads(first.torch_threads as i32);
     let rows = first.a2c.num_envs * first.a2c.n_steps;
     let matmul = MatmulBench {
@@ -214,8 +218,8 @@ fn measure(
     let env_steps = if offline { 0 } else { summary.env_steps };
     let wall = split.wall_s.max(1e-9);
     let env = ocirl_sim::Env::new(config.env_config())?;
-    let obs_dim = crate::train::policy::obs_shape(&env).flat_dim();
-    let update_gflop = update_flops(config, obs_dim, offline) / 1e9;
+    let obs = crate::train::policy::obs_shape(&env);
+    let update_gflop = update_flops(config, obs, offline) / 1e9;
     Ok(LearnerBench {
         algo: config.algo,
         phase,
@@ -230,11 +234,32 @@ fn measure(
     })
 }
 
-/// Forward FLOPs of one row through the network's linear layers.
-fn row_flops(config: &TrainConfig, obs_dim: i64) -> f64 {
+/// Forward FLOPs of one row through the network's convolution and linear layers.
+fn row_flops(config: &TrainConfig, obs: ObsShape) -> f64 {
     let net = &config.net;
-    // Conv layers are not counted (the vector observation has none).
     let trunk = net.trunk.hidden().to_vec();
+    // The input of the fully connected layers, and the convolutions' work before them.
+    let (obs_dim, conv_flops) = match (&net.trunk, obs) {
+        (
+            TrunkConfig::Cnn { convs, .. },
+            ObsShape::Raster {
+                channels,
+                height,
+                width,
+                extra,
+            },
+        ) => {
+            let (mut c, mut h, mut w, mut flops) = (channels, height, width, 0.0);
+            for l in convs {
+                h = (h - l.kernel) / l.stride + 1;
+                w = (w - l.kernel) / l.stride + 1;
+                flops += 2.0 * (h * w * l.out_channels * l.kernel * l.kernel * c) as f64;
+                c = l.out_channels;
+            }
+            (c * h * w + extra, flops)
+        }
+        _ => (obs.flat_dim(), 0.0),
+    };
     let chain = |input: i64, widths: &[i64], out: i64| -> f64 {
         let mut flops = 0.0;
         let mut d = input;
@@ -245,13 +270,14 @@ fn row_flops(config: &TrainConfig, obs_dim: i64) -> f64 {
         flops
     };
     let features = *trunk.last().unwrap_or(&obs_dim);
-    let trunk_flops = chain(obs_dim, &trunk[..trunk.len().saturating_sub(1)], features);
+    let trunk_flops =
+        conv_flops + chain(obs_dim, &trunk[..trunk.len().saturating_sub(1)], features);
     trunk_flops + chain(features, &net.actor_hidden, 2) + chain(features, &net.critic_hidden, 1)
 }
 
 /// Floating-point work of one update's loss + backward (see the module docs).
-fn update_flops(config: &TrainConfig, obs_dim: i64, offline: bool) -> f64 {
-    let f = row_flops(config, obs_dim);
+fn update_flops(config: &TrainConfig, obs: ObsShape, offline: bool) -> f64 {
+    let f = row_flops(config, obs);
     let onpolicy = (config.a2c.num_envs * config.a2c.n_steps) as f64;
     let replayed = config.fd.batch_size as f64;
     match (config.algo, offline) {
