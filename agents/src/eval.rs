@@ -287,7 +287,7 @@ pub struct EvalReport {
     pub policy: String,
     /// The town's spec (`EnvConfig::town`).
     pub town: String,
-    /// The town's geometry fingerprint.
+    /// The town's geometry fingerprint (of a set of towns: the digest of their fingerprints).
     pub town_fingerprint: String,
     /// The evaluation seed.
     pub seed: u64,
@@ -400,14 +400,14 @@ pub fn evaluate_observed(
     // Check every seed before driving.
     eval_episode_seed(config.seed, config.episodes.saturating_sub(1))?;
     config.env.validate()?;
-    let town = Arc::new(Town::from_spec(&config.env.town)?);
+    let towns = load_towns(&config.env.town)?;
     // A lap is one task whatever the route kinds: the circuit has no junctions to turn at.
     let tasks = if config.env.episode.kind == EpisodeKind::Lap {
         &config.tasks[..1]
     } else {
         &config.tasks[..]
     };
-    let mut envs = TaskEnvs::new(&config.env, tasks, &town)?;
+    let mut envs = TaskEnvs::new(&config.env, tasks, &towns)?;
     let notes = policy.notes(envs.get(tasks[0]));
     let mut rows = Vec::with_capacity(config.episodes);
     for i in 0..config.episodes {
@@ -421,7 +421,7 @@ pub fn evaluate_observed(
     let mut report = EvalReport::from_rows(
         policy.name(),
         config.env.town.clone(),
-        town.fingerprint(),
+        set_fingerprint(&towns),
         config.seed,
         rows,
     );
@@ -429,7 +429,35 @@ pub fn evaluate_observed(
     Ok(report)
 }
 
-/// One env per distinct task, all on one town (the town and its geometry are built once).
+/// The towns of a spec (one, or a set such as `track:1000..1100`), shared.
+pub(crate) fn load_towns(spec: &str) -> Result<Vec<Arc<Town>>, ocirl_towns::TownError> {
+    Ok(Town::set_from_spec(spec)?
+        .into_iter()
+        .map(Arc::new)
+        .collect())
+}
+
+/// The fingerprint of a town, or of a set of towns: the fingerprints' SHA-256 digest, short
+/// (equal for the same towns in the same order).
+pub(crate) fn set_fingerprint(towns: &[Arc<Town>]) -> String {
+    use sha2::{Digest, Sha256};
+    if let [one] = towns {
+        return one.fingerprint();
+    }
+    let mut h = Sha256::new();
+    for t in towns {
+        h.update(t.fingerprint().as_bytes());
+        h.update(b";");
+    }
+    h.finalize()
+        .iter()
+        .take(8)
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// One env per distinct task, all on the same towns (the towns and their geometry are built
+/// once).
 pub(crate) struct TaskEnvs {
     kinds: Vec<RouteKind>,
     envs: Vec<Env>,
@@ -440,7 +468,7 @@ impl TaskEnvs {
     pub(crate) fn new(
         env: &EnvConfig,
         tasks: &[RouteKind],
-        town: &Arc<Town>,
+        towns: &[Arc<Town>],
     ) -> Result<Self, SimError> {
         let mut kinds: Vec<RouteKind> = Vec::new();
         for &k in tasks {
@@ -452,7 +480,7 @@ impl TaskEnvs {
         for &k in &kinds {
             let mut c = env.clone();
             c.episode.route_kind = k;
-            let assets = EnvAssets::with_town(&c, Arc::clone(town))?;
+            let assets = EnvAssets::with_towns(&c, towns.to_vec())?;
             envs.push(Env::with_assets(Arc::new(assets))?);
         }
         Ok(Self { kinds, envs })

@@ -282,3 +282,31 @@ fn on_race_tracks_the_autopilot_drives_laps_reported_as_one_task() {
         assert_ne!(report.rows[0].seed, report.rows[1].seed);
     }
 }
+
+#[test]
+fn an_evaluation_over_a_set_of_tracks_drives_them_in_turn() {
+    let mut c = EvalConfig::new("track:1000..1003", 6, 0);
+    c.env.episode.kind = ocirl_sim::EpisodeKind::Lap;
+    let report = evaluate(&c, &mut autopilot()).unwrap();
+    assert_eq!(report.successes, 6, "{report}");
+    let laps: Vec<f64> = (1000..1003)
+        .map(|s| {
+            ocirl_towns::Town::from_spec(&format!("track:{s}"))
+                .unwrap()
+                .drivable_length()
+        })
+        .collect();
+    // Episode i drives track i mod 3 (evaluation seeds count up from a multiple of 3).
+    for r in &report.rows {
+        let k = (r.seed % 3) as usize;
+        assert!((r.route_length_m - laps[k]).abs() < 1e-6, "{r:?}");
+    }
+    let lengths: std::collections::HashSet<u64> = report
+        .rows
+        .iter()
+        .map(|r| r.route_length_m.round() as u64)
+        .collect();
+    assert_eq!(lengths.len(), 3);
+    let one = evaluate(&EvalConfig::new("track:1000", 1, 0), &mut autopilot()).unwrap();
+    assert_ne!(report.town_fingerprint, one.town_fingerprint);
+}

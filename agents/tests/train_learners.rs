@@ -935,7 +935,7 @@ fn per_beta_anneals_over_interaction_env_steps() {
 /// The paper's CarRacing network (conv + batch norm + ReLU, dropout in the head) on the
 /// bird's-eye raster, on a race track: demonstrations record the raster, BC on a few laps'
 /// worth learns to keep the car on the track (its checkpoint reloads as a CNN and drives),
-/// and A2C and A2CfD train through the same trunk.
+/// and A2C and A2CfD train through the same trunk on a set of tracks.
 #[test]
 fn a_cnn_on_the_raster_learns_a_track_from_demonstrations_and_trains_with_rl() {
     let _torch = lock();
@@ -988,9 +988,10 @@ fn a_cnn_on_the_raster_learns_a_track_from_demonstrations_and_trains_with_rl() {
         "BC on the raster:\n{report}"
     );
 
+    // On a set of tracks: a new track every episode, as in CarRacing.
     for algo in [Algo::A2c, Algo::A2cfd] {
         let mut c = tiny(algo);
-        c.town = "track:20".into();
+        c.town = "track:20..23".into();
         for s in raster_cnn {
             c.set(s).unwrap();
         }

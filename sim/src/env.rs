@@ -150,50 +150,92 @@ fn route_window(route: &Route, s: f64, reach: f64) -> &[Vec2] {
     &path.points()[i0..i1]
 }
 
-/// What an env is built on, shared (`Arc`) by every env of the same town and config: the
-/// town, the vehicle, the physics template, the ray meshes and the town raster.
+/// One town's share of [`EnvAssets`]: the town, its physics template, ray meshes and raster.
 #[derive(Debug)]
-pub struct EnvAssets {
-    town: Arc<Town>,
-    vehicle: VehicleSpec,
+pub(crate) struct TownAssets {
+    pub(crate) town: Arc<Town>,
     statics: Arc<StaticWorld>,
     rays: RayScene,
     map: Option<TownRaster>,
+}
+
+/// What an env is built on, shared (`Arc`) by every env of the same towns and config: the
+/// towns (one, or a set such as `track:0..8`), the vehicle, and per town the physics
+/// template, the ray meshes and the town raster.
+///
+/// **A set of towns** (CarRacing's "a new track every episode"): each reset drives the town
+/// `seed mod K` of the K towns ([`EnvAssets::town_for`]). Training episode seeds are hashes
+/// ([`crate::episode_seed`]), so training spreads evenly over the set; evaluation and
+/// collection seeds count up, so their episode `i` drives town `(first + i) mod K` (with `T`
+/// tasks taken in turn, choose `K` and `T` coprime to drive every task in every town).
+#[derive(Debug)]
+pub struct EnvAssets {
+    pub(crate) towns: Vec<TownAssets>,
+    vehicle: VehicleSpec,
     config: EnvConfig,
 }
 
 impl EnvAssets {
-    /// Loads the town and vehicle and builds the shared geometry for `config`.
+    /// Loads the town (or the set of towns, [`Town::set_from_spec`]) and the vehicle and
+    /// builds the shared geometry for `config`.
     pub fn new(config: &EnvConfig) -> Result<Self, SimError> {
         config.validate()?;
-        let town = Town::from_spec(&config.town).map_err(|e| SimError::Town(e.to_string()))?;
-        Self::with_town(config, Arc::new(town))
+        let towns = Town::set_from_spec(&config.town).map_err(|e| SimError::Town(e.to_string()))?;
+        Self::with_towns(config, towns.into_iter().map(Arc::new).collect())
     }
 
     /// Like [`EnvAssets::new`] with a town already built (`config.town` is then only a label).
     pub fn with_town(config: &EnvConfig, town: Arc<Town>) -> Result<Self, SimError> {
+        Self::with_towns(config, vec![town])
+    }
+
+    /// Like [`EnvAssets::new`] with the towns already built (`config.town` is then only a
+    /// label).
+    pub fn with_towns(config: &EnvConfig, towns: Vec<Arc<Town>>) -> Result<Self, SimError> {
         config.validate()?;
+        if towns.is_empty() {
+            return Err(SimError::Config("an env needs at least one town".into()));
+        }
         let vehicle = VehicleSpec::from_spec(&config.vehicle)?;
-        let statics = Arc::new(StaticWorld::new(&static_scene(&town), &config.world)?);
-        let rays = RayScene::from_town(&town);
-        let map = config
-            .sensors
-            .raster
-            .as_ref()
-            .map(|r| TownRaster::new(&town, 0.5 * r.resolution, r.resolution));
+        let towns = towns
+            .into_iter()
+            .map(|town| {
+                let statics = Arc::new(StaticWorld::new(&static_scene(&town), &config.world)?);
+                let rays = RayScene::from_town(&town);
+                let map = config
+                    .sensors
+                    .raster
+                    .as_ref()
+                    .map(|r| TownRaster::new(&town, 0.5 * r.resolution, r.resolution));
+                Ok(TownAssets {
+                    town,
+                    statics,
+                    rays,
+                    map,
+                })
+            })
+            .collect::<Result<Vec<_>, SimError>>()?;
         Ok(Self {
-            town,
+            towns,
             vehicle,
-            statics,
-            rays,
-            map,
             config: config.clone(),
         })
     }
 
-    /// The town.
+    /// The town, or the first town of a set.
     pub fn town(&self) -> &Arc<Town> {
-        &self.town
+        &self.towns[0].town
+    }
+
+    /// Every town, in the order of the spec.
+    pub fn towns(&self) -> impl ExactSizeIterator<Item = &Arc<Town>> + '_ {
+        self.towns.iter().map(|t| &t.town)
+    }
+
+    /// The index (into [`EnvAssets::towns`]) of the town an episode reset with `seed`
+    /// drives: `seed mod K`.
+    pub fn town_for(&self, seed: u64) -> usize {
+        (seed % self.towns.len() as u64) as usize
     }
 
     /// The vehicle.
@@ -247,6 +289,8 @@ pub struct CostProfile {
 pub struct Env {
     pub(crate) config: EnvConfig,
     pub(crate) assets: Arc<EnvAssets>,
+    /// The index of this episode's town in the assets' towns.
+    pub(crate) town_index: usize,
     pub(crate) world: World,
     renderer: Option<RasterRenderer>,
     lane_angles: Vec<f64>,
@@ -277,7 +321,7 @@ pub struct Env {
 impl std::fmt::Debug for Env {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Env")
-            .field("town", &self.assets.town.name())
+            .field("town", &self.town().name())
             .field("vehicle", &self.assets.vehicle.name)
             .field("time", &self.info.time)
             .field("ended", &self.ended)
@@ -297,9 +341,10 @@ impl Env {
     pub fn with_assets(assets: Arc<EnvAssets>) -> Result<Self, SimError> {
         let config = assets.config.clone();
         let spec = &assets.vehicle;
-        let route = sample_route(&assets.town, &config.episode, &config.reward, 0)?;
-        let start = start_pose(&assets.town, &route, &config.episode, 0);
-        let world = World::from_static(assets.statics.clone(), spec, start);
+        let first = &assets.towns[0];
+        let route = sample_route(&first.town, &config.episode, &config.reward, 0)?;
+        let start = start_pose(&first.town, &route, &config.episode, 0);
+        let world = World::from_static(first.statics.clone(), spec, start);
         let c = &spec.chassis;
         let box_cx = c.box_center[0];
         let (hl, hw) = (c.half_extents[0], c.half_extents[1]);
@@ -327,6 +372,7 @@ impl Env {
             obs: vec![0.0; obs_dim(&config.sensors)],
             raster: vec![0.0; raster_len],
             config,
+            town_index: 0,
             world,
             renderer,
             footprint,
@@ -380,8 +426,10 @@ impl Env {
     /// cannot produce a route for `seed`.
     pub fn try_reset_in_place(&mut self, seed: u64) -> Result<(), SimError> {
         let e = &self.config.episode;
-        let route = sample_route(&self.assets.town, e, &self.config.reward, seed)?;
-        let start = start_pose(&self.assets.town, &route, e, seed);
+        let k = self.assets.town_for(seed);
+        let here = &self.assets.towns[k];
+        let route = sample_route(&here.town, e, &self.config.reward, seed)?;
+        let start = start_pose(&here.town, &route, e, seed);
         self.time_limit = match (e.time_limit_s, e.kind) {
             (Some(t), _) => t,
             (None, EpisodeKind::Duration) => e.duration_s,
@@ -390,7 +438,12 @@ impl Env {
             }
         };
         self.route = route;
-        self.world.reset(start);
+        if k == self.town_index {
+            self.world.reset(start);
+        } else {
+            self.world.reset_in(here.statics.clone(), start);
+            self.town_index = k;
+        }
         // Hinted at s = 0: a route that later passes near its start must not snap there.
         self.route_s = self.route.project([start.x, start.y], Some(0.0)).s;
         self.started = true;
@@ -525,7 +578,7 @@ impl Env {
         let origin = [pose.x, pose.y];
         let sensors = &self.config.sensors;
         let (nl, no) = (sensors.lane.count, sensors.obstacle.count);
-        let rays = &self.assets.rays;
+        let rays = &self.assets.towns[self.town_index].rays;
         rays.cast(
             RaySensor::Lane,
             origin,
@@ -550,7 +603,8 @@ impl Env {
             &mut self.obs[nl + no..nl + no + SCALARS],
         );
         let t2 = self.profile.map(|_| Instant::now());
-        if let (Some(renderer), Some(map)) = (&self.renderer, &self.assets.map) {
+        let map = &self.assets.towns[self.town_index].map;
+        if let (Some(renderer), Some(map)) = (&self.renderer, map) {
             let r = sensors
                 .raster
                 .as_ref()
@@ -636,9 +690,9 @@ impl Env {
         &self.assets
     }
 
-    /// The town.
+    /// The town of the current episode (of a set of towns: the one this episode drives).
     pub fn town(&self) -> &Town {
-        &self.assets.town
+        &self.assets.towns[self.town_index].town
     }
 
     /// The vehicle's spec.

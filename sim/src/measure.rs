@@ -83,7 +83,7 @@ impl Default for Measurements {
 impl Env {
     /// Measurements, episode ends and success for the state after a step.
     pub(crate) fn measure(&mut self, contact: ContactReport, a: Action, dt: f64) {
-        let town = &**self.assets.town();
+        let town = &*self.assets.towns[self.town_index].town;
         let e = &self.config.episode;
         let pose = self.world.pose();
         let [v_fwd, v_left] = self.world.local_velocity();

@@ -360,6 +360,14 @@ impl World {
         }
     }
 
+    /// Replaces the static scene by `statics` (another town's, built with the same config),
+    /// restores it and spawns a fresh car at `start`: a [`World::reset`] in another town.
+    pub fn reset_in(&mut self, statics: Arc<StaticWorld>, start: Pose2) {
+        self.ground = statics.ground;
+        self.template = statics;
+        self.reset(start);
+    }
+
     /// Restores the static scene exactly as built and spawns a fresh car at `start`.
     pub fn reset(&mut self, start: Pose2) {
         self.template.restore_into(&mut self.physics);

@@ -114,3 +114,43 @@ fn the_raster_shows_the_track_and_grass() {
     // A 13.3 m track across a 32 m window: some road, some grass.
     assert!(on > h * w / 8 && on < h * w * 7 / 8, "{on} of {}", h * w);
 }
+
+/// A set of tracks (CarRacing's new track every episode): each reset drives track
+/// `seed mod K`, and an episode does not depend on which track the env drove before.
+#[test]
+fn a_set_of_tracks_drives_one_per_episode_and_episodes_do_not_depend_on_the_last() {
+    let set = lap_config("track:30..33");
+    let mut env = Env::new(set.clone()).unwrap();
+    assert_eq!(env.assets().towns().len(), 3);
+    let run = |env: &mut Env, seed: u64| -> (String, Vec<u32>) {
+        env.reset(seed);
+        let mut bits = Vec::new();
+        for i in 0..120 {
+            let a = Action::new(0.2 * (i as f32 * 0.1).sin(), 0.5);
+            let s = env.step(a).unwrap();
+            bits.push(env.pose().x.to_bits() as u32 ^ s.reward.to_bits() as u32);
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+        (env.town().name().to_string(), bits)
+    };
+    let names: Vec<String> = (0..6).map(|s| run(&mut env, s).0).collect();
+    assert_eq!(
+        names,
+        [
+            "track:30", "track:31", "track:32", "track:30", "track:31", "track:32"
+        ]
+    );
+    // Seed 4 after seed 3 (same track) and seed 4 in a fresh env, after seed 2 (another).
+    let mut a = Env::new(set.clone()).unwrap();
+    run(&mut a, 3);
+    let ra = run(&mut a, 4);
+    let mut b = Env::new(set).unwrap();
+    run(&mut b, 2);
+    let rb = run(&mut b, 4);
+    assert_eq!(ra, rb);
+    // The same episode on that track alone.
+    let mut single = Env::new(lap_config("track:31")).unwrap();
+    assert_eq!(run(&mut single, 4).1, ra.1);
+}

@@ -25,7 +25,9 @@ use crate::rerun_log::RerunArgs;
 #[derive(Debug, Args)]
 pub struct CollectArgs {
     /// A preset (town1, town2, figure8), CARLA's `carla:Town01` / `carla:Town02`, `seed:N` for a
-    /// generated town, `track:N` for a generated race track, or a layout (`.toml`) or OpenDRIVE (`.xodr`) file.
+    /// generated town, `track:N` for a generated race track, or a layout (`.toml`) or OpenDRIVE (`.xodr`) file; or
+    /// a set (`track:A..B`, `seed:A..B`, specs joined by commas): episode i drives its i-th
+    /// town, round the set.
     #[arg(long)]
     pub town: String,
     /// Number of episodes.

@@ -28,7 +28,9 @@ pub struct EvalArgs {
     #[arg(long, default_value = "autopilot")]
     pub policy: String,
     /// A preset (town1, town2, figure8), CARLA's `carla:Town01` / `carla:Town02`, `seed:N` for a
-    /// generated town, `track:N` for a generated race track, or a layout (`.toml`) or OpenDRIVE (`.xodr`) file.
+    /// generated town, `track:N` for a generated race track, or a layout (`.toml`) or OpenDRIVE (`.xodr`) file; or
+    /// a set (`track:A..B`, `seed:A..B`, specs joined by commas): episode i drives its i-th
+    /// town, round the set.
     #[arg(long)]
     pub town: String,
     /// Number of episodes (of the `--tasks` in turn).
@@ -95,7 +97,7 @@ pub fn env_config(config: Option<&Path>, town: &str, vehicle: Option<&str>) -> R
         env.vehicle = v.to_owned();
     }
     // Loads the town first so an unknown town is reported as such.
-    ocirl_towns::Town::from_spec(town).with_context(|| format!("loading town `{town}`"))?;
+    ocirl_towns::Town::set_from_spec(town).with_context(|| format!("loading town `{town}`"))?;
     env.validate().context("invalid env config")?;
     Ok(env)
 }

@@ -35,7 +35,9 @@ pub struct TrainArgs {
     /// The algorithm: bc, a2c, a2cfd or a2cfdoc.
     #[arg(long)]
     pub algo: Algo,
-    /// The training town: a preset (town1, town2, figure8), `seed:N`, `track:N`, or a layout file.
+    /// The training town: a preset (town1, town2, figure8), `seed:N`, `track:N`, or a layout file;
+    /// or a set (`track:A..B`, `seed:A..B`, specs joined by commas): each training episode
+    /// drives one of them, as CarRacing draws a new track every episode.
     #[arg(long)]
     pub town: String,
     /// Demonstrations (a dataset directory from `ocirl collect`); needed by bc, a2cfd, a2cfdoc.

@@ -383,7 +383,8 @@ impl Town {
         if let Some(seed) = spec_t.strip_prefix("track:") {
             let seed: u64 = seed.trim().parse().map_err(|_| TownError::BadSpec {
                 spec: spec.to_string(),
-                reason: "`track:` must be followed by an unsigned integer, e.g. track:7"
+                reason: "`track:` must be followed by an unsigned integer, e.g. track:7 (a \
+                         set such as track:0..8 names several towns: name one here)"
                     .to_string(),
             })?;
             return Town::track(&crate::TrackParams::default(), seed);
@@ -410,6 +411,55 @@ impl Town {
                 crate::odr::CARLA_PRESETS.join(", ")
             ),
         })
+    }
+
+    /// The specs a set names: `track:A..B` and `seed:A..B` (B excluded) for ranges of
+    /// generated tracks or towns, and any specs joined by commas (`track:0..4,track:9`,
+    /// `town1,town2`); any other spec is itself. At most [`Town::MAX_SET`] towns.
+    pub fn expand_spec(spec: &str) -> Result<Vec<String>, TownError> {
+        let bad = |reason: String| TownError::BadSpec {
+            spec: spec.to_string(),
+            reason,
+        };
+        let mut out = Vec::new();
+        for part in spec.split(',').map(str::trim) {
+            if part.is_empty() {
+                return Err(bad("an empty name between commas".into()));
+            }
+            let range = ["track:", "seed:"].into_iter().find_map(|prefix| {
+                let (a, b) = part.strip_prefix(prefix)?.split_once("..")?;
+                Some((prefix, a.trim().parse::<u64>(), b.trim().parse::<u64>()))
+            });
+            match range {
+                Some((prefix, Ok(a), Ok(b))) if a < b => {
+                    if b - a > Town::MAX_SET as u64 {
+                        return Err(bad(format!("more than {} towns", Town::MAX_SET)));
+                    }
+                    out.extend((a..b).map(|s| format!("{prefix}{s}")));
+                }
+                Some((prefix, ..)) => {
+                    return Err(bad(format!(
+                        "a range is `{prefix}A..B` with integers A < B (B excluded), got `{part}`"
+                    )));
+                }
+                None => out.push(part.to_string()),
+            }
+            if out.len() > Town::MAX_SET {
+                return Err(bad(format!("more than {} towns", Town::MAX_SET)));
+            }
+        }
+        Ok(out)
+    }
+
+    /// The largest set [`Town::expand_spec`] accepts.
+    pub const MAX_SET: usize = 1000;
+
+    /// The towns of a spec ([`Town::expand_spec`]): one for a single spec, several for a set.
+    pub fn set_from_spec(spec: &str) -> Result<Vec<Town>, TownError> {
+        Town::expand_spec(spec)?
+            .iter()
+            .map(|s| Town::from_spec(s))
+            .collect()
     }
 
     /// A preset: "town1" (training), "town2" (held out), "figure8".

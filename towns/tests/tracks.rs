@@ -273,3 +273,35 @@ fn bad_track_specs_and_params_are_errors() {
             .contains("radius")
     );
 }
+
+#[test]
+fn sets_of_towns_expand_ranges_and_lists() {
+    assert_eq!(
+        Town::expand_spec("track:3..6").unwrap(),
+        ["track:3", "track:4", "track:5"]
+    );
+    assert_eq!(
+        Town::expand_spec("town1, seed:7..9,track:2").unwrap(),
+        ["town1", "seed:7", "seed:8", "track:2"]
+    );
+    assert_eq!(Town::expand_spec("town2").unwrap(), ["town2"]);
+    for bad in [
+        "track:5..5",
+        "track:9..2",
+        "seed:1..x",
+        "town1,,town2",
+        "track:0..5000",
+    ] {
+        let e = Town::expand_spec(bad).unwrap_err().to_string();
+        assert!(e.contains(bad.split(',').next().unwrap()), "{bad}: {e}");
+    }
+    let set = Town::set_from_spec("track:0..3").unwrap();
+    assert_eq!(set.len(), 3);
+    assert_eq!(
+        set[1].fingerprint(),
+        Town::from_spec("track:1").unwrap().fingerprint()
+    );
+    // Where one town is wanted, a set is an error that says so.
+    let e = Town::from_spec("track:0..3").unwrap_err().to_string();
+    assert!(e.contains("names several towns"), "{e}");
+}

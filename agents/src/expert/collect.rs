@@ -26,10 +26,8 @@
 //!
 //! Deterministic: the same config gives the same transitions, so the same dataset bytes.
 
-use std::sync::Arc;
-
 use ocirl_sim::{Env, EnvConfig, RewardKind, RewardTerms, SimError};
-use ocirl_towns::{RouteKind, Town, TownError};
+use ocirl_towns::{RouteKind, TownError};
 use serde::{Deserialize, Serialize};
 
 use crate::autopilot::{Autopilot, AutopilotConfig, SteerNoise};
@@ -272,8 +270,8 @@ pub fn collect_demos(
 ) -> Result<Dataset, CollectError> {
     config.validate()?;
     let mut pilot = Autopilot::new(config.expert()).map_err(PolicyError::from)?;
-    let town = Arc::new(Town::from_spec(&config.env.town)?);
-    let mut envs = TaskEnvs::new(&config.env, &config.tasks, &town)?;
+    let towns = crate::eval::load_towns(&config.env.town)?;
+    let mut envs = TaskEnvs::new(&config.env, &config.tasks, &towns)?;
     let spec = env_spec(envs.get(config.tasks[0]));
     let seeds: Vec<u64> = (0..config.episodes)
         .map(|i| collect_episode_seed(config.seed, i))
