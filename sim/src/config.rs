@@ -317,6 +317,11 @@ impl EnvConfig {
                 "reward.car_racing.off_track_reward",
                 self.reward.car_racing.off_track_reward.is_finite(),
             ),
+            (
+                "reward.car_racing.speed_weight_kmh",
+                self.reward.car_racing.speed_weight_kmh.is_finite()
+                    && self.reward.car_racing.speed_weight_kmh >= 0.0,
+            ),
         ];
         for (key, ok) in checks {
             if !ok {

@@ -90,6 +90,12 @@ pub struct CarRacingReward {
     pub off_track_reward: f64,
     /// Use the paper's literal signed `sin θ` and `d` (default false: |sin θ| and |d|).
     pub signed: bool,
+    /// Weight the on-track reward by the forward speed: each term times
+    /// `clamp(v / speed_weight_kmh, 0, 1)`, km/h (default 0: off, the paper's eq. 9). Eq. 9
+    /// has no speed term, so a car standing on the centre line earns its maximum of 1 per
+    /// step until the time limit: A2C on laps learned to stand still (0.00 km/h on 20
+    /// held-out tracks after 100k steps). Beyond the paper.
+    pub speed_weight_kmh: f64,
 }
 
 impl Default for CarRacingReward {
@@ -98,6 +104,7 @@ impl Default for CarRacingReward {
             lambda: 1.0,
             off_track_reward: -2.0,
             signed: false,
+            speed_weight_kmh: 0.0,
         }
     }
 }
@@ -244,13 +251,18 @@ pub fn reward(m: &Measurements, config: &RewardConfig) -> RewardTerms {
         } else {
             0.0
         };
-        heading_cos = theta.cos();
-        if r.signed {
-            heading_sin = -r.lambda * theta.sin();
-            lateral = -d_over_w;
+        let weight = if r.speed_weight_kmh > 0.0 {
+            (speed_kmh / r.speed_weight_kmh).clamp(0.0, 1.0)
         } else {
-            heading_sin = -r.lambda * theta.sin().abs();
-            lateral = -d_over_w.abs();
+            1.0
+        };
+        heading_cos = weight * theta.cos();
+        if r.signed {
+            heading_sin = -weight * r.lambda * theta.sin();
+            lateral = -weight * d_over_w;
+        } else {
+            heading_sin = -weight * r.lambda * theta.sin().abs();
+            lateral = -weight * d_over_w.abs();
         }
     }
     let car_racing = heading_cos + heading_sin + lateral + off_track;
@@ -355,6 +367,47 @@ mod tests {
         };
         let b = reward(&backwards, &cfg);
         assert_eq!((b.total, b.heading_cos, b.lateral), (-2.0, 0.0, 0.0));
+    }
+
+    #[test]
+    fn eq9_weighted_by_speed_pays_nothing_for_standing_still() {
+        let mut cfg = RewardConfig {
+            kind: RewardKind::CarRacing,
+            ..RewardConfig::default()
+        };
+        cfg.car_racing.speed_weight_kmh = 36.0;
+        let m = inputs(); // 5 m/s = 18 km/h: half the weight
+        let literal = reward(
+            &m,
+            &RewardConfig {
+                kind: RewardKind::CarRacing,
+                ..RewardConfig::default()
+            },
+        );
+        let t = reward(&m, &cfg);
+        assert!((t.car_racing - 0.5 * literal.car_racing).abs() < 1e-12);
+        let sum = t.heading_cos + t.heading_sin + t.lateral + t.off_track;
+        assert!(
+            (sum - t.car_racing).abs() < 1e-12,
+            "the terms still sum to the total"
+        );
+        for (speed, weight) in [(0.0, 0.0), (-3.0, 0.0), (20.0, 1.0)] {
+            let t = reward(&Measurements { speed, ..m }, &cfg);
+            assert!(
+                (t.car_racing - weight * literal.car_racing).abs() < 1e-12,
+                "{speed}"
+            );
+        }
+        // Off the track the penalty stays whole.
+        let off = reward(
+            &Measurements {
+                off_track: true,
+                speed: 0.0,
+                ..m
+            },
+            &cfg,
+        );
+        assert_eq!(off.total, -2.0);
     }
 
     #[test]
