@@ -251,8 +251,7 @@ fn row_flops(config: &TrainConfig, obs: ObsShape) -> f64 {
         ) => {
             let (mut c, mut h, mut w, mut flops) = (channels, height, width, 0.0);
             for l in convs {
-                h = (h - l.kernel) / l.stride + 1;
-                w = (w - l.kernel) / l.stride + 1;
+                (h, w) = l.output_size(h, w);
                 flops += 2.0 * (h * w * l.out_channels * l.kernel * l.kernel * c) as f64;
                 c = l.out_channels;
             }

@@ -192,6 +192,16 @@ pub struct ConvLayer {
     pub stride: i64,
 }
 
+impl ConvLayer {
+    /// The output height and width for an `h x w` input (no padding).
+    pub fn output_size(&self, h: i64, w: i64) -> (i64, i64) {
+        (
+            (h - self.kernel) / self.stride + 1,
+            (w - self.kernel) / self.stride + 1,
+        )
+    }
+}
+
 /// Which trunk turns the observation into features.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -522,8 +532,7 @@ impl Trunk {
                     });
                     convs.push((conv, bn));
                     c = layer.out_channels;
-                    h = (h - layer.kernel) / layer.stride + 1;
-                    w = (w - layer.kernel) / layer.stride + 1;
+                    (h, w) = layer.output_size(h, w);
                 }
                 c * h * w + extra
             }
