@@ -25,7 +25,8 @@
 //!   every [`AutopilotConfig::profile_step_m`]; each sample gets a speed limit
 //!   `min(cruise, sqrt(max_lateral_accel / |κ|))` (κ the path curvature over ±
 //!   [`AutopilotConfig::curvature_window_m`]), capped at `junction_speed_kmh` on junction
-//!   connections, and 0 at the goal. A backward pass `v_i = min(v_i, sqrt(v_{i+1}² + 2 · decel
+//!   connections, and 0 at the goal (not on a lap, which ends with a flying finish: a policy
+//!   that learned the expert's braking there stopped short of the line). A backward pass `v_i = min(v_i, sqrt(v_{i+1}² + 2 · decel
 //!   · ds))` turns the limits into a profile the car can brake along, so it slows *before*
 //!   turns, junctions and the goal. The target is the profile [`AutopilotConfig::preview_s`]
 //!   ahead of the car, never below `creep_speed_kmh` before the goal (so it never stops
@@ -305,7 +306,9 @@ impl Autopilot {
     pub fn reset(&mut self, env: &Env) {
         let route = env.route().clone();
         let curvature = curvature(&route, &self.config);
-        let profile = speed_profile(&route, &curvature, &self.config);
+        // A lap ends with a flying finish: the line is crossed at speed, not stopped at.
+        let stop_at_goal = env.config().episode.kind != crate::EpisodeKind::Lap;
+        let profile = speed_profile(&route, &curvature, stop_at_goal, &self.config);
         let line = driving_line(&route, &curvature, env, &self.config);
         // Near the car's route position: a lap's line ends where it starts, and the rear
         // axle, behind the start, is nearest to the line's end.
@@ -546,7 +549,12 @@ fn driving_line(route: &Route, curvature: &[f64], env: &Env, c: &AutopilotConfig
 }
 
 /// The route's target speed profile, m/s, sampled every `profile_step_m` (module docs).
-fn speed_profile(route: &Route, curvature: &[f64], c: &AutopilotConfig) -> Vec<f64> {
+fn speed_profile(
+    route: &Route,
+    curvature: &[f64],
+    stop_at_goal: bool,
+    c: &AutopilotConfig,
+) -> Vec<f64> {
     let length = route.length();
     let ds = c.profile_step_m;
     let n = curvature.len();
@@ -571,7 +579,7 @@ fn speed_profile(route: &Route, curvature: &[f64], c: &AutopilotConfig) -> Vec<f
             lim
         })
         .collect();
-    if let Some(last) = v.last_mut() {
+    if let Some(last) = v.last_mut().filter(|_| stop_at_goal) {
         *last = 0.0;
     }
     for i in (0..n.saturating_sub(1)).rev() {

@@ -47,6 +47,9 @@ fn the_autopilot_drives_a_lap_from_where_the_seed_starts_it() {
         assert_eq!(step.info.end, Some(EndReason::GoalReached), "seed {seed}");
         assert!(step.info.success);
         assert!(step.info.measurements.route_progress > 0.99);
+        // A flying finish: the expert crosses the line at speed (braking to a stop there
+        // taught a BC-initialised A2CfD to stop short of the line).
+        assert!(env.speed() > 5.0, "{} m/s at the line", env.speed());
         // Close to the centre line all the way: most steps earn close to 1.
         let steps = f64::from(step.info.steps);
         assert!(total > 0.8 * steps, "{total} over {steps} steps");
