@@ -415,3 +415,156 @@ fn a_study_killed_at_random_moments_resumes_to_the_same_table() {
         String::from_utf8_lossy(&expected)
     );
 }
+
+/// The CarRacing study at a tiny size: BC and A2CfDoC (with its pre-training and one sweep
+/// margin) through a small CNN on the raster, laps of two training tracks and two development
+/// tracks.
+const TINY_CARRACING: &str = r#"
+algos = ["bc", "a2cfdoc"]
+seeds = [0]
+jobs = 2
+[collect]
+episodes = 2
+[train]
+common = [
+    "env_steps=400", "a2c.env_threads=1", "log.eval_episodes=0", "per.capacity=8000",
+    "net.actor_hidden=[16]", "net.critic_hidden=[16]",
+    "net.trunk={ kind = \"cnn\", convs = [{ out_channels = 4, kernel = 5, stride = 4 }], hidden = [16] }",
+]
+[train.per_algo]
+bc = ["bc.updates=20"]
+a2cfdoc = ["fd.pretrain_updates=20", "doc.trust.window={ steps = 200 }"]
+[eval]
+towns = ["track:0..2", "track:1000..1002"]
+episodes = 2
+[sweep]
+absolute = [1000.0]
+seeds = [0]
+[bootstrap]
+resamples = 200
+"#;
+
+#[test]
+fn the_carracing_study_drives_laps_of_held_out_tracks_and_writes_its_figures() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tmp.path().join("tiny.toml");
+    std::fs::write(&config, TINY_CARRACING).unwrap();
+    let out = tmp.path().join("carracing");
+    let o = reproduce(&config, &out, &["--study", "carracing", "--quiet"]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let table = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(table.contains("Lap success"), "{table}");
+    assert!(
+        table.contains("2 held-out tracks `track:1000..1002`"),
+        "{table}"
+    );
+    for f in [
+        "fig7_carracing_beta_sweep.png",
+        "fig8_carracing_training_curves.png",
+        "carracing_lap_success.png",
+    ] {
+        assert_eq!(png_size(&out.join(f)), (1000, 600), "{f}");
+    }
+    let profile = std::fs::read_to_string(out.join("profile.toml")).unwrap();
+    assert!(profile.contains("study = \"carracing\""), "{profile}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("CarRacing study") && report.contains("Lap success"));
+    assert!(
+        report.contains("a human driver"),
+        "the report says who drove the demonstrations"
+    );
+    // Every evaluation drove laps, one per track in turn, in the study's env.
+    let lap = |policy: &str, town: &str| -> serde_json::Value {
+        let path = out
+            .join("eval")
+            .join(policy)
+            .join(format!("{town}.lap.json"));
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+    };
+    let auto = lap("autopilot", "track-1000--1002");
+    let rows = auto["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        assert_eq!(r["kind"], "lap");
+        assert_eq!(r["success"], true, "the autopilot completes its laps: {r}");
+    }
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("table1.json")).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    let algos: Vec<&str> = rows.iter().map(|r| r["algo"].as_str().unwrap()).collect();
+    assert_eq!(
+        algos,
+        [
+            "autopilot",
+            "autopilot",
+            "bc",
+            "bc",
+            "pretrain",
+            "pretrain",
+            "a2cfdoc",
+            "a2cfdoc"
+        ]
+    );
+    for r in rows {
+        assert!(
+            r["route_completion"].as_f64().is_some(),
+            "lap completion: {r}"
+        );
+        if r["algo"] == "autopilot" {
+            assert_eq!(r["success_rate"], 1.0);
+            assert_eq!(r["route_completion"], 1.0);
+        }
+    }
+    // A2CfDoC's run checked its trust region and the sweep margin is its own run.
+    let checks = std::fs::read_to_string(out.join("runs/a2cfdoc-s0/checks.csv")).unwrap();
+    assert!(checks.lines().count() >= 2, "{checks}");
+    assert!(
+        out.join("runs/sweep-abs1000-s0/policy.safetensors")
+            .is_file()
+    );
+}
+
+#[test]
+fn study_all_plans_both_studies_into_their_own_folders() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("both");
+    let o = ocirl(&[
+        "reproduce",
+        "--study",
+        "all",
+        "--plan-only",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("eval/autopilot/town2/duration"), "{text}");
+    assert!(
+        text.contains("eval/autopilot/track:1000..1010/lap"),
+        "{text}"
+    );
+    assert!(!out.exists(), "a plan writes nothing");
+    let o = ocirl(&[
+        "reproduce",
+        "--study",
+        "all",
+        "--stage",
+        "collect",
+        "--out",
+        "x",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("one study"), "{}", stderr(&o));
+    let o = ocirl(&[
+        "reproduce",
+        "--study",
+        "carracing",
+        "--profile",
+        "ablate",
+        "--plan-only",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("unknown profile"), "{}", stderr(&o));
+    let o = ocirl(&["reproduce", "--study", "moon", "--plan-only"]);
+    assert!(!o.status.success());
+}

@@ -10,6 +10,11 @@
 //! - `generalization.png`: success (paper's sense) with its 95% interval per algorithm on
 //!   each named town and the generated towns.
 //!
+//! The CarRacing study writes `fig8_carracing_training_curves.png`,
+//! `fig7_carracing_beta_sweep.png` (the absolute margins; `..._fraction.png` when its sweep has
+//! fractions) and `carracing_lap_success.png` (lap success on the training and held-out
+//! tracks).
+//!
 //! Curves of different seeds are logged at different steps: each is linearly interpolated on
 //! 100 common steps over the span every seed covers.
 
@@ -18,7 +23,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use super::learn::TrainedRun;
-use super::profile::Profile;
+use super::profile::{Profile, Study};
 use super::table1::{self, Row};
 use crate::plot::{Bar, BarChart, BarSeries, LineChart, Marker, Series, ValueLabels};
 
@@ -196,17 +201,22 @@ pub fn fig7(dir: &Path, profile: &Profile) -> Result<[LineChart; 2]> {
 /// The generalization bars from Table 1's rows.
 pub fn generalization(rows: &[Row], profile: &Profile) -> BarChart {
     let towns = table1::towns(profile);
-    let mut chart = BarChart::new(
-        format!(
+    let title = match profile.study {
+        Study::Towns => format!(
             "Success ({:.0} s drive without a blocking collision), 95% interval",
             profile.eval.duration_s
         ),
-        "success rate (%)",
-    );
+        Study::Carracing => {
+            "Lap success (a lap in time without leaving the track), 95% interval".to_string()
+        }
+    };
+    let mut chart = BarChart::new(title, "success rate (%)");
     chart.groups = towns
         .iter()
         .map(|t| {
-            if t == table1::GENERATED {
+            if profile.study == Study::Carracing {
+                table1::town_label(t, profile).replace('`', "")
+            } else if t == table1::GENERATED {
                 format!("{} generated towns", profile.eval.generated_count)
             } else if *t == profile.train_town {
                 format!("{t} (training town)")
@@ -240,6 +250,9 @@ pub fn generalization(rows: &[Row], profile: &Profile) -> BarChart {
 
 /// Renders every figure into `dir`; returns the file names written.
 pub fn write_all(dir: &Path, profile: &Profile, rows: &[Row]) -> Result<Vec<String>> {
+    if profile.study == Study::Carracing {
+        return write_carracing(dir, profile, rows);
+    }
     let mut names = Vec::new();
     let g = generalization(rows, profile);
     g.save(&dir.join("generalization.png"))?;
@@ -251,6 +264,32 @@ pub fn write_all(dir: &Path, profile: &Profile, rows: &[Row]) -> Result<Vec<Stri
     frac.save(&dir.join("fig7_beta_sweep_fraction.png"))?;
     names.push("fig7_beta_sweep_absolute.png".to_string());
     names.push("fig7_beta_sweep_fraction.png".to_string());
+    Ok(names)
+}
+
+/// The CarRacing study's figures (module docs).
+fn write_carracing(dir: &Path, profile: &Profile, rows: &[Row]) -> Result<Vec<String>> {
+    let mut names = Vec::new();
+    let mut save = |name: &str, save: &dyn Fn(&Path) -> Result<()>| -> Result<()> {
+        save(&dir.join(name))?;
+        names.push(name.to_string());
+        Ok(())
+    };
+    let mut curves = fig8(dir, profile)?;
+    curves.title = format!(
+        "Laps of the training tracks {} (cf. paper Fig. 8, CarRacing-v0)",
+        profile.train_town
+    );
+    save("fig8_carracing_training_curves.png", &|p| curves.save(p))?;
+    let [mut abs, mut frac] = fig7(dir, profile)?;
+    abs.title = "A2CfDoC on race tracks, trust margin beta (cf. paper Fig. 7, CarRacing-v0)".into();
+    save("fig7_carracing_beta_sweep.png", &|p| abs.save(p))?;
+    if !profile.sweep.fraction.is_empty() {
+        frac.title = format!("{} (race tracks)", frac.title);
+        save("fig7_carracing_beta_sweep_fraction.png", &|p| frac.save(p))?;
+    }
+    let bars = generalization(rows, profile);
+    save("carracing_lap_success.png", &|p| bars.save(p))?;
     Ok(names)
 }
 

@@ -72,13 +72,17 @@ pub struct TrainedRun {
 pub fn collect(
     town: &str,
     env: &EnvConfig,
+    study_env: &EnvConfig,
     profile: &CollectProfile,
     out: &Path,
     progress: &dyn Fn(f64),
 ) -> Result<String> {
     let mut config = CollectConfig::new(town, profile.episodes, profile.seed);
+    // The dataset is recorded under the runs' vehicle, sensors, reward and world; the
+    // episodes are the study's (laps in the CarRacing study).
     config.env = EnvConfig {
         town: config.env.town,
+        episode: study_env.episode.clone(),
         ..recorded_sections(env)
     };
     config.noise = profile.noise.then(SteerNoise::default);
@@ -249,15 +253,23 @@ pub fn load_policy(run_dir: &Path) -> Result<Box<dyn Policy>> {
 /// A2C ~5500 env steps/s, A2CfD's interaction ~3500 and A2CfDoC's ~1300 (its Expert plays as
 /// many steps again). Rough: the bar's remaining time is re-measured as stages finish.
 pub fn estimated_cost(c: &TrainConfig) -> f64 {
+    // Rates measured on one core (dev build): the ray MLP of the towns study, and the
+    // CarRacing study's CNN on the 32x32 raster (`Profile::carracing_full`).
+    let cnn = matches!(c.net.trunk, ocirl_agents::nets::TrunkConfig::Cnn { .. });
+    let [pretrain, bc, a2c, a2cfd, a2cfdoc] = if cnn {
+        [45.0, 25.0, 2800.0, 950.0, 900.0]
+    } else {
+        [150.0, 115.0, 5500.0, 3500.0, 1300.0]
+    };
     let pretraining = match c.fd.pretrained {
         Some(_) => 0.0,
-        None => c.fd.pretrain_updates as f64 / 150.0,
+        None => c.fd.pretrain_updates as f64 / pretrain,
     };
     match c.algo {
-        Algo::Bc => c.bc.updates as f64 / 115.0,
-        Algo::A2c => c.env_steps as f64 / 5500.0,
-        Algo::A2cfd => c.env_steps as f64 / 3500.0 + pretraining,
-        Algo::A2cfdoc => c.env_steps as f64 / 1300.0 + pretraining,
+        Algo::Bc => c.bc.updates as f64 / bc,
+        Algo::A2c => c.env_steps as f64 / a2c,
+        Algo::A2cfd => c.env_steps as f64 / a2cfd + pretraining,
+        Algo::A2cfdoc => c.env_steps as f64 / a2cfdoc + pretraining,
     }
 }
 

@@ -21,20 +21,27 @@ pub mod table1;
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, ensure};
 use clap::Args;
 
-use self::profile::Profile;
+use self::profile::{Profile, Study};
 use self::stages::{Runner, write_atomic};
 
 /// Flags of `ocirl reproduce`.
 #[derive(Debug, Args)]
 pub struct ReproduceArgs {
+    /// Which of the paper's two experiments: `towns` (CARLA's half: town1, the held-out town2
+    /// and generated towns, eq. 10), `carracing` (CarRacing-v0's half: laps of training and
+    /// held-out race tracks, eq. 9, the raster through the CNN) or `all` (both, one after the
+    /// other, into `OUT/towns` and `OUT/carracing`).
+    #[arg(long, default_value = "towns", value_parser = ["towns", "carracing", "all"])]
+    pub study: String,
     /// The study's size: `quick` (2 seeds, small budgets; the README's first command), `full`
     /// (5 seeds, the paper's budgets; A2C with the departures the README tables),
     /// `full-literal` (`full` with the paper's A2C as written) or `ablate` (A2C and A2CfDoC
     /// with one variant per candidate cause of their failures, 2 seeds, on a development
-    /// evaluation seed).
+    /// evaluation seed). The CarRacing study has `quick` and `full` (3 seeds, the paper's
+    /// 200,000 env steps), also named `carracing-quick` and `carracing-full`.
     #[arg(long, default_value = "quick")]
     pub profile: String,
     /// A TOML file whose keys override the profile's (any subset of `DIR/profile.toml`).
@@ -44,9 +51,10 @@ pub struct ReproduceArgs {
     /// applied after `--config`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// The output folder.
-    #[arg(long, default_value = "reproduce-out")]
-    pub out: PathBuf,
+    /// The output folder [default: `reproduce-out`; `reproduce-carracing-out` for `--study
+    /// carracing`].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     /// Continue the reproduction in `--out` (same profile), skipping finished stages.
     #[arg(long)]
     pub resume: bool,
@@ -63,7 +71,7 @@ pub struct ReproduceArgs {
     /// Run exactly this stage (an id from `--plan-only`) in `--out` and record it; its
     /// dependencies must be finished there. Many such runs may share a folder at once (what
     /// `python -m ocirl.reproduce --ray` does); a whole `ocirl reproduce --resume` then writes
-    /// the results.
+    /// the results. Needs one study (not `--study all`).
     #[arg(long, value_name = "ID", conflicts_with = "resume")]
     pub stage: Option<String>,
     /// Write a Rerun recording of every training and evaluation stage that runs into this
@@ -74,9 +82,9 @@ pub struct ReproduceArgs {
     pub rerun: Option<PathBuf>,
 }
 
-/// The profile these flags make.
-pub fn resolve_profile(args: &ReproduceArgs) -> Result<Profile> {
-    let mut p = Profile::named(&args.profile)?;
+/// The profile these flags make for `study`.
+pub fn resolve_profile(args: &ReproduceArgs, study: Study) -> Result<Profile> {
+    let mut p = Profile::of_study(study, &args.profile)?;
     if let Some(file) = &args.config {
         let text = std::fs::read_to_string(file)
             .with_context(|| format!("reading the profile file {}", file.display()))?;
@@ -88,15 +96,53 @@ pub fn resolve_profile(args: &ReproduceArgs) -> Result<Profile> {
     Ok(p)
 }
 
-/// Runs `ocirl reproduce`.
-pub fn run(args: &ReproduceArgs) -> Result<()> {
-    let profile = resolve_profile(args)?;
-    // Towns are checked before any work.
-    for t in plan::eval_towns(&profile).iter().map(|(t, _)| t) {
-        ocirl_towns::Town::from_spec(t).with_context(|| format!("loading town `{t}`"))?;
+/// The studies `--study` names, each with its output folder.
+fn studies(args: &ReproduceArgs) -> Result<Vec<(Study, PathBuf)>> {
+    if args.study == "all" {
+        ensure!(
+            args.stage.is_none(),
+            "`--stage` runs one stage of one study: name `--study towns` or `--study carracing`"
+        );
+        let out = args.out.clone().unwrap_or_else(|| "reproduce-out".into());
+        return Ok([Study::Towns, Study::Carracing]
+            .into_iter()
+            .map(|s| (s, out.join(s.name())))
+            .collect());
     }
+    let study: Study = args.study.parse()?;
+    let default = match study {
+        Study::Towns => "reproduce-out",
+        Study::Carracing => "reproduce-carracing-out",
+    };
+    Ok(vec![(
+        study,
+        args.out.clone().unwrap_or_else(|| default.into()),
+    )])
+}
+
+/// Runs `ocirl reproduce`: every study `--study` names, each profile resolved and its towns
+/// loaded before any of them starts.
+pub fn run(args: &ReproduceArgs) -> Result<()> {
+    let mut todo = Vec::new();
+    for (study, out) in studies(args)? {
+        let profile = resolve_profile(args, study)?;
+        for t in plan::eval_towns(&profile).iter().map(|(t, _)| t) {
+            ocirl_towns::Town::set_from_spec(t).with_context(|| format!("loading town `{t}`"))?;
+        }
+        ocirl_towns::Town::set_from_spec(&profile.train_town)
+            .with_context(|| format!("loading the training town `{}`", profile.train_town))?;
+        todo.push((out, profile));
+    }
+    for (out, profile) in &todo {
+        run_one(args, out, profile)?;
+    }
+    Ok(())
+}
+
+/// One study of `ocirl reproduce` in `out`.
+fn run_one(args: &ReproduceArgs, out: &Path, profile: &Profile) -> Result<()> {
     if args.plan_only {
-        return print_plan(&args.out, &profile, args.json);
+        return print_plan(out, profile, args.json);
     }
     if let Some(dir) = &args.rerun {
         std::fs::create_dir_all(dir)
@@ -104,20 +150,13 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     }
     let rerun = args.rerun.as_deref();
     if let Some(id) = &args.stage {
-        let stages = plan::stages_recorded(&args.out, &profile, rerun)?;
-        let fingerprint = fingerprint(&profile);
-        let line = records::run_stage(&args.out, &fingerprint, stages, id, args.quiet)?;
+        let stages = plan::stages_recorded(out, profile, rerun)?;
+        let fingerprint = fingerprint(profile);
+        let line = records::run_stage(out, &fingerprint, stages, id, args.quiet)?;
         return crate::eval::print_stdout(&format!("{line}\n"));
     }
     let command: Vec<String> = std::env::args().collect();
-    let outcome = run_study(
-        &args.out,
-        &profile,
-        args.resume,
-        args.quiet,
-        &command,
-        rerun,
-    )?;
+    let outcome = run_study(out, profile, args.resume, args.quiet, &command, rerun)?;
     crate::eval::print_stdout(&outcome)
 }
 

@@ -31,7 +31,7 @@ use ocirl_sim::{EnvConfig, EpisodeKind, WorldConfig};
 use ocirl_towns::RouteKind;
 
 use super::learn::{self, TrainJob};
-use super::profile::Profile;
+use super::profile::{Profile, Study};
 use super::stages::{Stage, StageCtx, StageKind, write_atomic};
 use super::table1;
 use crate::rerun_log::RerunRecorder;
@@ -45,14 +45,18 @@ pub enum Mode {
     /// CoRL2017-style navigation: straight, one-turn and navigation routes in turn; success =
     /// the goal reached within the time limit.
     Navigation,
+    /// The CarRacing study's test: one lap of a race track from a seeded start; success = back
+    /// at the start within the time limit without leaving the track.
+    Lap,
 }
 
 impl Mode {
-    /// "duration" or "navigation".
+    /// "duration", "navigation" or "lap".
     pub fn name(self) -> &'static str {
         match self {
             Mode::Duration => "duration",
             Mode::Navigation => "navigation",
+            Mode::Lap => "lap",
         }
     }
 }
@@ -85,9 +89,19 @@ pub fn eval_path(policy: &str, town: &str, mode: Mode) -> PathBuf {
         .join(format!("{}.{}.json", town_slug(town), mode.name()))
 }
 
-/// The evaluation config of one (town, mode) of the profile.
-pub fn eval_config(profile: &Profile, town: &str, mode: Mode, episodes: usize) -> EvalConfig {
+/// The evaluation config of one (town, mode) of the profile: the study's env
+/// ([`Profile::study_env`]) on `town`, with the mode's episode kind.
+pub fn eval_config(
+    profile: &Profile,
+    town: &str,
+    mode: Mode,
+    episodes: usize,
+) -> Result<EvalConfig> {
     let mut c = EvalConfig::new(town, episodes, profile.eval.seed);
+    c.env = EnvConfig {
+        town: town.to_owned(),
+        ..profile.study_env()?
+    };
     match mode {
         Mode::Duration => {
             c.env.episode.kind = EpisodeKind::Duration;
@@ -97,8 +111,9 @@ pub fn eval_config(profile: &Profile, town: &str, mode: Mode, episodes: usize) -
             c.tasks = vec![RouteKind::Navigation];
         }
         Mode::Navigation => c.env.episode.kind = EpisodeKind::Route,
+        Mode::Lap => c.env.episode.kind = EpisodeKind::Lap,
     }
-    c
+    Ok(c)
 }
 
 /// Every (town, episodes) pair an evaluated policy is driven on.
@@ -118,12 +133,24 @@ pub fn eval_towns(profile: &Profile) -> Vec<(String, usize)> {
     v
 }
 
-/// The evaluation modes of the profile.
+/// The evaluation modes of the profile: laps in the CarRacing study; the fixed-duration drive
+/// and, with `eval.navigation`, navigation routes in the towns study.
 pub fn modes(profile: &Profile) -> Vec<Mode> {
-    if profile.eval.navigation {
+    if profile.study == Study::Carracing {
+        vec![Mode::Lap]
+    } else if profile.eval.navigation {
         vec![Mode::Duration, Mode::Navigation]
     } else {
         vec![Mode::Duration]
+    }
+}
+
+/// The mode of Table 1's success column: the lap in the CarRacing study, the fixed-duration
+/// drive (the paper's §6.3) in the towns study.
+pub fn primary_mode(profile: &Profile) -> Mode {
+    match profile.study {
+        Study::Carracing => Mode::Lap,
+        Study::Towns => Mode::Duration,
     }
 }
 
@@ -241,7 +268,9 @@ pub fn train_config(profile: &Profile, label: &str, seed: u64) -> Result<TrainCo
     let name = &profile.name;
     let per_algo = profile.train.per_algo.get(algo.name());
     let variant = profile.variants.get(label);
+    let study_env: Vec<String> = profile.env.iter().map(|o| format!("env.{o}")).collect();
     let lists = [
+        ("env".to_string(), study_env.as_slice()),
         ("train.common".to_string(), profile.train.common.as_slice()),
         (
             format!("train.per_algo.{algo}"),
@@ -449,6 +478,9 @@ fn eval_cost(profile: &Profile, mode: Mode, episodes: usize) -> f64 {
     let sim_s = match mode {
         Mode::Duration => profile.eval.duration_s,
         Mode::Navigation => 45.0,
+        // A race track's lap (about 900 m) at the autopilot's pace; the CNN on the raster
+        // runs at about a tenth of the rays' speed.
+        Mode::Lap => 100.0 * 10.0,
     };
     episodes as f64 * sim_s * 20.0 / 10_000.0
 }
@@ -487,6 +519,7 @@ pub fn stages_recorded<'s>(
     collections.sort_by_key(|(n, _)| n != "demos");
     for (name, env) in collections {
         let folder = PathBuf::from(&name);
+        let study_env = profile.study_env()?;
         out.push(Stage {
             id: collect_stage_id(&name),
             kind: StageKind::Collect,
@@ -497,6 +530,7 @@ pub fn stages_recorded<'s>(
                 learn::collect(
                     &profile.train_town,
                     &env,
+                    &study_env,
                     &profile.collect,
                     &ctx.dir.join(&folder),
                     &|f| ctx.set_fraction(f),
@@ -558,7 +592,7 @@ pub fn stages_recorded<'s>(
                     cost: eval_cost(profile, mode, episodes),
                     work: Box::new(move |ctx: &StageCtx<'_>| {
                         let mut p = make_policy(ctx.dir, &policy)?;
-                        let mut config = eval_config(profile, &town, mode, episodes);
+                        let mut config = eval_config(profile, &town, mode, episodes)?;
                         config.env.world = world.clone();
                         let mut recorder = recorder(rerun, &stage_id)?;
                         let report = run_eval(ctx, &config, p.as_mut(), recorder.as_mut());
@@ -590,7 +624,7 @@ pub fn stages_recorded<'s>(
 /// up) and a mean speed of at least `eval.min_speed_kmh`.
 pub fn success(profile: &Profile, mode: Mode, e: &ocirl_agents::eval::EpisodeRow) -> bool {
     match mode {
-        Mode::Navigation => e.success,
+        Mode::Navigation | Mode::Lap => e.success,
         Mode::Duration => e.succeeded_at_speed(profile.eval.min_speed_kmh),
     }
 }
@@ -899,6 +933,58 @@ mod tests {
                 assert_eq!(c, replay(algo, seed, &more), "{} {}", p.name, r.id);
             }
         }
+    }
+
+    /// The CarRacing study drives laps in its env everywhere: the demonstrations, every run
+    /// (under the CNN) and every evaluation; the towns study's configs do not change.
+    #[test]
+    fn the_carracing_study_drives_laps_on_the_raster_everywhere() {
+        let p = Profile::carracing_full();
+        assert_eq!(modes(&p), [Mode::Lap]);
+        assert_eq!(primary_mode(&p), Mode::Lap);
+        let runs = runs(&p);
+        for r in &runs {
+            let c = &r.job.config;
+            assert_eq!(c.env.episode.kind, EpisodeKind::Lap, "{}", r.id);
+            assert_eq!(c.env.sensors.raster.as_ref().unwrap().size, 32, "{}", r.id);
+            assert_eq!(c.town, "track:0..8");
+            assert!(
+                matches!(c.net.trunk, ocirl_agents::nets::TrunkConfig::Cnn { .. }),
+                "{}",
+                r.id
+            );
+            if r.job.algo != Algo::Bc {
+                assert_eq!(
+                    c.env_steps,
+                    if r.id.starts_with("pretrain") {
+                        0
+                    } else {
+                        200_000
+                    }
+                );
+            }
+        }
+        let ids: Vec<&str> = runs.iter().map(|r| r.id.as_str()).collect();
+        assert!(ids.contains(&"sweep-abs100-s0") && ids.contains(&"sweep-abs1000-s0"));
+        assert!(
+            !ids.contains(&"sweep-abs300-s0"),
+            "beta = 300 is the main run"
+        );
+        let e = eval_config(&p, "track:2000..2030", Mode::Lap, 30).unwrap();
+        assert_eq!(e.env.episode.kind, EpisodeKind::Lap);
+        assert_eq!(e.env.town, "track:2000..2030");
+        assert_eq!(e.env.sensors, runs[0].job.config.env.sensors);
+        assert_eq!(e.env.reward, runs[0].job.config.env.reward);
+        // The towns study's evaluation env is the sim's default with the mode's episode.
+        let q = Profile::quick();
+        let d = eval_config(&q, "town2", Mode::Duration, 5).unwrap();
+        let mut want = EnvConfig {
+            town: "town2".into(),
+            ..EnvConfig::default()
+        };
+        want.episode.kind = EpisodeKind::Duration;
+        want.episode.duration_s = q.eval.duration_s;
+        assert_eq!(d.env, want);
     }
 
     #[test]

@@ -29,6 +29,44 @@ use super::plan;
 /// The algorithms a study may train, in Table 1's order.
 pub const ALGOS: [&str; 4] = ["bc", "a2c", "a2cfd", "a2cfdoc"];
 
+/// The paper's two experiments (§5-§6), each a study of its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Study {
+    /// CARLA's half: town1 (training) and town2 (held out), eq. 10, fixed-duration drives and
+    /// navigation routes, Table 1.
+    #[default]
+    Towns,
+    /// CarRacing-v0's half: laps of procedural race tracks (training `track:N` seeds and
+    /// held-out ones), eq. 9, the bird's-eye raster through the paper's CNN.
+    Carracing,
+}
+
+impl Study {
+    /// "towns" or "carracing".
+    pub fn name(self) -> &'static str {
+        match self {
+            Study::Towns => "towns",
+            Study::Carracing => "carracing",
+        }
+    }
+
+    fn is_towns(&self) -> bool {
+        *self == Study::Towns
+    }
+}
+
+impl std::str::FromStr for Study {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "towns" => Ok(Study::Towns),
+            "carracing" => Ok(Study::Carracing),
+            _ => bail!("unknown study `{s}`: expected towns, carracing or all"),
+        }
+    }
+}
+
 /// How the `full` profile's A2C departs from the paper's literal reading, chosen on
 /// development seeds (training seeds 0-3, evaluation seed 5; `tools/results/ablate-long`):
 /// it trains on the test task (60 s drives), pays for a crash by its impulse (1 unit per
@@ -47,6 +85,25 @@ pub const A2C_DEPARTURES: [&str; 8] = [
     "env_steps=4000000",
 ];
 
+/// The CarRacing study's env ([`Profile::env`]): one lap per episode under eq. 9, its terms
+/// weighted by the speed up to 30 km/h, and the 32x32 bird's-eye raster (1 m a cell) as
+/// the observation the CNN sees.
+pub const CARRACING_ENV: [&str; 4] = [
+    "episode.kind=lap",
+    "reward.kind=car_racing",
+    "reward.car_racing.speed_weight_kmh=30",
+    "sensors.raster={ size = 32, resolution = 1.0 }",
+];
+
+/// The CarRacing study's network: the paper's CNN (§5: convolutions with batch norm and ReLU,
+/// dropout in the head) on the raster, two layers sized for 32x32 inputs.
+pub const CARRACING_NET: [&str; 3] = [
+    "net.actor_hidden=[128]",
+    "net.critic_hidden=[128]",
+    "net.trunk={ kind = \"cnn\", convs = [{ out_channels = 16, kernel = 5, stride = 2 }, \
+     { out_channels = 32, kernel = 3, stride = 2 }], hidden = [128] }",
+];
+
 /// Everything that sizes a reproduction. `ocirl reproduce --profile quick` (default) or
 /// `full` picks the built-in values; `--config FILE.toml` and `--set key=value` change them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -54,6 +111,17 @@ pub const A2C_DEPARTURES: [&str; 8] = [
 pub struct Profile {
     /// The profile's name, written into the report ("quick", "full", or your own).
     pub name: String,
+    /// Which of the paper's two experiments: `towns` (CARLA's half, the default) or
+    /// `carracing` (CarRacing-v0's half: laps of race tracks). Left out of a towns profile's
+    /// TOML, so the folders of earlier studies keep their fingerprints.
+    #[serde(default, skip_serializing_if = "Study::is_towns")]
+    pub study: Study,
+    /// The study's env: dotted overrides of the sim's `EnvConfig` (`episode.kind=lap`,
+    /// `sensors.raster={ size = 32 }`), applied to the demonstrations' env, to every training
+    /// run's (as `env.KEY`, before `train.common`) and to every evaluation's (whose mode then
+    /// sets the episode's kind). Default none: the sim's defaults.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub env: Vec<String>,
     /// The training town (also where demonstrations are collected).
     pub train_town: String,
     /// Algorithms to train, from [`ALGOS`] or the names of `variants`, in table order.
@@ -190,6 +258,8 @@ impl Profile {
     pub fn quick() -> Self {
         Self {
             name: "quick".into(),
+            study: Study::Towns,
+            env: Vec::new(),
             train_town: "town1".into(),
             algos: ALGOS.iter().map(|s| s.to_string()).collect(),
             variants: BTreeMap::new(),
@@ -406,6 +476,98 @@ impl Profile {
         p
     }
 
+    /// The `carracing-full` profile (`ocirl reproduce --study carracing --profile full`): the
+    /// paper's CarRacing-v0 half on race tracks. Laps (`episode.kind = lap`) under eq. 9,
+    /// the 32x32 bird's-eye raster through the paper's CNN; demonstrations are 16 autopilot
+    /// laps with steering noise on the 8 training tracks `track:0..8` (the paper: a human
+    /// driver); the paper's 200,000 env steps for A2C, A2CfD and A2CfDoC; 3 training seeds;
+    /// Fig. 7's sweep (100, 300, 1000) on seed 0. Evaluated by one lap from a seeded start on
+    /// each of 30 held-out tracks `track:2000..2030` and 30 laps of the training tracks, on
+    /// an evaluation seed (11) that no development run looked at.
+    ///
+    /// Its departures from the paper, chosen on development tracks (`track:1000..`,
+    /// evaluation seed 5; the README's table): eq. 9's terms are weighted by the speed up to
+    /// 30 km/h (literal eq. 9 pays most for standing still on the centre line: A2C learned
+    /// exactly that, 0.00 km/h on 20 development tracks), and pre-training is 3,000 updates
+    /// (the paper: 60,000), which already completes 20 of 20 development laps and keeps the
+    /// study within an hour on two cores.
+    pub fn carracing_full() -> Self {
+        let mut p = Self::quick();
+        p.name = "carracing-full".into();
+        p.study = Study::Carracing;
+        p.env = CARRACING_ENV.iter().map(|s| s.to_string()).collect();
+        p.train_town = "track:0..8".into();
+        p.seeds = vec![0, 1, 2];
+        p.collect.episodes = 16;
+        let mut common: Vec<String> = vec![
+            "env_steps=200000".into(),
+            "a2c.env_threads=1".into(),
+            "log.eval_episodes=0".into(),
+            // Each stored transition holds two 4x32x32 rasters (16 KiB each): 100k of them
+            // (the demonstrations' 37k and the newest self-generated ones) are 3.3 GB.
+            "per.capacity=100000".into(),
+        ];
+        common.extend(CARRACING_NET.iter().map(|s| s.to_string()));
+        p.train.common = common;
+        let pretrain = |k: u64| vec![format!("fd.pretrain_updates={k}")];
+        p.train.per_algo = BTreeMap::from([
+            ("bc".to_string(), vec!["bc.updates=3000".to_string()]),
+            ("a2cfd".to_string(), pretrain(3000)),
+            ("a2cfdoc".to_string(), pretrain(3000)),
+        ]);
+        p.eval = EvalProfile {
+            towns: vec!["track:0..8".into(), "track:2000..2030".into()],
+            episodes: 30,
+            seed: 11,
+            generated_first: 0,
+            generated_count: 0,
+            generated_episodes: 1,
+            duration_s: 60.0,
+            min_speed_kmh: 0.0,
+            navigation_episodes: 1,
+            navigation: false,
+        };
+        p.sweep = SweepProfile {
+            absolute: vec![100.0, 300.0, 1000.0],
+            fraction: vec![],
+            seeds: vec![0],
+            fraction_alpha: 0.003,
+        };
+        p
+    }
+
+    /// The `carracing-quick` profile (`ocirl reproduce --study carracing`): `carracing-full`
+    /// at a size that finishes in minutes (2 seeds, 20,000 env steps, 500 imitation updates,
+    /// 2,000-step trust windows, 10 laps per evaluation), evaluated on development tracks
+    /// (`track:1000..1010`) with the evaluation seed 7 of the towns' quick profile.
+    pub fn carracing_quick() -> Self {
+        let mut p = Self::carracing_full();
+        p.name = "carracing-quick".into();
+        p.seeds = vec![0, 1];
+        p.collect.episodes = 8;
+        p.train.common[0] = "env_steps=20000".into();
+        p.train.per_algo = BTreeMap::from([
+            ("bc".to_string(), vec!["bc.updates=500".to_string()]),
+            (
+                "a2cfd".to_string(),
+                vec!["fd.pretrain_updates=500".to_string()],
+            ),
+            (
+                "a2cfdoc".to_string(),
+                vec![
+                    "fd.pretrain_updates=500".to_string(),
+                    "doc.trust.window={ steps = 2000 }".to_string(),
+                ],
+            ),
+        ]);
+        // Development tracks: the quick study is a smoke run, and the table's held-out tracks
+        // are looked at only by the full one.
+        p.eval.towns = vec!["track:0..8".into(), "track:1000..1010".into()];
+        p.eval.episodes = 10;
+        p.eval.seed = 7;
+        p
+    }
+
     /// A built-in profile by name.
     pub fn named(name: &str) -> Result<Self> {
         match name {
@@ -413,8 +575,31 @@ impl Profile {
             "full" => Ok(Self::full()),
             "full-literal" => Ok(Self::full_literal()),
             "ablate" => Ok(Self::ablate()),
-            _ => bail!("unknown profile `{name}`: expected quick, full, full-literal or ablate"),
+            "carracing-quick" => Ok(Self::carracing_quick()),
+            "carracing-full" => Ok(Self::carracing_full()),
+            _ => bail!(
+                "unknown profile `{name}`: expected quick, full, full-literal, ablate, \
+                 carracing-quick or carracing-full"
+            ),
         }
+    }
+
+    /// The built-in profile `name` of `study`: the CarRacing study's `quick` and `full` are
+    /// `carracing-quick` and `carracing-full` (which also name themselves).
+    pub fn of_study(study: Study, name: &str) -> Result<Self> {
+        let p = match study {
+            Study::Carracing if !name.starts_with("carracing-") => {
+                Self::named(&format!("carracing-{name}"))
+            }
+            _ => Self::named(name),
+        }?;
+        ensure!(
+            p.study == study,
+            "profile `{name}` is a {} profile, not a {} one",
+            p.study.name(),
+            study.name()
+        );
+        Ok(p)
     }
 
     /// The profile as TOML (what `DIR/profile.toml` holds).
@@ -559,6 +744,7 @@ impl Profile {
             "`bootstrap.resamples` must be at least 100"
         );
         ensure!(!self.train_town.trim().is_empty(), "`train_town` is empty");
+        self.study_env()?;
         // Counts have upper bounds too: a study plans every stage up front, so a count of
         // 10^19 (found by the fuzz test) asked for more memory than exists before any work.
         let counts = [
@@ -596,6 +782,18 @@ impl Profile {
             ensure!(value <= max, "`{key}` = {value} is more than {max}");
         }
         Ok(())
+    }
+
+    /// The sim's default env with the study's `env` overrides applied, validated; the error
+    /// names the override.
+    pub fn study_env(&self) -> Result<ocirl_sim::EnvConfig> {
+        let mut env = ocirl_sim::EnvConfig::default();
+        for o in &self.env {
+            env = ocirl_agents::overrides::set_dotted(&env, o)
+                .with_context(|| format!("`env` override `{o}`"))?;
+        }
+        env.validate().context("`env`")?;
+        Ok(env)
     }
 
     /// The algorithm a table row trains: `name` itself, or the variant's algorithm.
@@ -652,6 +850,8 @@ mod tests {
             Profile::full(),
             Profile::full_literal(),
             Profile::ablate(),
+            Profile::carracing_quick(),
+            Profile::carracing_full(),
         ] {
             p.validate().unwrap();
             let mut q = Profile::quick();
@@ -660,6 +860,53 @@ mod tests {
         }
         assert_eq!(Profile::full().seeds.len(), 5);
         assert!(Profile::named("huge").is_err());
+        // A towns profile's TOML has no `study` or `env` key: earlier folders' fingerprints
+        // stay.
+        let toml = Profile::full().to_toml();
+        assert!(!toml.contains("study") && !toml.contains("\nenv"), "{toml}");
+        assert!(
+            Profile::carracing_full()
+                .to_toml()
+                .contains("study = \"carracing\"")
+        );
+    }
+
+    #[test]
+    fn the_carracing_study_names_its_profiles_and_its_env_drives_laps_on_the_raster() {
+        let quick = Profile::of_study(Study::Carracing, "quick").unwrap();
+        assert_eq!(quick, Profile::carracing_quick());
+        assert_eq!(
+            Profile::of_study(Study::Carracing, "carracing-full").unwrap(),
+            Profile::carracing_full()
+        );
+        assert_eq!(
+            Profile::of_study(Study::Towns, "full").unwrap(),
+            Profile::full()
+        );
+        let e = format!(
+            "{:#}",
+            Profile::of_study(Study::Towns, "carracing-full").unwrap_err()
+        );
+        assert!(e.contains("carracing profile"), "{e}");
+        assert!(Profile::of_study(Study::Carracing, "ablate").is_err());
+        let env = quick.study_env().unwrap();
+        assert_eq!(env.episode.kind, ocirl_sim::EpisodeKind::Lap);
+        assert_eq!(env.sensors.raster.as_ref().unwrap().size, 32);
+        // The evaluation tracks are disjoint from the training tracks and from the development
+        // tracks `track:1000..1100`.
+        let full = Profile::carracing_full();
+        let train = ocirl_towns::Town::expand_spec(&full.train_town).unwrap();
+        for t in &full.eval.towns[1..] {
+            for m in ocirl_towns::Town::expand_spec(t).unwrap() {
+                assert!(!train.contains(&m), "{m}");
+                let n: u64 = m.trim_start_matches("track:").parse().unwrap();
+                assert!(!(1000..1100).contains(&n), "{m}");
+            }
+        }
+        // A bad env override is refused, naming it.
+        let mut p = Profile::carracing_quick();
+        let e = format!("{:#}", p.set("env=[\"episode.kind=laps\"]").unwrap_err());
+        assert!(e.contains("episode.kind=laps"), "{e}");
     }
 
     #[test]

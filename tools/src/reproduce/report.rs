@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use super::learn::TrustSummary;
-use super::profile::Profile;
+use super::profile::{Profile, Study};
 use super::stages::{State, format_secs};
 use super::table1::Row;
 
@@ -88,60 +88,8 @@ fn trust_region(s: &mut String, trust: &[TrustSummary]) {
     let _ = writeln!(s);
 }
 
-/// The report's markdown.
-pub fn render(input: &ReportInput<'_>) -> String {
-    let p = input.profile;
-    let st = input.state;
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "# ocirl reproduction: Fenjiro & Benbrahim (2019), profile `{}`\n",
-        p.name
-    );
-    let cmd: Vec<String> = input.command.iter().map(|a| quote(a)).collect();
-    let _ = writeln!(s, "Command:\n\n```sh\n{}\n```\n", cmd.join(" "));
-    // Wall time.
-    let total: f64 = st.sessions.iter().map(|x| x.wall_s).sum();
-    let by = |prefix: &str| -> (usize, f64) {
-        let v: Vec<f64> = st
-            .stages
-            .iter()
-            .filter(|(k, _)| k.starts_with(prefix))
-            .map(|(_, r)| r.wall_s)
-            .collect();
-        (v.len(), v.iter().sum())
-    };
-    let _ = writeln!(s, "## Cost\n");
-    let _ = writeln!(
-        s,
-        "Wall time {} over {} invocation{} ({} stages done). Stage time summed over workers \
-         ({} at a time):\n",
-        format_secs(total),
-        st.sessions.len(),
-        if st.sessions.len() == 1 { "" } else { "s" },
-        st.stages.len(),
-        p.workers()
-    );
-    let _ = writeln!(s, "| stages | count | summed wall time |\n|---|---|---|");
-    for (name, prefix) in [
-        ("collection", "collect"),
-        ("training", "train/"),
-        ("evaluation", "eval/"),
-    ] {
-        let (n, t) = by(prefix);
-        let _ = writeln!(s, "| {name} | {n} | {} |", format_secs(t));
-    }
-    let _ = writeln!(s);
-    // Results.
-    let _ = writeln!(s, "## Table 1\n\n{}", input.table_md);
-    per_seed(&mut s, input.rows);
-    trust_region(&mut s, input.trust);
-    let _ = writeln!(s, "## Figures\n");
-    for f in input.figures {
-        let _ = writeln!(s, "![{f}]({f})\n");
-    }
-    // Definitions.
-    let _ = writeln!(s, "## What the numbers mean\n");
+/// How the towns study's numbers are defined.
+fn towns_definitions(s: &mut String, p: &Profile) {
     let _ = writeln!(
         s,
         "- **Success (paper §6.3)**: the sim's duration mode, a {:.0} s drive along a long \
@@ -186,6 +134,122 @@ pub fn render(input: &ReportInput<'_>) -> String {
          footprint-weighted share of distance in the opposite lane and off road, over the \
          fixed-duration drives."
     );
+}
+
+/// How the CarRacing study's numbers are defined.
+fn carracing_definitions(s: &mut String, p: &Profile) {
+    let _ = writeln!(
+        s,
+        "- **Lap success**: the sim's lap episode (`episode.kind = lap`) on a race track \
+         (`track:N`, generated like CarRacing-v0's): one lap from a start the episode's seed \
+         draws, a success when the car is back at the start within the time limit (the lap at \
+         10 km/h plus 10 s) without having left the track (leaving it, or turning back, ends \
+         the lap with eq. 9's -2)."
+    );
+    let _ = writeln!(
+        s,
+        "- **Lap completed**: the fraction of the lap driven before the episode ended \
+         (CarRacing's share of tiles visited)."
+    );
+    let _ = writeln!(
+        s,
+        "- **Intervals**: mean over training seeds of each seed's lap success; 95% two-level \
+         percentile bootstrap ({} resamples, ChaCha8 seed {}), drawing seeds, then each drawn \
+         seed's laps, with replacement; `table1.json` also has the Wilson interval of the \
+         pooled laps.",
+        p.bootstrap.resamples, p.bootstrap.seed
+    );
+    let _ = writeln!(
+        s,
+        "- **Tracks**: training on `{}` (demonstrations and every training episode); {} laps on \
+         each set of {}, one lap per track in turn, evaluation seed {} (laps start in the \
+         evaluation half of the seed space, bit 63 set, so never a training episode). Held-out \
+         tracks are never trained on nor tuned on (development used `track:1000..1100`).",
+        p.train_town,
+        p.eval.episodes,
+        p.eval
+            .towns
+            .iter()
+            .map(|t| format!("`{t}`"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        p.eval.seed
+    );
+    let _ = writeln!(
+        s,
+        "- **Demonstrations**: {} laps of the autopilot with CARLA-style steering noise on the \
+         training tracks (the paper recorded a human driver in CarRacing-v0).",
+        p.collect.episodes
+    );
+    let _ = writeln!(s, "- **Env**: `{}`.", p.env.join("`, `"));
+}
+
+/// The report's markdown.
+pub fn render(input: &ReportInput<'_>) -> String {
+    let p = input.profile;
+    let st = input.state;
+    let mut s = String::new();
+    let half = match p.study {
+        Study::Towns => "the towns study (the paper's CARLA half)",
+        Study::Carracing => "the CarRacing study (the paper's CarRacing-v0 half, on race tracks)",
+    };
+    let _ = writeln!(
+        s,
+        "# ocirl reproduction: Fenjiro & Benbrahim (2019), {half}, profile `{}`\n",
+        p.name
+    );
+    let cmd: Vec<String> = input.command.iter().map(|a| quote(a)).collect();
+    let _ = writeln!(s, "Command:\n\n```sh\n{}\n```\n", cmd.join(" "));
+    // Wall time.
+    let total: f64 = st.sessions.iter().map(|x| x.wall_s).sum();
+    let by = |prefix: &str| -> (usize, f64) {
+        let v: Vec<f64> = st
+            .stages
+            .iter()
+            .filter(|(k, _)| k.starts_with(prefix))
+            .map(|(_, r)| r.wall_s)
+            .collect();
+        (v.len(), v.iter().sum())
+    };
+    let _ = writeln!(s, "## Cost\n");
+    let _ = writeln!(
+        s,
+        "Wall time {} over {} invocation{} ({} stages done). Stage time summed over workers \
+         ({} at a time):\n",
+        format_secs(total),
+        st.sessions.len(),
+        if st.sessions.len() == 1 { "" } else { "s" },
+        st.stages.len(),
+        p.workers()
+    );
+    let _ = writeln!(s, "| stages | count | summed wall time |\n|---|---|---|");
+    for (name, prefix) in [
+        ("collection", "collect"),
+        ("training", "train/"),
+        ("evaluation", "eval/"),
+    ] {
+        let (n, t) = by(prefix);
+        let _ = writeln!(s, "| {name} | {n} | {} |", format_secs(t));
+    }
+    let _ = writeln!(s);
+    // Results.
+    let heading = match p.study {
+        Study::Towns => "Table 1",
+        Study::Carracing => "Lap success on race tracks",
+    };
+    let _ = writeln!(s, "## {heading}\n\n{}", input.table_md);
+    per_seed(&mut s, input.rows);
+    trust_region(&mut s, input.trust);
+    let _ = writeln!(s, "## Figures\n");
+    for f in input.figures {
+        let _ = writeln!(s, "![{f}]({f})\n");
+    }
+    // Definitions.
+    let _ = writeln!(s, "## What the numbers mean\n");
+    match p.study {
+        Study::Towns => towns_definitions(&mut s, p),
+        Study::Carracing => carracing_definitions(&mut s, p),
+    }
     let _ = writeln!(s);
     // Versions.
     let _ = writeln!(s, "## Versions and machine\n");

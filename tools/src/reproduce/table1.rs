@@ -26,8 +26,9 @@ use ocirl_agents::eval::{EvalReport, wilson_interval};
 use serde::{Deserialize, Serialize};
 
 use super::plan::{self, AUTOPILOT, Mode};
-use super::profile::Profile;
+use super::profile::{Profile, Study};
 use super::stats::{bootstrap_ci95, mean_of_seed_means};
+use ocirl_towns::Town;
 
 /// The town label of the pooled generated towns.
 pub const GENERATED: &str = "generated";
@@ -115,7 +116,7 @@ pub fn build(dir: &Path, profile: &Profile) -> Result<Vec<Row>> {
             let mut duration = Vec::new();
             let mut navigation = Vec::new();
             for p in &policies {
-                duration.push(load_all(dir, p, &specs, Mode::Duration)?);
+                duration.push(load_all(dir, p, &specs, plan::primary_mode(profile))?);
                 navigation.push(load_all(dir, p, &specs, Mode::Navigation)?);
             }
             rows.push(row(&algo, &town, &duration, &navigation, profile));
@@ -141,7 +142,9 @@ fn load_all(
     Ok(Some(v))
 }
 
-/// One row from per-seed reports (`None`: that seed's evaluations are missing).
+/// One row from per-seed reports (`None`: that seed's evaluations are missing): `duration`
+/// holds the main mode's ([`plan::primary_mode`]: the fixed-duration drives, or the laps of
+/// the CarRacing study, whose route completion is the lap completed).
 pub fn row(
     algo: &str,
     town: &str,
@@ -162,9 +165,15 @@ pub fn row(
             })
             .collect()
     };
-    let d = successes(duration, Mode::Duration);
+    let primary = plan::primary_mode(profile);
+    let d = successes(duration, primary);
     let n = successes(navigation, Mode::Navigation);
-    let completion: Vec<Vec<f64>> = navigation
+    let completed = if primary == Mode::Lap {
+        duration
+    } else {
+        navigation
+    };
+    let completion: Vec<Vec<f64>> = completed
         .iter()
         .flatten()
         .map(|reports| {
@@ -231,9 +240,17 @@ fn num(v: Option<f64>, digits: usize) -> String {
 }
 
 /// Display label of a town column.
-fn town_label(town: &str, profile: &Profile) -> String {
+pub fn town_label(town: &str, profile: &Profile) -> String {
     if town == GENERATED {
         format!("{} generated towns", profile.eval.generated_count)
+    } else if profile.study == Study::Carracing {
+        let n = Town::expand_spec(town).map_or(0, |v| v.len());
+        let what = if town == profile.train_town {
+            "training"
+        } else {
+            "held-out"
+        };
+        format!("{n} {what} tracks `{town}`")
     } else {
         town.to_owned()
     }
@@ -242,6 +259,9 @@ fn town_label(town: &str, profile: &Profile) -> String {
 /// The table as markdown: the paper-style summary (success with its interval per algorithm
 /// and town, the paper's CARLA numbers beside it), then every column per row.
 pub fn to_markdown(rows: &[Row], profile: &Profile) -> String {
+    if profile.study == Study::Carracing {
+        return laps_markdown(rows, profile);
+    }
     let towns = towns(profile);
     let mut s = String::new();
     let _ = writeln!(
@@ -303,6 +323,65 @@ pub fn to_markdown(rows: &[Row], profile: &Profile) -> String {
             num(r.collisions_per_km, 2),
             r.opposite_lane_fraction
                 .map_or("—".into(), |v| format!("{:.1}%", 100.0 * v)),
+            r.offroad_fraction
+                .map_or("—".into(), |v| format!("{:.1}%", 100.0 * v)),
+            r.km,
+            r.seeds,
+            r.episodes
+        );
+    }
+    s
+}
+
+/// The CarRacing study's table as markdown: lap success with its interval per algorithm and
+/// set of tracks, then every column that means something for laps.
+fn laps_markdown(rows: &[Row], profile: &Profile) -> String {
+    let towns = towns(profile);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "**Lap success** (one lap from a seeded start, back at the start within the time limit \
+         without leaving the track; mean over training seeds, 95% bootstrap interval over seeds \
+         and laps)\n"
+    );
+    let _ = write!(s, "| algorithm |");
+    for t in &towns {
+        let _ = write!(s, " {} |", town_label(t, profile));
+    }
+    let _ = writeln!(s, "\n|---|{}", "---|".repeat(towns.len()));
+    for algo in algos(profile) {
+        let _ = write!(s, "| {algo} |");
+        for t in &towns {
+            let r = rows.iter().find(|r| r.algo == algo && &r.town == t);
+            let cell = r.map_or("—".to_string(), |r| {
+                format!("{} ({})", pct(r.success_rate), ci(r.ci95))
+            });
+            let _ = write!(s, " {cell} |");
+        }
+        let _ = writeln!(s);
+    }
+    let _ = writeln!(
+        s,
+        "\n**All columns** (lap completed = the fraction of the lap driven, CarRacing's tiles; \
+         off road = the footprint-weighted share of distance off the track)\n"
+    );
+    let _ = writeln!(
+        s,
+        "| algorithm | tracks | success | 95% CI | Wilson (pooled) | lap completed | mean speed \
+         | off road | km | seeds | laps/seed |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | `{}` | {} | {} | {} | {} | {} | {} | {:.1} | {} | {} |",
+            r.algo,
+            r.town,
+            pct(r.success_rate),
+            ci(r.ci95),
+            ci(r.wilson95_pooled),
+            pct(r.route_completion),
+            r.mean_speed_kmh
+                .map_or("—".into(), |v| format!("{v:.1} km/h")),
             r.offroad_fraction
                 .map_or("—".into(), |v| format!("{:.1}%", 100.0 * v)),
             r.km,

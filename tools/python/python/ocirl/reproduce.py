@@ -1,7 +1,7 @@
 """``ocirl reproduce`` spread over a Ray cluster: each stage of the study (demonstrations,
 trainings, evaluations) becomes a Ray task once the stages it waits for are done.
 
-    .venv/bin/python -m ocirl.reproduce --ray [ADDRESS] [--profile quick|full] [--config F]
+    .venv/bin/python -m ocirl.reproduce --ray [ADDRESS] [--study towns|carracing] [--profile quick|full] [--config F]
         [--set KEY=VALUE ...] [--out DIR] [--resume]
 
 Without an ADDRESS (and without ``RAY_ADDRESS``) it starts a local cluster of its own on this
@@ -140,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", required=True,
                    help="run on Ray: the cluster at ADDRESS, else at RAY_ADDRESS, else a local one")
+    p.add_argument("--study", default="towns", choices=["towns", "carracing"],
+                   help="which of the paper's experiments (as ocirl reproduce --study)")
     p.add_argument("--profile", default="quick")
     p.add_argument("--config", help="a profile TOML file (as ocirl reproduce --config)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -155,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     import ray
 
     out = str(Path(args.out).resolve())
-    profile_args = ["--profile", args.profile]
+    profile_args = ["--study", args.study, "--profile", args.profile]
     if args.config:
         profile_args += ["--config", str(Path(args.config).resolve())]
     for kv in args.set:
