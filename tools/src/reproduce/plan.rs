@@ -17,6 +17,10 @@
 //!
 //! Each (policy, town, mode) evaluation is its own stage, so a resumed study redoes at most
 //! the evaluations that were running when it was killed.
+//!
+//! The CarRacing study (`profile.study = carracing`) has the same layout: its towns are sets
+//! of race tracks (`track:A..B`), its one mode is the lap (`eval/POLICY/track-2000--2030.lap.json`),
+//! and its figures are named in [`super::figures`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

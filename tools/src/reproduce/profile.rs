@@ -503,9 +503,10 @@ impl Profile {
             "env_steps=200000".into(),
             "a2c.env_threads=1".into(),
             "log.eval_episodes=0".into(),
-            // Each stored transition holds two 4x32x32 rasters (16 KiB each): 100k of them
-            // (the demonstrations' 37k and the newest self-generated ones) are 3.3 GB.
-            "per.capacity=100000".into(),
+            // Each stored transition holds two 4x32x32 rasters (16 KiB each): 60k of them
+            // (the demonstrations' 37k and the newest self-generated ones) are 2 GB, and a
+            // checkpoint's copy as much again (100k: two A2CfDoC runs at once passed 24 GB).
+            "per.capacity=60000".into(),
         ];
         common.extend(CARRACING_NET.iter().map(|s| s.to_string()));
         p.train.common = common;

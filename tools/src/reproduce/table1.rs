@@ -17,6 +17,10 @@
 //!   fixed-duration episodes per seed (summed over towns for "generated").
 //!
 //! A cell whose evaluations are missing (a stage not run yet) is left empty, never guessed.
+//!
+//! In the CarRacing study the towns are sets of race tracks and the episodes laps:
+//! `success_rate` is lap success (a lap in time without leaving the track), `route_completion`
+//! the fraction of the lap driven, and the navigation columns stay empty.
 
 use std::fmt::Write as _;
 use std::path::Path;
