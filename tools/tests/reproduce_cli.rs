@@ -522,6 +522,15 @@ fn the_carracing_study_drives_laps_of_held_out_tracks_and_writes_its_figures() {
         out.join("runs/sweep-abs1000-s0/policy.safetensors")
             .is_file()
     );
+    // A finished run's checkpoint (its replay of rasters) is gone; the shared pre-training,
+    // which the other runs start from, keeps its own.
+    for run in ["bc-s0", "a2cfdoc-s0", "sweep-abs1000-s0"] {
+        assert!(
+            !out.join("runs").join(run).join("checkpoint").exists(),
+            "{run}"
+        );
+    }
+    assert!(out.join("runs/pretrain-s0/checkpoint/state.json").is_file());
 }
 
 #[test]

@@ -76,8 +76,9 @@ pub struct ReproduceArgs {
     pub stage: Option<String>,
     /// Write a Rerun recording of every training and evaluation stage that runs into this
     /// folder (`train_a2c-s0.rrd`, `eval_bc-s0_town2_duration.rrd`, ...; view one with `rerun
-    /// FILE.rrd`). Recording changes no result and is not part of the profile; stages already
-    /// done in `--out` are not rerun, so they get none.
+    /// FILE.rrd`; with `--study all`, into `DIR/towns` and `DIR/carracing`). Recording changes
+    /// no result and is not part of the profile; stages already done in `--out` are not rerun,
+    /// so they get none.
     #[arg(long, value_name = "DIR")]
     pub rerun: Option<PathBuf>,
 }
@@ -134,21 +135,31 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         todo.push((out, profile));
     }
     for (out, profile) in &todo {
-        run_one(args, out, profile)?;
+        // Both studies have stages of the same ids: `--study all` records each into its own
+        // folder.
+        let rerun = match &args.rerun {
+            Some(dir) if args.study == "all" => Some(dir.join(profile.study.name())),
+            other => other.clone(),
+        };
+        run_one(args, out, profile, rerun.as_deref())?;
     }
     Ok(())
 }
 
-/// One study of `ocirl reproduce` in `out`.
-fn run_one(args: &ReproduceArgs, out: &Path, profile: &Profile) -> Result<()> {
+/// One study of `ocirl reproduce` in `out`, recording its stages into `rerun` if given.
+fn run_one(
+    args: &ReproduceArgs,
+    out: &Path,
+    profile: &Profile,
+    rerun: Option<&Path>,
+) -> Result<()> {
     if args.plan_only {
         return print_plan(out, profile, args.json);
     }
-    if let Some(dir) = &args.rerun {
+    if let Some(dir) = rerun {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating the recordings folder {}", dir.display()))?;
     }
-    let rerun = args.rerun.as_deref();
     if let Some(id) = &args.stage {
         let stages = plan::stages_recorded(out, profile, rerun)?;
         let fingerprint = fingerprint(profile);

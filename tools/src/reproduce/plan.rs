@@ -542,7 +542,10 @@ pub fn stages_recorded<'s>(
             }),
         });
     }
+    // Runs that other runs start from (the shared pre-trainings) keep their checkpoints.
+    let started_from: Vec<String> = runs.iter().flat_map(|r| r.after.clone()).collect();
     for run in runs {
+        let keep_checkpoint = started_from.contains(&format!("train/{}", run.id));
         let TrainingRun { id, job, mut after } = run;
         if job.algo.needs_demos() {
             after.insert(0, collect_stage_id(&demos_name(&job.config.env)));
@@ -563,6 +566,9 @@ pub fn stages_recorded<'s>(
                 closed?;
                 let json = serde_json::to_string_pretty(&run)?;
                 write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
+                if !keep_checkpoint {
+                    remove_checkpoints(&job.run_dir)?;
+                }
                 Ok(format!(
                     "{} env steps, {} updates in {:.0} s",
                     run.env_steps, run.updates, run.wall_s
@@ -621,6 +627,22 @@ pub fn stages_recorded<'s>(
         }
     }
     Ok(out)
+}
+
+/// Removes a finished run's checkpoints (`checkpoint`, `checkpoint.tmp`, `checkpoint.old`):
+/// only resuming that run needs them, and its policy, metrics and curve stay. They hold the
+/// replay, which in the CarRacing study is 2 GB of rasters a run (its full profile filled a
+/// disk with 24 GB of them). A study killed before this stage's record is written redoes the
+/// run from its start: the same seed gives the same policy.
+fn remove_checkpoints(run_dir: &Path) -> Result<()> {
+    for name in ["checkpoint", "checkpoint.tmp", "checkpoint.old"] {
+        let path = run_dir.join(name);
+        if path.exists() {
+            std::fs::remove_dir_all(&path)
+                .with_context(|| format!("removing the finished run's {}", path.display()))?;
+        }
+    }
+    Ok(())
 }
 
 /// Whether an episode is a success of `mode`: navigation, the sim's (goal reached in time);
