@@ -266,7 +266,6 @@ pub fn to_markdown(rows: &[Row], profile: &Profile) -> String {
     if profile.study == Study::Carracing {
         return laps_markdown(rows, profile);
     }
-    let towns = towns(profile);
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -275,26 +274,17 @@ pub fn to_markdown(rows: &[Row], profile: &Profile) -> String {
          and episodes)\n",
         profile.eval.duration_s, profile.eval.min_speed_kmh
     );
-    let _ = write!(s, "| algorithm |");
-    for t in &towns {
-        let _ = write!(s, " {} |", town_label(t, profile));
-    }
-    let _ = writeln!(s, " paper (CARLA Town1 / Town2) |");
-    let _ = writeln!(s, "|---|{}---|", "---|".repeat(towns.len()));
-    for algo in algos(profile) {
-        let _ = write!(s, "| {algo} |");
-        for t in &towns {
-            let r = rows.iter().find(|r| r.algo == algo && &r.town == t);
-            let cell = r.map_or("—".to_string(), |r| {
-                format!("{} ({})", pct(r.success_rate), ci(r.ci95))
-            });
-            let _ = write!(s, " {cell} |");
-        }
-        let paper = PAPER.iter().find(|p| p.0 == algo).map_or("—".into(), |p| {
+    let paper = |algo: &str| {
+        PAPER.iter().find(|p| p.0 == algo).map_or("—".into(), |p| {
             format!("{:.0}% / {:.0}%", p.1 * 100.0, p.2 * 100.0)
-        });
-        let _ = writeln!(s, " {paper} |");
-    }
+        })
+    };
+    summary(
+        &mut s,
+        rows,
+        profile,
+        Some(("paper (CARLA Town1 / Town2)", &paper)),
+    );
     let _ = writeln!(
         s,
         "\n**All columns** (navigation = CoRL2017-style: goal reached in time; infractions from \
@@ -337,22 +327,27 @@ pub fn to_markdown(rows: &[Row], profile: &Profile) -> String {
     s
 }
 
-/// The CarRacing study's table as markdown: lap success with its interval per algorithm and
-/// set of tracks, then every column that means something for laps.
-fn laps_markdown(rows: &[Row], profile: &Profile) -> String {
+/// A last column of the summary table: its header, and each algorithm's cell.
+type ExtraColumn<'a> = (&'a str, &'a dyn Fn(&str) -> String);
+
+/// The summary table: success with its interval per algorithm (rows) and town (columns), and
+/// an extra last column (its header and each algorithm's cell) when given.
+fn summary(s: &mut String, rows: &[Row], profile: &Profile, extra: Option<ExtraColumn<'_>>) {
     let towns = towns(profile);
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "**Lap success** (one lap from a seeded start, back at the start within the time limit \
-         without leaving the track; mean over training seeds, 95% bootstrap interval over seeds \
-         and laps)\n"
-    );
     let _ = write!(s, "| algorithm |");
     for t in &towns {
         let _ = write!(s, " {} |", town_label(t, profile));
     }
-    let _ = writeln!(s, "\n|---|{}", "---|".repeat(towns.len()));
+    let n = towns.len() + usize::from(extra.is_some());
+    match extra {
+        Some((header, _)) => {
+            let _ = writeln!(s, " {header} |");
+        }
+        None => {
+            let _ = writeln!(s);
+        }
+    }
+    let _ = writeln!(s, "|---|{}", "---|".repeat(n));
     for algo in algos(profile) {
         let _ = write!(s, "| {algo} |");
         for t in &towns {
@@ -362,8 +357,28 @@ fn laps_markdown(rows: &[Row], profile: &Profile) -> String {
             });
             let _ = write!(s, " {cell} |");
         }
-        let _ = writeln!(s);
+        match extra {
+            Some((_, cell)) => {
+                let _ = writeln!(s, " {} |", cell(&algo));
+            }
+            None => {
+                let _ = writeln!(s);
+            }
+        }
     }
+}
+
+/// The CarRacing study's table as markdown: lap success with its interval per algorithm and
+/// set of tracks, then every column that means something for laps.
+fn laps_markdown(rows: &[Row], profile: &Profile) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "**Lap success** (one lap from a seeded start, back at the start within the time limit \
+         without leaving the track; mean over training seeds, 95% bootstrap interval over seeds \
+         and laps)\n"
+    );
+    summary(&mut s, rows, profile, None);
     let _ = writeln!(
         s,
         "\n**All columns** (lap completed = the fraction of the lap driven, CarRacing's tiles; \
@@ -553,6 +568,32 @@ mod tests {
         );
         let md = to_markdown(std::slice::from_ref(&r0), &profile);
         assert!(md.contains("—"));
+        // The summary: a column per town and the paper's, a row per algorithm.
+        let lines: Vec<&str> = md.lines().collect();
+        let at = lines
+            .iter()
+            .position(|l| l.starts_with("| algorithm |"))
+            .unwrap();
+        assert_eq!(
+            lines[at],
+            "| algorithm | town1 | town2 | 20 generated towns | paper (CARLA Town1 / Town2) |"
+        );
+        assert_eq!(lines[at + 1], "|---|---|---|---|---|");
+        assert_eq!(lines[at + 3], "| bc | — (—) | — | — | 64% / 43% |");
+        // The CarRacing study's has no paper column.
+        let cr = Profile::carracing_quick();
+        let md = to_markdown(&[], &cr);
+        let lines: Vec<&str> = md.lines().collect();
+        let at = lines
+            .iter()
+            .position(|l| l.starts_with("| algorithm |"))
+            .unwrap();
+        assert_eq!(
+            lines[at],
+            "| algorithm | 8 training tracks `track:0..8` | 10 held-out tracks `track:1000..1010` |"
+        );
+        assert_eq!(lines[at + 1], "|---|---|---|");
+        assert_eq!(lines[at + 3], "| bc | — | — |");
         let csv = to_csv(&[r, r0]);
         assert_eq!(csv.lines().count(), 3);
         assert!(
