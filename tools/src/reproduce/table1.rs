@@ -568,32 +568,31 @@ mod tests {
         );
         let md = to_markdown(std::slice::from_ref(&r0), &profile);
         assert!(md.contains("—"));
-        // The summary: a column per town and the paper's, a row per algorithm.
-        let lines: Vec<&str> = md.lines().collect();
-        let at = lines
-            .iter()
-            .position(|l| l.starts_with("| algorithm |"))
-            .unwrap();
+        // The summary's header, separator and the row after the autopilot's.
+        let summary = |md: &str| -> [String; 3] {
+            let lines: Vec<&str> = md.lines().collect();
+            let at = lines.iter().position(|l| l.starts_with("| algorithm |"));
+            let at = at.expect("a summary table");
+            [lines[at], lines[at + 1], lines[at + 3]].map(String::from)
+        };
+        // A column per town and the paper's, a row per algorithm.
         assert_eq!(
-            lines[at],
-            "| algorithm | town1 | town2 | 20 generated towns | paper (CARLA Town1 / Town2) |"
+            summary(&md),
+            [
+                "| algorithm | town1 | town2 | 20 generated towns | paper (CARLA Town1 / Town2) |",
+                "|---|---|---|---|---|",
+                "| bc | — (—) | — | — | 64% / 43% |",
+            ]
         );
-        assert_eq!(lines[at + 1], "|---|---|---|---|---|");
-        assert_eq!(lines[at + 3], "| bc | — (—) | — | — | 64% / 43% |");
         // The CarRacing study's has no paper column.
-        let cr = Profile::carracing_quick();
-        let md = to_markdown(&[], &cr);
-        let lines: Vec<&str> = md.lines().collect();
-        let at = lines
-            .iter()
-            .position(|l| l.starts_with("| algorithm |"))
-            .unwrap();
         assert_eq!(
-            lines[at],
-            "| algorithm | 8 training tracks `track:0..8` | 10 held-out tracks `track:1000..1010` |"
+            summary(&to_markdown(&[], &Profile::carracing_quick())),
+            [
+                "| algorithm | 8 training tracks `track:0..8` | 10 held-out tracks `track:1000..1010` |",
+                "|---|---|---|",
+                "| bc | — | — |",
+            ]
         );
-        assert_eq!(lines[at + 1], "|---|---|---|");
-        assert_eq!(lines[at + 3], "| bc | — | — |");
         let csv = to_csv(&[r, r0]);
         assert_eq!(csv.lines().count(), 3);
         assert!(
