@@ -140,13 +140,11 @@ pub fn eval_towns(profile: &Profile) -> Vec<(String, usize)> {
 /// The evaluation modes of the profile: laps in the CarRacing study; the fixed-duration drive
 /// and, with `eval.navigation`, navigation routes in the towns study.
 pub fn modes(profile: &Profile) -> Vec<Mode> {
-    if profile.study == Study::Carracing {
-        vec![Mode::Lap]
-    } else if profile.eval.navigation {
-        vec![Mode::Duration, Mode::Navigation]
-    } else {
-        vec![Mode::Duration]
+    let mut v = vec![primary_mode(profile)];
+    if profile.study == Study::Towns && profile.eval.navigation {
+        v.push(Mode::Navigation);
     }
+    v
 }
 
 /// The mode of Table 1's success column: the lap in the CarRacing study, the fixed-duration
@@ -566,8 +564,15 @@ pub fn stages_recorded<'s>(
                 closed?;
                 let json = serde_json::to_string_pretty(&run)?;
                 write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
+                // Only resuming the run needed its checkpoints, which in the CarRacing study
+                // hold 2 GB of rasters a run (its full profile filled a disk with them). A
+                // study killed before this stage's record redoes the run from its start: the
+                // same seed gives the same policy.
                 if !keep_checkpoint {
-                    remove_checkpoints(&job.run_dir)?;
+                    ocirl_agents::train::checkpoint::remove_checkpoints(&job.run_dir)
+                        .with_context(|| {
+                            format!("removing the checkpoints of {}", job.run_dir.display())
+                        })?;
                 }
                 Ok(format!(
                     "{} env steps, {} updates in {:.0} s",
@@ -627,22 +632,6 @@ pub fn stages_recorded<'s>(
         }
     }
     Ok(out)
-}
-
-/// Removes a finished run's checkpoints (`checkpoint`, `checkpoint.tmp`, `checkpoint.old`):
-/// only resuming that run needs them, and its policy, metrics and curve stay. They hold the
-/// replay, which in the CarRacing study is 2 GB of rasters a run (its full profile filled a
-/// disk with 24 GB of them). A study killed before this stage's record is written redoes the
-/// run from its start: the same seed gives the same policy.
-fn remove_checkpoints(run_dir: &Path) -> Result<()> {
-    for name in ["checkpoint", "checkpoint.tmp", "checkpoint.old"] {
-        let path = run_dir.join(name);
-        if path.exists() {
-            std::fs::remove_dir_all(&path)
-                .with_context(|| format!("removing the finished run's {}", path.display()))?;
-        }
-    }
-    Ok(())
 }
 
 /// Whether an episode is a success of `mode`: navigation, the sim's (goal reached in time);

@@ -233,6 +233,19 @@ pub struct RunDir {
     _lock: Option<DirLock>,
 }
 
+/// Removes every checkpoint of the finished run in `out` (the latest, one being written, and
+/// one waiting to be dropped), keeping its policy, config and metrics: a run that nothing will
+/// resume needs none, and with image observations each holds gigabytes of replay.
+pub fn remove_checkpoints(out: &Path) -> std::io::Result<()> {
+    for name in [CHECKPOINT_DIR, CHECKPOINT_TMP, CHECKPOINT_OLD] {
+        let path = out.join(name);
+        if path.exists() {
+            std::fs::remove_dir_all(&path)?;
+        }
+    }
+    Ok(())
+}
+
 /// `dir` is missing or holds at most its lock file: a run that was killed before it wrote
 /// anything, which `--resume` starts.
 pub fn nothing_written(dir: &Path) -> bool {
