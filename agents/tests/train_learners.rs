@@ -729,6 +729,42 @@ fn a2cfdoc_forced_accept_and_reject() {
     );
 }
 
+/// `doc.common_noise`: an Explorer whose learning rate is too small to move its weights is the
+/// Expert's twin, and with the Expert drawing the Explorer's noise every trust check ties
+/// exactly; with noise of its own the same twins' windows differ (what the check would
+/// otherwise measure).
+#[test]
+fn a2cfdoc_common_noise_makes_twin_networks_tie_at_every_check() {
+    let _torch = lock();
+    let data = demos(2, 300);
+    let mut base = tiny(Algo::A2cfdoc);
+    for s in [
+        "log.eval_episodes=0",
+        "doc.trust.window={ steps = 100 }",
+        "a2c.lr=1e-30",
+    ] {
+        base.set(s).unwrap();
+    }
+    let checks = |common: bool| {
+        let mut c = base.clone();
+        c.set(&format!("doc.common_noise={common}")).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let s = train(&c, Some(&data), dir.path(), TrainOptions::default()).unwrap();
+        assert_eq!(s.trust_checks.len(), 4);
+        s.trust_checks
+    };
+    let common = checks(true);
+    for c in &common {
+        assert_eq!(c.r_explorer, c.r_expert, "{common:?}");
+        assert!(c.accepted);
+    }
+    let own = checks(false);
+    assert!(
+        own.iter().any(|c| (c.r_explorer - c.r_expert).abs() > 1.0),
+        "{own:?}"
+    );
+}
+
 /// The periodic evaluations (here: at the end of pre-training and of the run) are shown to
 /// `TrainOptions::observer`, with labels made unique by the update count.
 #[test]

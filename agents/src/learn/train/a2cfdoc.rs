@@ -15,7 +15,7 @@
 //! - **Lines 9-12, acting**: per update, the Explorer plays `a2c.n_steps` steps in each of its
 //!   `a2c.num_envs` envs, sampling its actions; the Expert does the same in its own envs, which
 //!   are reset with the same seeds at every segment start (it samples too, line 11, unless
-//!   `doc.expert_stochastic = false`).
+//!   `doc.expert_stochastic = false`; with `doc.common_noise` from the Explorer's noise).
 //! - **Lines 14-17, the Explorer's update**: its transitions go into the replay (line 14;
 //!   demonstrations stay, self-generated ones are replaced per `per.replacement`; the Expert's
 //!   only with `doc.store_expert_transitions`); one gradient step on A2CfD's loss
@@ -246,16 +246,18 @@ impl Learner for A2cfdoc<'_> {
 impl A2cfdoc<'_> {
     /// Lines 9-12: the Explorer and the Expert act, each in its own envs, at the same time on
     /// two threads (they share nothing). Their action noise is drawn first, the Explorer's then
-    /// the Expert's, as one thread acting in turn would draw it, so the segments do not depend
-    /// on the threads.
+    /// the Expert's (or the Explorer's again with `doc.common_noise`), as one thread acting in
+    /// turn would draw it, so the segments do not depend on the threads.
     fn act(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment), TrainError> {
         let config = self.config;
         let explorer_noise = self.explorer.a2c.noise(u.rng);
         let (t, b) = (config.a2c.n_steps, config.a2c.num_envs);
-        let expert_noise = config
-            .doc
-            .expert_stochastic
-            .then(|| draw_noise(u.rng, t, b));
+        let doc = &config.doc;
+        let expert_noise = match (doc.expert_stochastic, doc.common_noise) {
+            (false, _) => None,
+            (true, true) => explorer_noise.clone(),
+            (true, false) => Some(draw_noise(u.rng, t, b)),
+        };
         let explorer = &mut self.explorer.a2c;
         let (expert, expert_envs) = (&mut self.expert, &mut self.expert_envs);
         let expert_window = &mut self.expert_window;

@@ -313,6 +313,16 @@ pub struct DocConfig {
     /// Explorer against the policy that is actually kept (a sampling Expert's window sums
     /// swing far more). Default true (the literal reading).
     pub expert_stochastic: bool,
+    /// The sampling Expert draws the same standard-normal noise as the Explorer, step for step
+    /// and env for env (common random numbers), instead of its own. Each agent still samples
+    /// from its own policy, so either one's actions have the distribution Algorithm 1 gives
+    /// them; only their coupling changes. The trust check compares two drives of the same
+    /// seeds, and with independent noise two *identical* networks differ by 5k-170k over a
+    /// 10,000-step window (seed 0, town1, the paper's beta being 300), so the check measures
+    /// the noise; with common noise identical networks give identical windows and the
+    /// difference is the networks'. Default false (the paper says nothing of the coupling).
+    /// Without Explorer noise (`a2c.stochastic = false`) the Expert then drives its mean too.
+    pub common_noise: bool,
     /// Also store the Expert's transitions in the replay. Default false: Algorithm 1, line 14
     /// stores the Explorer's `(s, a, r, s')` only; the Expert's are on-policy data of a network
     /// that does not learn, and would double the rate at which self-generated data turns over.
@@ -324,6 +334,7 @@ impl Default for DocConfig {
         DocConfig {
             trust: TrustConfig::default(),
             expert_stochastic: true,
+            common_noise: false,
             store_expert_transitions: false,
         }
     }
@@ -724,6 +735,7 @@ mod tests {
         c.set("doc.trust.kind=one_sided").unwrap();
         c.set("doc.trust.rollback_on_reject=true").unwrap();
         c.set("doc.expert_stochastic=false").unwrap();
+        c.set("doc.common_noise=true").unwrap();
         let back = TrainConfig::from_toml_str(&c.to_toml(), "x.toml").unwrap();
         assert_eq!(back, c);
         c.set("doc.trust.beta=-1").unwrap();
