@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# What A2CfDoC's trust check measures when the Explorer hardly moves: four 60k-step A2CfDoC
+# What A2CfDoC's trust check measures when the Explorer hardly moves: five 60k-step A2CfDoC
 # runs from one pre-trained network (training seed 0, town1, the paper's check: beta 300 over
 # 10,000-step windows), the Explorer at learning rate 1e-5 or 1e-12 (too small to move its
-# weights), both agents sampling (the paper) or both driving their mean action. Each run's
+# weights), both agents sampling (the paper), both driving their mean action, or the Expert
+# drawing the Explorer's noise (`doc.common_noise`). Each run's
 # checks.csv lands in OUT/NAME; the README's "What the trust check measures" table is
 # R_Explorer - R_Expert from them. 3 min 14 s on 2 cores with the build done (d396a99),
 # every checks.csv byte for byte the committed one.
