@@ -349,3 +349,29 @@ fn extracts_links_and_repository_paths() {
     assert_eq!(p("towns/x"), None);
     assert_eq!(code_spans("a `b` c `d e` f"), ["b", "d e"]);
 }
+
+#[test]
+fn the_readme_stays_short_and_docs_has_an_index() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let readme = fs::read_to_string(root.join("README.md")).expect("README.md");
+    let lines = readme.lines().count();
+    assert!(
+        lines <= 250,
+        "README.md has {lines} lines (at most 250): move write-ups into docs/"
+    );
+    // Every write-up in docs/ is reachable from its index.
+    let index = fs::read_to_string(root.join("docs/README.md")).expect("docs/README.md");
+    let linked: BTreeSet<String> = prose_lines(&index)
+        .into_iter()
+        .flat_map(|(_, line)| link_targets(line))
+        .collect();
+    let unlisted: Vec<String> = doc_files(root)
+        .into_iter()
+        .filter_map(|f| f.strip_prefix("docs/").map(str::to_owned))
+        .filter(|f| f != "README.md" && !linked.contains(f))
+        .collect();
+    assert!(
+        unlisted.is_empty(),
+        "docs/README.md does not link {unlisted:?}"
+    );
+}
