@@ -25,7 +25,7 @@ pub enum Command {
     /// actions; count panics, non-finite values, tunnelling and memory growth.
     Soak(crate::soak::SoakArgs),
     /// Benchmarks (simulator speed).
-    Bench(crate::bench::BenchArgs),
+    Bench(crate::benchmarks::BenchArgs),
     /// Record autopilot demonstrations into a dataset directory.
     Collect(crate::collect::CollectArgs),
     /// Evaluate a policy on N episodes of a town (CoRL2017-style metrics).

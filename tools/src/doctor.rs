@@ -30,6 +30,7 @@ struct Report {
 /// Env steps of the simulator's fingerprint (about 0.1 s).
 const FINGERPRINT_STEPS: u64 = 2_000;
 
+/// Runs `ocirl doctor`.
 pub fn run(args: &DoctorArgs) -> anyhow::Result<()> {
     let lib = torch_check::loaded_libtorch_lib()
         .or_else(|| {

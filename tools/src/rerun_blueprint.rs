@@ -64,7 +64,9 @@ pub struct EpisodeTab {
 pub struct TwinTab {
     /// The tab's title ("trust check 3: accepted").
     pub title: String,
+    /// The Explorer's drive.
     pub explorer: EpisodeTab,
+    /// The Expert's drive.
     pub expert: EpisodeTab,
 }
 

@@ -58,12 +58,17 @@ impl<T> Lists<T> {
 /// The car's pose and ray fans of a step.
 #[derive(Debug, Clone)]
 pub struct PoseRow {
+    /// The car's position, m.
     pub translation: [f32; 3],
     /// Quaternion, xyzw.
     pub rotation: [f32; 4],
+    /// The lane sensor's rays, each a line from the car to its reading.
     pub lane: Vec<Vec<[f32; 3]>>,
+    /// Where the lane sensor's rays hit.
     pub lane_hits: Vec<[f32; 3]>,
+    /// The obstacle sensor's rays, each a line from the car to its reading.
     pub obstacle: Vec<Vec<[f32; 3]>>,
+    /// Where the obstacle sensor's rays hit.
     pub obstacle_hits: Vec<[f32; 3]>,
 }
 

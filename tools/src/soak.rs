@@ -39,6 +39,7 @@ pub struct SoakArgs {
     pub json: bool,
 }
 
+/// Runs `ocirl soak`.
 pub fn run(args: &SoakArgs) -> anyhow::Result<()> {
     let mut config = SoakConfig {
         steps: args.steps,

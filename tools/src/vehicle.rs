@@ -68,6 +68,7 @@ struct Figures {
     measured: DriveFigures,
 }
 
+/// Runs `ocirl vehicle`.
 pub fn run(args: &VehicleArgs) -> anyhow::Result<()> {
     match &args.command {
         VehicleCommand::Check(a) => check(a),

@@ -57,6 +57,7 @@ pub struct BenchArgs {
     pub threads: usize,
 }
 
+/// Runs `ocirl bench`.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     match args.target {
         BenchTarget::Sim => sim(args),
