@@ -16,8 +16,16 @@ use std::sync::OnceLock;
 
 use anyhow::{Context, Result, ensure};
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
+
+/// What the charts draw on: the bitmap, and its plot area in data coordinates.
+type Area<'b> = DrawingArea<BitMapBackend<'b>, Shift>;
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+/// A drawing step's result.
+type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
 /// DejaVu Sans 2.37 (Bitstream Vera licence with public-domain DejaVu changes).
 static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
@@ -142,10 +150,7 @@ impl LineChart {
         save_png(path, self.to_png())
     }
 
-    fn draw(
-        &self,
-        root: &DrawingArea<BitMapBackend<'_>, Shift>,
-    ) -> Result<(), Box<dyn std::error::Error>> {
+    fn draw(&self, root: &Area<'_>) -> DrawResult {
         register_font()?;
         let (xs, ys) = self.extent();
         let mut no_data = xs.is_none();
@@ -178,7 +183,32 @@ impl LineChart {
             .light_line_style(TRANSPARENT)
             .bold_line_style(RGBColor(210, 210, 210))
             .draw()?;
+        self.draw_series(&mut chart)?;
+        let corner = self.emptiest_corner((x0, x1), (y0, y1));
+        self.draw_markers(root, &mut chart, &corner, (x0, x1), (y0, y1))?;
+        if no_data {
+            let (px, py) = chart.backend_coord(&((x0 + x1) / 2.0, (y0 + y1) / 2.0));
+            root.draw(&Text::new(
+                "no data",
+                (px - 30, py - 10),
+                (FAMILY, 20).into_font().color(&RGBColor(120, 120, 120)),
+            ))?;
+        }
+        if !self.series.is_empty() {
+            chart
+                .configure_series_labels()
+                .position(corner)
+                .label_font((FAMILY, 16))
+                .background_style(WHITE.mix(0.85))
+                .border_style(RGBColor(160, 160, 160))
+                .margin(10)
+                .draw()?;
+        }
+        Ok(())
+    }
 
+    /// The series' bands, then their lines with their legend entries.
+    fn draw_series(&self, chart: &mut Chart<'_, '_>) -> DrawResult {
         for (i, s) in self.series.iter().enumerate() {
             let [r, g, b] = series_color(i);
             let color = RGBColor(r, g, b);
@@ -223,7 +253,18 @@ impl LineChart {
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
             }
         }
-        let corner = self.emptiest_corner((x0, x1), (y0, y1));
+        Ok(())
+    }
+
+    /// The marker lines with their labels, kept clear of the legend in `corner`.
+    fn draw_markers(
+        &self,
+        root: &Area<'_>,
+        chart: &mut Chart<'_, '_>,
+        corner: &SeriesLabelPosition,
+        (x0, x1): (f64, f64),
+        (y0, y1): (f64, f64),
+    ) -> DrawResult {
         let marker_style = ShapeStyle::from(RGBColor(60, 60, 60)).stroke_width(2);
         for m in self.markers.iter().filter(|m| m.x.is_finite()) {
             chart.draw_series(DashedLineSeries::new(
@@ -259,24 +300,6 @@ impl LineChart {
                 (tx, py),
                 (FAMILY, 16).into_font().color(&RGBColor(60, 60, 60)),
             ))?;
-        }
-        if no_data {
-            let (px, py) = chart.backend_coord(&((x0 + x1) / 2.0, (y0 + y1) / 2.0));
-            root.draw(&Text::new(
-                "no data",
-                (px - 30, py - 10),
-                (FAMILY, 20).into_font().color(&RGBColor(120, 120, 120)),
-            ))?;
-        }
-        if !self.series.is_empty() {
-            chart
-                .configure_series_labels()
-                .position(corner)
-                .label_font((FAMILY, 16))
-                .background_style(WHITE.mix(0.85))
-                .border_style(RGBColor(160, 160, 160))
-                .margin(10)
-                .draw()?;
         }
         Ok(())
     }
@@ -419,36 +442,10 @@ impl BarChart {
         save_png(path, self.to_png())
     }
 
-    fn draw(
-        &self,
-        root: &DrawingArea<BitMapBackend<'_>, Shift>,
-    ) -> Result<(), Box<dyn std::error::Error>> {
+    fn draw(&self, root: &Area<'_>) -> DrawResult {
         register_font()?;
         let n_groups = self.groups.len().max(1);
-        let mut ys = Extent::default();
-        ys.add(0.0);
-        for s in &self.series {
-            for b in &s.bars {
-                if b.value.is_finite() {
-                    ys.add(b.value);
-                }
-                if let Some((lo, hi)) = b.interval
-                    && lo.is_finite()
-                    && hi.is_finite()
-                {
-                    ys.add(lo);
-                    ys.add(hi);
-                }
-            }
-        }
-        let (y0, y1) = match self.y_range {
-            Some((a, b)) if a.is_finite() && b.is_finite() && a < b => (a, b),
-            _ => {
-                let (lo, hi) = ys.get().unwrap_or((0.0, 1.0));
-                let hi = if hi > lo { hi } else { lo + 1.0 };
-                (lo, hi + 0.12 * (hi - lo))
-            }
-        };
+        let (y0, y1) = self.y_extent();
         // The legend gets its own column right of the plot, so it never hides a bar.
         let legend_w = self
             .series
@@ -477,7 +474,56 @@ impl BarChart {
             .light_line_style(TRANSPARENT)
             .bold_line_style(RGBColor(210, 210, 210))
             .draw()?;
+        self.draw_bars(root, &mut chart, (y0, y1))?;
+        let text_color = RGBColor(40, 40, 40);
+        for (gi, g) in self.groups.iter().enumerate() {
+            let (px, py) = chart.backend_coord(&(gi as f64 + 0.5, y0));
+            let half = estimate_text_width(g, 18) / 2;
+            root.draw(&Text::new(
+                g.clone(),
+                (px - half, py + 10),
+                (FAMILY, 18).into_font().color(&text_color),
+            ))?;
+        }
+        self.draw_legend(&legend)
+    }
 
+    /// The value axis: `y_range`, or 0 and every finite value and interval end with room for
+    /// the labels above.
+    fn y_extent(&self) -> (f64, f64) {
+        let mut ys = Extent::default();
+        ys.add(0.0);
+        for s in &self.series {
+            for b in &s.bars {
+                if b.value.is_finite() {
+                    ys.add(b.value);
+                }
+                if let Some((lo, hi)) = b.interval
+                    && lo.is_finite()
+                    && hi.is_finite()
+                {
+                    ys.add(lo);
+                    ys.add(hi);
+                }
+            }
+        }
+        match self.y_range {
+            Some((a, b)) if a.is_finite() && b.is_finite() && a < b => (a, b),
+            _ => {
+                let (lo, hi) = ys.get().unwrap_or((0.0, 1.0));
+                let hi = if hi > lo { hi } else { lo + 1.0 };
+                (lo, hi + 0.12 * (hi - lo))
+            }
+        }
+    }
+
+    /// Every series' bars with their intervals and value labels.
+    fn draw_bars(
+        &self,
+        root: &Area<'_>,
+        chart: &mut Chart<'_, '_>,
+        (y0, y1): (f64, f64),
+    ) -> DrawResult {
         // Each group is one unit wide: 80% of it holds the bars side by side.
         let n_series = self.series.len().max(1) as f64;
         let bar_w = 0.8 / n_series;
@@ -534,15 +580,12 @@ impl BarChart {
                 }
             }
         }
-        for (gi, g) in self.groups.iter().enumerate() {
-            let (px, py) = chart.backend_coord(&(gi as f64 + 0.5, y0));
-            let half = estimate_text_width(g, 18) / 2;
-            root.draw(&Text::new(
-                g.clone(),
-                (px - half, py + 10),
-                (FAMILY, 18).into_font().color(&text_color),
-            ))?;
-        }
+        Ok(())
+    }
+
+    /// The legend column: each series' colour and name ("(no data)" when it has no value).
+    fn draw_legend(&self, legend: &Area<'_>) -> DrawResult {
+        let text_color = RGBColor(40, 40, 40);
         for (i, s) in self.series.iter().enumerate() {
             let [r, g, b] = series_color(i);
             let y = 24 + 26 * i as i32;
@@ -728,6 +771,23 @@ mod tests {
         (info.width, info.height, buf)
     }
 
+    /// Decodes `png`, checks its size and that each of the first `series` colours covers more
+    /// than `min_pixels`; returns the pixels.
+    fn decode_with_colours(
+        png: &[u8],
+        size: (u32, u32),
+        series: usize,
+        min_pixels: usize,
+    ) -> Vec<u8> {
+        let (w, h, rgb) = decode(png);
+        assert_eq!((w, h), size);
+        for k in 0..series {
+            let n = count_color(&rgb, series_color(k));
+            assert!(n > min_pixels, "series {k}: only {n} pixels of its colour");
+        }
+        rgb
+    }
+
     fn count_color(rgb: &[u8], c: [u8; 3]) -> usize {
         rgb.chunks_exact(3).filter(|p| *p == c).count()
     }
@@ -763,13 +823,8 @@ mod tests {
 
     #[test]
     fn line_chart_decodes_with_its_size_and_every_series_colour() {
-        let (w, h, rgb) = decode(&sample_line().to_png().unwrap());
-        assert_eq!((w, h), (640, 400));
+        let rgb = decode_with_colours(&sample_line().to_png().unwrap(), (640, 400), 3, 200);
         assert!(non_white(&rgb) > 10_000, "the chart is nearly blank");
-        for k in 0..3 {
-            let n = count_color(&rgb, series_color(k));
-            assert!(n > 200, "series {k}: only {n} pixels of its colour");
-        }
         // A colour no series uses is absent.
         assert_eq!(count_color(&rgb, series_color(5)), 0);
     }
@@ -865,13 +920,8 @@ mod tests {
 
     #[test]
     fn bar_chart_decodes_with_every_series_colour() {
-        let (w, h, rgb) = decode(&sample_bars().to_png().unwrap());
-        assert_eq!((w, h), (800, 500));
-        for k in 0..4 {
-            // Bars are solid rectangles: thousands of pixels each.
-            let n = count_color(&rgb, series_color(k));
-            assert!(n > 3000, "series {k}: only {n} pixels of its colour");
-        }
+        // Bars are solid rectangles: thousands of pixels each.
+        let rgb = decode_with_colours(&sample_bars().to_png().unwrap(), (800, 500), 4, 3000);
         assert!(
             count_color(&rgb, [0, 0, 0]) > 100,
             "error bars are drawn in black"

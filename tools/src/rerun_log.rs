@@ -589,22 +589,25 @@ impl EpisodeObserver for RerunRecorder {
             ));
         }
         let other_lane = m.other_lane_fraction > 0.0;
-        if other_lane && !ep.prev_other_lane {
-            events.push((
-                format!(
-                    "lane invasion: {:.0}% of the footprint in an opposite lane",
-                    100.0 * m.other_lane_fraction
-                ),
-                rerun::TextLogLevel::WARN,
-            ));
-        }
         let off_road = m.off_road_fraction > 0.0;
-        if off_road && !ep.prev_off_road {
+        // The footprint's entries into an opposite lane and off the drivable area.
+        let entered = [
+            (
+                other_lane && !ep.prev_other_lane,
+                "lane invasion",
+                m.other_lane_fraction,
+                "in an opposite lane",
+            ),
+            (
+                off_road && !ep.prev_off_road,
+                "off road",
+                m.off_road_fraction,
+                "off the drivable area",
+            ),
+        ];
+        for (_, what, fraction, place) in entered.into_iter().filter(|e| e.0) {
             events.push((
-                format!(
-                    "off road: {:.0}% of the footprint off the drivable area",
-                    100.0 * m.off_road_fraction
-                ),
+                format!("{what}: {:.0}% of the footprint {place}", 100.0 * fraction),
                 rerun::TextLogLevel::WARN,
             ));
         }
