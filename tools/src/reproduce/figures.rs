@@ -22,8 +22,9 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 
-use super::learn::TrainedRun;
+use super::learners::TrainedRun;
 use super::profile::{Profile, Study};
+use super::run_id::RunId;
 use super::table1::{self, Row};
 use crate::plot::{Bar, BarChart, BarSeries, LineChart, Marker, Series, ValueLabels};
 
@@ -142,7 +143,7 @@ pub fn fig8(dir: &Path, profile: &Profile) -> Result<LineChart> {
         }
         let mut runs = Vec::new();
         for &s in &profile.seeds {
-            if let Some(r) = read_run(dir, &super::plan::run_id(algo, s))? {
+            if let Some(r) = read_run(dir, &RunId::of_row(algo, s).to_string())? {
                 runs.push(r);
             }
         }
@@ -172,21 +173,21 @@ pub fn fig7(dir: &Path, profile: &Profile) -> Result<[LineChart; 2]> {
             "Expert episode return (window mean)",
         ),
     ];
-    for (chart, (kind, betas)) in out.iter_mut().zip(super::plan::sweep_kinds(profile)) {
+    for (chart, (kind, betas)) in out.iter_mut().zip(super::study::sweep_kinds(profile)) {
         chart.x_from_zero = true;
         let mut end = None;
         for beta in betas {
             let mut runs = Vec::new();
             for &s in &profile.sweep.seeds {
-                let id = super::plan::sweep_run_id(profile, kind, beta, s)?;
-                if let Some(r) = read_run(dir, &id)? {
+                let id = super::study::sweep_run_id(profile, kind, beta, s)?;
+                if let Some(r) = read_run(dir, &id.to_string())? {
                     runs.push(r);
                 }
             }
             end = end.or_else(|| runs.iter().find_map(|r| r.pretrain_end));
             chart
                 .series
-                .push(series_of(&super::plan::beta_label(kind, beta), &runs));
+                .push(series_of(&super::study::beta_label(kind, beta), &runs));
         }
         if let Some(end) = end {
             chart.markers.push(Marker {

@@ -5,26 +5,27 @@
 //!
 //! Modules: [`profile`] (the study's size), [`stages`] (the resumable stage runner),
 //! [`records`] (the study stage by stage: the plan as data, one stage alone),
-//! [`plan`] (which stages, where they write, evaluation), [`learn`] (the seam to the
-//! learners), [`stats`] (seed means and bootstrap intervals), [`table1`], [`figures`],
-//! [`report`].
+//! [`study`] (which stages, where they write, evaluation), [`run_id`] (a training run's
+//! name), [`learners`] (the seam to the learners), [`stats`] (seed means and bootstrap
+//! intervals), [`table1`], [`figures`], [`report`].
 
 pub mod figures;
-pub mod learn;
-pub mod plan;
+pub mod learners;
 pub mod profile;
 pub mod records;
 pub mod report;
+pub mod run_id;
 pub mod stages;
 pub mod stats;
+pub mod study;
 pub mod table1;
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, ensure};
-use clap::Args;
+use clap::{Args, ValueEnum};
 
-use self::profile::{Profile, Study};
+use self::profile::{Profile, ProfileKind, Study};
 use self::stages::{Runner, write_atomic};
 
 /// Flags of `ocirl reproduce`.
@@ -34,14 +35,16 @@ pub struct ReproduceArgs {
     /// and generated towns, eq. 10), `carracing` (CarRacing-v0's half: laps of training and
     /// held-out race tracks, eq. 9, the raster through the CNN) or `all` (both, one after the
     /// other, into `OUT/towns` and `OUT/carracing`).
-    #[arg(long, default_value = "towns", value_parser = ["towns", "carracing", "all"])]
-    pub study: String,
+    #[arg(long, value_enum, default_value_t = StudyChoice::Towns)]
+    pub study: StudyChoice,
     /// The study's size: `quick` (2 seeds, small budgets; the README's first command), `full`
     /// (5 seeds, the paper's budgets; A2C with the departures the README tables),
     /// `full-literal` (`full` with the paper's A2C as written) or `ablate` (A2C and A2CfDoC
     /// with one variant per candidate cause of their failures, 2 seeds, on a development
     /// evaluation seed). The CarRacing study has `quick` and `full` (3 seeds, the paper's
     /// 200,000 env steps), also named `carracing-quick` and `carracing-full`.
+    // Parsed into a `ProfileKind` when the profile is resolved, not by clap: an unknown name
+    // stays this program's error, with its message and exit status.
     #[arg(long, default_value = "quick")]
     pub profile: String,
     /// A TOML file whose keys override the profile's (any subset of `DIR/profile.toml`).
@@ -83,9 +86,48 @@ pub struct ReproduceArgs {
     pub rerun: Option<PathBuf>,
 }
 
+/// What `--study` names: one of the two studies, or both.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StudyChoice {
+    /// [`Study::Towns`].
+    Towns,
+    /// [`Study::Carracing`].
+    Carracing,
+    /// Both, one after the other.
+    All,
+}
+
+// By hand rather than derived, so that the help lists the names alone (a derived one would
+// add each variant's doc).
+impl ValueEnum for StudyChoice {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[StudyChoice::Towns, StudyChoice::Carracing, StudyChoice::All]
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(match self {
+            StudyChoice::Towns => Study::Towns.name(),
+            StudyChoice::Carracing => Study::Carracing.name(),
+            StudyChoice::All => "all",
+        }))
+    }
+}
+
+impl StudyChoice {
+    /// The studies it names, in the order they run.
+    pub fn studies(self) -> Vec<Study> {
+        match self {
+            StudyChoice::Towns => vec![Study::Towns],
+            StudyChoice::Carracing => vec![Study::Carracing],
+            StudyChoice::All => vec![Study::Towns, Study::Carracing],
+        }
+    }
+}
+
 /// The profile these flags make for `study`.
 pub fn resolve_profile(args: &ReproduceArgs, study: Study) -> Result<Profile> {
-    let mut p = Profile::of_study(study, &args.profile)?;
+    let kind: ProfileKind = args.profile.parse()?;
+    let mut p = Profile::of_study(study, kind)?;
     if let Some(file) = &args.config {
         let text = std::fs::read_to_string(file)
             .with_context(|| format!("reading the profile file {}", file.display()))?;
@@ -94,23 +136,25 @@ pub fn resolve_profile(args: &ReproduceArgs, study: Study) -> Result<Profile> {
     for kv in &args.set {
         p.set(kv)?;
     }
+    p.check_training()?;
     Ok(p)
 }
 
 /// The studies `--study` names, each with its output folder.
 fn studies(args: &ReproduceArgs) -> Result<Vec<(Study, PathBuf)>> {
-    if args.study == "all" {
+    let [study] = args.study.studies()[..] else {
         ensure!(
             args.stage.is_none(),
             "`--stage` runs one stage of one study: name `--study towns` or `--study carracing`"
         );
         let out = args.out.clone().unwrap_or_else(|| "reproduce-out".into());
-        return Ok([Study::Towns, Study::Carracing]
+        return Ok(args
+            .study
+            .studies()
             .into_iter()
             .map(|s| (s, out.join(s.name())))
             .collect());
-    }
-    let study: Study = args.study.parse()?;
+    };
     let default = match study {
         Study::Towns => "reproduce-out",
         Study::Carracing => "reproduce-carracing-out",
@@ -127,7 +171,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     let mut todo = Vec::new();
     for (study, out) in studies(args)? {
         let profile = resolve_profile(args, study)?;
-        for t in plan::eval_towns(&profile).iter().map(|(t, _)| t) {
+        for t in study::eval_towns(&profile).iter().map(|(t, _)| t) {
             ocirl_towns::Town::set_from_spec(t).with_context(|| format!("loading town `{t}`"))?;
         }
         ocirl_towns::Town::set_from_spec(&profile.train_town)
@@ -138,7 +182,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         // Both studies have stages of the same ids: `--study all` records each into its own
         // folder.
         let rerun = match &args.rerun {
-            Some(dir) if args.study == "all" => Some(dir.join(profile.study.name())),
+            Some(dir) if args.study == StudyChoice::All => Some(dir.join(profile.study.name())),
             other => other.clone(),
         };
         run_one(args, out, profile, rerun.as_deref())?;
@@ -161,7 +205,7 @@ fn run_one(
             .with_context(|| format!("creating the recordings folder {}", dir.display()))?;
     }
     if let Some(id) = &args.stage {
-        let stages = plan::stages_recorded(out, profile, rerun)?;
+        let stages = study::stages_recorded(out, profile, rerun)?;
         let fingerprint = fingerprint(profile);
         let line = records::run_stage(out, &fingerprint, stages, id, args.quiet)?;
         return crate::eval::print_stdout(&format!("{line}\n"));
@@ -178,7 +222,7 @@ fn fingerprint(profile: &Profile) -> String {
 
 /// `--plan-only`: the stages as a table or JSON; writes nothing.
 fn print_plan(dir: &Path, profile: &Profile, json: bool) -> Result<()> {
-    let stages = plan::stages(dir, profile)?;
+    let stages = study::stages(dir, profile)?;
     let planned = records::plan(dir, &fingerprint(profile), &stages)?;
     let text = if json {
         serde_json::to_string_pretty(&planned).context("serialising the plan")? + "\n"
@@ -215,7 +259,7 @@ pub fn run_study(
 ) -> Result<String> {
     // The plan first: every training config is built and checked before the folder is
     // touched.
-    let stages = plan::stages_recorded(dir, profile, rerun)?;
+    let stages = study::stages_recorded(dir, profile, rerun)?;
     let toml = profile.to_toml();
     let runner = Runner::open(dir, &fingerprint(profile), resume, quiet)?;
     write_atomic(&dir.join("profile.toml"), toml.as_bytes())?;
@@ -243,8 +287,8 @@ fn write_results(runner: &Runner, profile: &Profile, command: &[String]) -> Resu
     let figures = figures::write_all(dir, profile, &rows)?;
     let state = runner.state();
     let mut trust = Vec::new();
-    for id in plan::a2cfdoc_runs(profile)? {
-        trust.extend(learn::trust_summary(&dir.join("runs"), &id)?);
+    for id in study::a2cfdoc_runs(profile)? {
+        trust.extend(learners::trust_summary(&dir.join("runs"), &id.to_string())?);
     }
     let text = report::render(&report::ReportInput {
         command,

@@ -22,12 +22,16 @@
 use std::collections::BTreeMap;
 
 use anyhow::{Context, Result, bail, ensure};
+use ocirl_agents::train::Algo;
 use serde::{Deserialize, Serialize};
 
-use super::plan;
+use super::study;
 
-/// The algorithms a study may train, in Table 1's order.
-pub const ALGOS: [&str; 4] = ["bc", "a2c", "a2cfd", "a2cfdoc"];
+/// The algorithms' names for an error message: "bc, a2c, a2cfd, a2cfdoc" ([`Algo::ALL`], in
+/// Table 1's order).
+fn algo_names() -> String {
+    Algo::ALL.map(Algo::name).join(", ")
+}
 
 /// The paper's two experiments (§5-§6), each a study of its own.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -56,15 +60,148 @@ impl Study {
     }
 }
 
-impl std::str::FromStr for Study {
-    type Err = anyhow::Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "towns" => Ok(Study::Towns),
-            "carracing" => Ok(Study::Carracing),
-            _ => bail!("unknown study `{s}`: expected towns, carracing or all"),
+/// The built-in profiles (`ocirl reproduce --profile NAME`), each a [`Profile`] constructor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProfileKind {
+    /// [`Profile::quick`].
+    Quick,
+    /// [`Profile::full`].
+    Full,
+    /// [`Profile::full_literal`].
+    FullLiteral,
+    /// [`Profile::ablate`].
+    Ablate,
+    /// [`Profile::carracing_quick`].
+    CarracingQuick,
+    /// [`Profile::carracing_full`].
+    CarracingFull,
+}
+
+impl ProfileKind {
+    /// Every built-in profile, in the order the help names them.
+    pub const ALL: [ProfileKind; 6] = [
+        ProfileKind::Quick,
+        ProfileKind::Full,
+        ProfileKind::FullLiteral,
+        ProfileKind::Ablate,
+        ProfileKind::CarracingQuick,
+        ProfileKind::CarracingFull,
+    ];
+
+    /// Its name: "quick", "full", "full-literal", "ablate", "carracing-quick" or
+    /// "carracing-full".
+    pub fn name(self) -> &'static str {
+        match self {
+            ProfileKind::Quick => "quick",
+            ProfileKind::Full => "full",
+            ProfileKind::FullLiteral => "full-literal",
+            ProfileKind::Ablate => "ablate",
+            ProfileKind::CarracingQuick => "carracing-quick",
+            ProfileKind::CarracingFull => "carracing-full",
         }
     }
+
+    /// The profile it names.
+    pub fn profile(self) -> Profile {
+        match self {
+            ProfileKind::Quick => Profile::quick(),
+            ProfileKind::Full => Profile::full(),
+            ProfileKind::FullLiteral => Profile::full_literal(),
+            ProfileKind::Ablate => Profile::ablate(),
+            ProfileKind::CarracingQuick => Profile::carracing_quick(),
+            ProfileKind::CarracingFull => Profile::carracing_full(),
+        }
+    }
+}
+
+impl std::fmt::Display for ProfileKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ProfileKind {
+    type Err = anyhow::Error;
+    fn from_str(name: &str) -> Result<Self> {
+        match ProfileKind::ALL.into_iter().find(|k| k.name() == name) {
+            Some(k) => Ok(k),
+            None => bail!(
+                "unknown profile `{name}`: expected quick, full, full-literal, ablate, \
+                 carracing-quick or carracing-full"
+            ),
+        }
+    }
+}
+
+/// One `key=value` override of a config with a dotted key (`a2c.gamma=0.995`,
+/// `net.trunk={ kind = "cnn", ... }`), read as `ocirl train --set` reads one
+/// ([`ocirl_agents::overrides::set_dotted`]: the value as TOML, or as a string when it does not
+/// parse as one). A profile's TOML holds its text. The form is checked when it is read; what
+/// it sets, when the profile is built ([`Profile::check_training`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Override(String);
+
+impl Override {
+    /// `key=value`, the value as it prints (`100.0` prints `100`, as the profiles always wrote
+    /// it).
+    pub fn new(key: &str, value: impl std::fmt::Display) -> Self {
+        Override(format!("{key}={value}"))
+    }
+
+    /// The text, `key=value`.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The same override one section down: `episode.kind=lap` under `env` is
+    /// `env.episode.kind=lap`.
+    pub fn under(&self, section: &str) -> Self {
+        Override(format!("{section}.{}", self.0))
+    }
+}
+
+impl std::fmt::Display for Override {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::str::FromStr for Override {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        let Some((key, _)) = s.split_once('=') else {
+            bail!("override `{s}` is not `key=value`");
+        };
+        let key = key.trim();
+        ensure!(
+            !key.is_empty() && !key.split('.').any(str::is_empty),
+            "override `{s}`: `{key}` is not a dotted key"
+        );
+        Ok(Override(s.to_owned()))
+    }
+}
+
+impl TryFrom<String> for Override {
+    type Error = anyhow::Error;
+    fn try_from(s: String) -> Result<Self> {
+        s.parse()
+    }
+}
+
+impl From<Override> for String {
+    fn from(o: Override) -> String {
+        o.0
+    }
+}
+
+/// Overrides from their texts, checked ([`Override`]'s form); for the built-in profiles,
+/// whose texts are known to be well formed.
+fn overrides(texts: &[&str]) -> Vec<Override> {
+    texts
+        .iter()
+        .map(|t| t.parse().expect("a built-in override is `key=value`"))
+        .collect()
 }
 
 /// How the `full` profile's A2C departs from the paper's literal reading, chosen on
@@ -74,35 +211,56 @@ impl std::str::FromStr for Study {
 /// segments), lowers its learning rate linearly to 0, and takes 4M env steps (the paper:
 /// 450k). At 450k steps no variant reached 25%; at 4M with a constant learning rate the
 /// seeds split 14-100%; the linear schedule gave 79% / 78% on town1 / town2 (README).
-pub const A2C_DEPARTURES: [&str; 8] = [
-    "env.episode.kind=duration",
-    "env.reward.carla.collision_unit=intensity",
-    "env.reward.carla.intensity_scale=100",
-    "a2c.gamma=0.995",
-    "a2c.gae_lambda=0.95",
-    "a2c.n_steps=16",
-    "a2c.lr_schedule=linear",
-    "env_steps=4000000",
-];
+pub fn a2c_departures() -> Vec<Override> {
+    use ocirl_agents::train::LrSchedule;
+    use ocirl_sim::EpisodeKind;
+    use ocirl_sim::reward::CollisionUnit;
+    vec![
+        Override::new("env.episode.kind", serde_name(&EpisodeKind::Duration)),
+        Override::new(
+            "env.reward.carla.collision_unit",
+            serde_name(&CollisionUnit::Intensity),
+        ),
+        Override::new("env.reward.carla.intensity_scale", 100.0),
+        Override::new("a2c.gamma", 0.995),
+        Override::new("a2c.gae_lambda", 0.95),
+        Override::new("a2c.n_steps", 16),
+        Override::new("a2c.lr_schedule", serde_name(&LrSchedule::Linear)),
+        Override::new("env_steps", 4_000_000),
+    ]
+}
+
+/// The name serde gives a unit enum variant (`EpisodeKind::Duration` is `duration`), as an
+/// override writes it.
+fn serde_name(value: &impl Serialize) -> String {
+    match toml::Value::try_from(value) {
+        Ok(toml::Value::String(s)) => s,
+        other => panic!("not a unit variant: {other:?}"),
+    }
+}
 
 /// The CarRacing study's env ([`Profile::env`]): one lap per episode under eq. 9, its terms
 /// weighted by the speed up to 30 km/h, and the 32x32 bird's-eye raster (1 m a cell) as
 /// the observation the CNN sees.
-pub const CARRACING_ENV: [&str; 4] = [
-    "episode.kind=lap",
-    "reward.kind=car_racing",
-    "reward.car_racing.speed_weight_kmh=30",
-    "sensors.raster={ size = 32, resolution = 1.0 }",
-];
+pub fn carracing_env() -> Vec<Override> {
+    overrides(&[
+        "episode.kind=lap",
+        "reward.kind=car_racing",
+        "reward.car_racing.speed_weight_kmh=30",
+        "sensors.raster={ size = 32, resolution = 1.0 }",
+    ])
+}
 
 /// The CarRacing study's network: the paper's CNN (§5: convolutions with batch norm and ReLU,
 /// dropout in the head) on the raster, two layers sized for 32x32 inputs.
-pub const CARRACING_NET: [&str; 3] = [
-    "net.actor_hidden=[128]",
-    "net.critic_hidden=[128]",
-    "net.trunk={ kind = \"cnn\", convs = [{ out_channels = 16, kernel = 5, stride = 2 }, \
-     { out_channels = 32, kernel = 3, stride = 2 }], hidden = [128] }",
-];
+pub fn carracing_net() -> Vec<Override> {
+    overrides(&[
+        "net.actor_hidden=[128]",
+        "net.critic_hidden=[128]",
+        "net.trunk={ kind = \"cnn\", convs = [{ out_channels = 16, kernel = 5, stride = 2 }, \
+         { out_channels = 32, kernel = 3, stride = 2 }], hidden = [128] }",
+    ])
+}
 
 /// Everything that sizes a reproduction. `ocirl reproduce --profile quick` (default) or
 /// `full` picks the built-in values; `--config FILE.toml` and `--set key=value` change them.
@@ -121,10 +279,11 @@ pub struct Profile {
     /// run's (as `env.KEY`, before `train.common`) and to every evaluation's (whose mode then
     /// sets the episode's kind). Default none: the sim's defaults.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub env: Vec<String>,
+    pub env: Vec<Override>,
     /// The training town (also where demonstrations are collected).
     pub train_town: String,
-    /// Algorithms to train, from [`ALGOS`] or the names of `variants`, in table order.
+    /// Algorithms to train, from [`Algo::ALL`]'s names or the names of `variants`, in table
+    /// order.
     /// Empty: only the autopilot's reference rows.
     pub algos: Vec<String>,
     /// Named variants of an algorithm: its training config with further overrides, trained,
@@ -153,11 +312,11 @@ pub struct Profile {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Variant {
-    /// The algorithm it varies, from [`ALGOS`].
-    pub algo: String,
+    /// The algorithm it varies.
+    pub algo: Algo,
     /// Overrides applied after `train.common` and `train.per_algo.ALGO` (the same dotted keys
     /// as `ocirl train --set`).
-    pub set: Vec<String>,
+    pub set: Vec<Override>,
     /// What it tests, for the report.
     #[serde(default)]
     pub note: String,
@@ -183,9 +342,9 @@ pub struct CollectProfile {
 #[serde(deny_unknown_fields)]
 pub struct TrainProfile {
     /// Applied to every run first.
-    pub common: Vec<String>,
+    pub common: Vec<Override>,
     /// Applied after `common`, per algorithm name.
-    pub per_algo: BTreeMap<String, Vec<String>>,
+    pub per_algo: BTreeMap<String, Vec<Override>>,
 }
 
 /// Evaluation episodes and towns.
@@ -261,7 +420,7 @@ impl Profile {
             study: Study::Towns,
             env: Vec::new(),
             train_town: "town1".into(),
-            algos: ALGOS.iter().map(|s| s.to_string()).collect(),
+            algos: Algo::ALL.map(|a| a.name().to_string()).to_vec(),
             variants: BTreeMap::new(),
             seeds: vec![0, 1],
             jobs: 0,
@@ -271,25 +430,25 @@ impl Profile {
                 noise: true,
             },
             train: TrainProfile {
-                common: vec![
-                    "env_steps=20000".into(),
-                    "a2c.env_threads=1".into(),
-                    "log.eval_episodes=0".into(),
-                ],
+                common: overrides(&[
+                    "env_steps=20000",
+                    "a2c.env_threads=1",
+                    "log.eval_episodes=0",
+                ]),
                 per_algo: BTreeMap::from([
-                    ("bc".to_string(), vec!["bc.updates=2000".to_string()]),
+                    ("bc".to_string(), overrides(&["bc.updates=2000"])),
                     (
                         "a2cfd".to_string(),
-                        vec!["fd.pretrain_updates=2000".to_string()],
+                        overrides(&["fd.pretrain_updates=2000"]),
                     ),
                     (
                         "a2cfdoc".to_string(),
                         // 20k steps hold two of the paper's 10,000-step windows; 2,000-step
                         // windows give Fig. 7 ten trust checks per run.
-                        vec![
-                            "fd.pretrain_updates=2000".to_string(),
-                            "doc.trust.window={ steps = 2000 }".to_string(),
-                        ],
+                        overrides(&[
+                            "fd.pretrain_updates=2000",
+                            "doc.trust.window={ steps = 2000 }",
+                        ]),
                     ),
                 ]),
             },
@@ -329,25 +488,22 @@ impl Profile {
         p.name = "full".into();
         p.seeds = (0..5).collect();
         p.collect.episodes = 200;
-        p.train.common = vec![
-            "env_steps=450000".into(),
-            "a2c.env_threads=1".into(),
-            "log.eval_episodes=6".into(),
-        ];
+        p.train.common = overrides(&[
+            "env_steps=450000",
+            "a2c.env_threads=1",
+            "log.eval_episodes=6",
+        ]);
         // 200 demonstrations are ~190k transitions: the replay keeps them all and as many
         // self-generated ones beside.
         let from_demos = |k: u64| {
             vec![
-                format!("fd.pretrain_updates={k}"),
-                "per.capacity=400000".to_string(),
+                Override::new("fd.pretrain_updates", k),
+                Override::new("per.capacity", 400_000),
             ]
         };
         p.train.per_algo = BTreeMap::from([
-            ("bc".to_string(), vec!["bc.updates=20000".to_string()]),
-            (
-                "a2c".to_string(),
-                A2C_DEPARTURES.iter().map(|s| s.to_string()).collect(),
-            ),
+            ("bc".to_string(), overrides(&["bc.updates=20000"])),
+            ("a2c".to_string(), a2c_departures()),
             ("a2cfd".to_string(), from_demos(20_000)),
             ("a2cfdoc".to_string(), from_demos(20_000)),
         ]);
@@ -359,7 +515,7 @@ impl Profile {
 
     /// The `full-literal` profile: `full` with A2C as the paper describes it (SB3's A2C on
     /// route-mode episodes, eq. 10's collision as an indicator, 450k env steps), without
-    /// [`A2C_DEPARTURES`]: the reading the README's "paper's literal reading" numbers come
+    /// [`a2c_departures`]: the reading the README's "paper's literal reading" numbers come
     /// from.
     pub fn full_literal() -> Self {
         let mut p = Self::full();
@@ -384,21 +540,25 @@ impl Profile {
             "env.reward.carla.intensity_scale=100",
         ];
         let horizon = ["a2c.gamma=0.995", "a2c.gae_lambda=0.95", "a2c.n_steps=16"];
-        let variant = |algo: &str, set: &[&str], note: &str| Variant {
-            algo: algo.into(),
-            set: set.iter().map(|s| s.to_string()).collect(),
+        let variant = |algo: Algo, set: &[&str], note: &str| Variant {
+            algo,
+            set: overrides(set),
             note: note.into(),
         };
         let all: Vec<&str> = [duration].into_iter().chain(crash).chain(horizon).collect();
         p.variants = BTreeMap::from([
             (
                 "a2c-duration".to_string(),
-                variant("a2c", &[duration], "trains on the test task: 60 s drives"),
+                variant(
+                    Algo::A2c,
+                    &[duration],
+                    "trains on the test task: 60 s drives",
+                ),
             ),
             (
                 "a2c-crash".to_string(),
                 variant(
-                    "a2c",
+                    Algo::A2c,
                     &crash,
                     "eq. 10's collision term as an impulse (1 unit per 100 N s), not an indicator",
                 ),
@@ -406,7 +566,7 @@ impl Profile {
             (
                 "a2c-horizon".to_string(),
                 variant(
-                    "a2c",
+                    Algo::A2c,
                     &horizon,
                     "a 10 s horizon and GAE: gamma 0.995, lambda 0.95, 16-step rollouts",
                 ),
@@ -414,19 +574,19 @@ impl Profile {
             (
                 "a2c-entropy".to_string(),
                 variant(
-                    "a2c",
+                    Algo::A2c,
                     &["a2c.loss.entropy_coef=0.01"],
                     "an entropy bonus of 0.01",
                 ),
             ),
             (
                 "a2c-all".to_string(),
-                variant("a2c", &all, "duration + crash + horizon"),
+                variant(Algo::A2c, &all, "duration + crash + horizon"),
             ),
             (
                 "a2cfdoc-episodes".to_string(),
                 variant(
-                    "a2cfdoc",
+                    Algo::A2cfdoc,
                     &["doc.trust.window={ episodes = 8 }"],
                     "R = the mean return of 8 episodes, not a 10,000-step sum",
                 ),
@@ -434,7 +594,7 @@ impl Profile {
             (
                 "a2cfdoc-episodes-mean".to_string(),
                 variant(
-                    "a2cfdoc",
+                    Algo::A2cfdoc,
                     &[
                         "doc.trust.window={ episodes = 8 }",
                         "doc.expert_stochastic=false",
@@ -445,7 +605,7 @@ impl Profile {
             (
                 "a2cfdoc-duration".to_string(),
                 variant(
-                    "a2cfdoc",
+                    Algo::A2cfdoc,
                     &[duration],
                     "trains on the test task: 60 s drives",
                 ),
@@ -495,24 +655,24 @@ impl Profile {
         let mut p = Self::quick();
         p.name = "carracing-full".into();
         p.study = Study::Carracing;
-        p.env = CARRACING_ENV.iter().map(|s| s.to_string()).collect();
+        p.env = carracing_env();
         p.train_town = "track:0..8".into();
         p.seeds = vec![0, 1, 2];
         p.collect.episodes = 16;
-        let mut common: Vec<String> = vec![
-            "env_steps=200000".into(),
-            "a2c.env_threads=1".into(),
-            "log.eval_episodes=0".into(),
+        let mut common = overrides(&[
+            "env_steps=200000",
+            "a2c.env_threads=1",
+            "log.eval_episodes=0",
             // Each stored transition holds two 4x32x32 rasters (16 KiB each): 60k of them
             // (the demonstrations' 37k and the newest self-generated ones) are 2 GB, and a
             // checkpoint's copy as much again (100k: two A2CfDoC runs at once passed 24 GB).
-            "per.capacity=60000".into(),
-        ];
-        common.extend(CARRACING_NET.iter().map(|s| s.to_string()));
+            "per.capacity=60000",
+        ]);
+        common.extend(carracing_net());
         p.train.common = common;
-        let pretrain = |k: u64| vec![format!("fd.pretrain_updates={k}")];
+        let pretrain = |k: u64| vec![Override::new("fd.pretrain_updates", k)];
         p.train.per_algo = BTreeMap::from([
-            ("bc".to_string(), vec!["bc.updates=3000".to_string()]),
+            ("bc".to_string(), overrides(&["bc.updates=3000"])),
             ("a2cfd".to_string(), pretrain(3000)),
             ("a2cfdoc".to_string(), pretrain(3000)),
         ]);
@@ -546,19 +706,16 @@ impl Profile {
         p.name = "carracing-quick".into();
         p.seeds = vec![0, 1];
         p.collect.episodes = 8;
-        p.train.common[0] = "env_steps=20000".into();
+        p.train.common[0] = Override::new("env_steps", 20_000);
         p.train.per_algo = BTreeMap::from([
-            ("bc".to_string(), vec!["bc.updates=500".to_string()]),
-            (
-                "a2cfd".to_string(),
-                vec!["fd.pretrain_updates=500".to_string()],
-            ),
+            ("bc".to_string(), overrides(&["bc.updates=500"])),
+            ("a2cfd".to_string(), overrides(&["fd.pretrain_updates=500"])),
             (
                 "a2cfdoc".to_string(),
-                vec![
-                    "fd.pretrain_updates=500".to_string(),
-                    "doc.trust.window={ steps = 2000 }".to_string(),
-                ],
+                overrides(&[
+                    "fd.pretrain_updates=500",
+                    "doc.trust.window={ steps = 2000 }",
+                ]),
             ),
         ]);
         // Development tracks: the quick study is a smoke run, and the table's held-out tracks
@@ -571,32 +728,23 @@ impl Profile {
 
     /// A built-in profile by name.
     pub fn named(name: &str) -> Result<Self> {
-        match name {
-            "quick" => Ok(Self::quick()),
-            "full" => Ok(Self::full()),
-            "full-literal" => Ok(Self::full_literal()),
-            "ablate" => Ok(Self::ablate()),
-            "carracing-quick" => Ok(Self::carracing_quick()),
-            "carracing-full" => Ok(Self::carracing_full()),
-            _ => bail!(
-                "unknown profile `{name}`: expected quick, full, full-literal, ablate, \
-                 carracing-quick or carracing-full"
-            ),
-        }
+        Ok(name.parse::<ProfileKind>()?.profile())
     }
 
-    /// The built-in profile `name` of `study`: the CarRacing study's `quick` and `full` are
+    /// The built-in profile `kind` of `study`: the CarRacing study's `quick` and `full` are
     /// `carracing-quick` and `carracing-full` (which also name themselves).
-    pub fn of_study(study: Study, name: &str) -> Result<Self> {
-        let p = match study {
-            Study::Carracing if !name.starts_with("carracing-") => {
-                Self::named(&format!("carracing-{name}"))
-            }
-            _ => Self::named(name),
-        }?;
+    pub fn of_study(study: Study, kind: ProfileKind) -> Result<Self> {
+        let kind = match (study, kind) {
+            (Study::Carracing, ProfileKind::Quick) => ProfileKind::CarracingQuick,
+            (Study::Carracing, ProfileKind::Full) => ProfileKind::CarracingFull,
+            (Study::Carracing, ProfileKind::CarracingQuick | ProfileKind::CarracingFull) => kind,
+            (Study::Carracing, _) => format!("carracing-{kind}").parse()?,
+            (Study::Towns, _) => kind,
+        };
+        let p = kind.profile();
         ensure!(
             p.study == study,
-            "profile `{name}` is a {} profile, not a {} one",
+            "profile `{kind}` is a {} profile, not a {} one",
             p.study.name(),
             study.name()
         );
@@ -635,6 +783,7 @@ impl Profile {
     }
 
     fn from_value(v: toml::Value) -> Result<Self> {
+        check_variant_algos(&v)?;
         let text = toml::to_string(&v).context("serialising the profile")?;
         let p: Self = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
         p.validate()?;
@@ -643,20 +792,22 @@ impl Profile {
 
     /// Checks ranges and names; the error names the key.
     pub fn validate(&self) -> Result<()> {
+        self.check_names()?;
+        self.check_ranges()?;
+        self.study_env()?;
+        self.check_counts()
+    }
+
+    /// The algorithms, variants and seeds: known names, no repeats.
+    fn check_names(&self) -> Result<()> {
         for a in &self.algos {
             ensure!(
-                ALGOS.contains(&a.as_str()) || self.variants.contains_key(a),
+                a.parse::<Algo>().is_ok() || self.variants.contains_key(a),
                 "`algos`: unknown algorithm `{a}` (expected {}, or a name of `variants`)",
-                ALGOS.join(", ")
+                algo_names()
             );
         }
-        for (name, v) in &self.variants {
-            ensure!(
-                ALGOS.contains(&v.algo.as_str()),
-                "`variants.{name}.algo`: unknown algorithm `{}` (expected {})",
-                v.algo,
-                ALGOS.join(", ")
-            );
+        for name in self.variants.keys() {
             // The name becomes a run folder and a table row: plain characters, and not a name
             // the study gives its own runs.
             ensure!(
@@ -665,19 +816,19 @@ impl Profile {
                     && name
                         .chars()
                         .all(|c| c.is_ascii_alphanumeric() || "-_+.".contains(c))
-                    && !ALGOS.contains(&name.as_str())
+                    && name.parse::<Algo>().is_err()
                     && !name.starts_with("sweep")
                     && !name.starts_with("pretrain")
-                    && name != plan::AUTOPILOT,
+                    && name != study::AUTOPILOT,
                 "`variants.{name}`: a variant's name is 1-64 of a-z, 0-9, `-`, `_`, `+`, `.`, \
                  and not an algorithm's, `autopilot`, nor `sweep...` / `pretrain...`"
             );
         }
         for a in self.train.per_algo.keys() {
             ensure!(
-                ALGOS.contains(&a.as_str()),
+                a.parse::<Algo>().is_ok(),
                 "`train.per_algo.{a}`: unknown algorithm (expected {})",
-                ALGOS.join(", ")
+                algo_names()
             );
         }
         ensure!(
@@ -688,6 +839,11 @@ impl Profile {
             has_unique(&self.seeds) && has_unique(&self.algos),
             "`seeds` and `algos` must not repeat an entry"
         );
+        Ok(())
+    }
+
+    /// Seeds, evaluation, sweep and bootstrap settings within their ranges.
+    fn check_ranges(&self) -> Result<()> {
         ensure!(
             self.seeds
                 .iter()
@@ -745,7 +901,11 @@ impl Profile {
             "`bootstrap.resamples` must be at least 100"
         );
         ensure!(!self.train_town.trim().is_empty(), "`train_town` is empty");
-        self.study_env()?;
+        Ok(())
+    }
+
+    /// Every count below its upper bound.
+    fn check_counts(&self) -> Result<()> {
         // Counts have upper bounds too: a study plans every stage up front, so a count of
         // 10^19 (found by the fuzz test) asked for more memory than exists before any work.
         let counts = [
@@ -785,21 +945,33 @@ impl Profile {
         Ok(())
     }
 
+    /// Builds every training config the profile makes ([`study::training_runs`]): an
+    /// override that names no key, or a value its key does not take, is an error naming the
+    /// profile, the list and the override. [`Profile::validate`] checks the profile's own
+    /// keys; this, after the last override of the profile is in (an override may need a
+    /// later one, as a CNN trunk needs the raster the env gets).
+    pub fn check_training(&self) -> Result<()> {
+        study::training_runs(std::path::Path::new(""), self).map(drop)
+    }
+
     /// The sim's default env with the study's `env` overrides applied, validated; the error
     /// names the override.
     pub fn study_env(&self) -> Result<ocirl_sim::EnvConfig> {
         let mut env = ocirl_sim::EnvConfig::default();
         for o in &self.env {
-            env = ocirl_agents::overrides::set_dotted(&env, o)
+            env = ocirl_agents::overrides::set_dotted(&env, o.as_str())
                 .with_context(|| format!("`env` override `{o}`"))?;
         }
         env.validate().context("`env`")?;
         Ok(env)
     }
 
-    /// The algorithm a table row trains: `name` itself, or the variant's algorithm.
-    pub fn base_algo<'a>(&'a self, name: &'a str) -> &'a str {
-        self.variants.get(name).map_or(name, |v| v.algo.as_str())
+    /// The algorithm a table row trains: the variant's algorithm, or the one `label` names.
+    pub fn base_algo(&self, label: &str) -> Result<Algo> {
+        match self.variants.get(label) {
+            Some(v) => Ok(v.algo),
+            None => Ok(label.parse()?),
+        }
     }
 
     /// The generated towns' specs, `seed:N`.
@@ -817,6 +989,22 @@ impl Profile {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         }
     }
+}
+
+/// `variants.NAME.algo` names an algorithm: checked on the TOML, so that the error names the
+/// key.
+fn check_variant_algos(v: &toml::Value) -> Result<()> {
+    let variants = v.get("variants").and_then(toml::Value::as_table);
+    for (name, variant) in variants.into_iter().flatten() {
+        if let Some(a) = variant.get("algo").and_then(toml::Value::as_str) {
+            ensure!(
+                a.parse::<Algo>().is_ok(),
+                "`variants.{name}.algo`: unknown algorithm `{a}` (expected {})",
+                algo_names()
+            );
+        }
+    }
+    Ok(())
 }
 
 fn has_unique<T: PartialEq>(v: &[T]) -> bool {
@@ -874,22 +1062,22 @@ mod tests {
 
     #[test]
     fn the_carracing_study_names_its_profiles_and_its_env_drives_laps_on_the_raster() {
-        let quick = Profile::of_study(Study::Carracing, "quick").unwrap();
+        let quick = Profile::of_study(Study::Carracing, ProfileKind::Quick).unwrap();
         assert_eq!(quick, Profile::carracing_quick());
         assert_eq!(
-            Profile::of_study(Study::Carracing, "carracing-full").unwrap(),
+            Profile::of_study(Study::Carracing, ProfileKind::CarracingFull).unwrap(),
             Profile::carracing_full()
         );
         assert_eq!(
-            Profile::of_study(Study::Towns, "full").unwrap(),
+            Profile::of_study(Study::Towns, ProfileKind::Full).unwrap(),
             Profile::full()
         );
         let e = format!(
             "{:#}",
-            Profile::of_study(Study::Towns, "carracing-full").unwrap_err()
+            Profile::of_study(Study::Towns, ProfileKind::CarracingFull).unwrap_err()
         );
         assert!(e.contains("carracing profile"), "{e}");
-        assert!(Profile::of_study(Study::Carracing, "ablate").is_err());
+        assert!(Profile::of_study(Study::Carracing, ProfileKind::Ablate).is_err());
         let env = quick.study_env().unwrap();
         assert_eq!(env.episode.kind, ocirl_sim::EpisodeKind::Lap);
         assert_eq!(env.sensors.raster.as_ref().unwrap().size, 32);
@@ -913,7 +1101,23 @@ mod tests {
     #[test]
     fn full_literal_is_full_without_the_a2c_departures() {
         let (full, literal) = (Profile::full(), Profile::full_literal());
-        assert_eq!(full.train.per_algo["a2c"], A2C_DEPARTURES.map(String::from));
+        assert_eq!(full.train.per_algo["a2c"], a2c_departures());
+        // As the profiles always wrote them (a profile's TOML, and so a folder's fingerprint,
+        // keeps its text).
+        let texts: Vec<String> = a2c_departures().iter().map(|o| o.to_string()).collect();
+        assert_eq!(
+            texts,
+            [
+                "env.episode.kind=duration",
+                "env.reward.carla.collision_unit=intensity",
+                "env.reward.carla.intensity_scale=100",
+                "a2c.gamma=0.995",
+                "a2c.gae_lambda=0.95",
+                "a2c.n_steps=16",
+                "a2c.lr_schedule=linear",
+                "env_steps=4000000",
+            ]
+        );
         assert!(!literal.train.per_algo.contains_key("a2c"));
         let mut same = literal.clone();
         same.name = full.name.clone();
@@ -921,9 +1125,9 @@ mod tests {
         assert_eq!(same, full, "nothing else differs");
         // The ablation's `a2c` row stays the literal one.
         assert!(!Profile::ablate().train.per_algo.contains_key("a2c"));
-        let mut c = ocirl_agents::train::TrainConfig::defaults(ocirl_agents::train::Algo::A2c);
-        for kv in A2C_DEPARTURES {
-            c.set(kv).unwrap();
+        let mut c = ocirl_agents::train::TrainConfig::defaults(Algo::A2c);
+        for kv in a2c_departures() {
+            c.set(kv.as_str()).unwrap();
         }
         c.validate().unwrap();
     }
@@ -938,7 +1142,7 @@ mod tests {
         assert_eq!(p.eval.episodes, 7);
         assert_eq!(p.seeds, vec![3, 4, 5]);
         assert_eq!(p.train_town, "town2");
-        assert_eq!(p.train.per_algo["bc"], vec!["bc.updates=5".to_string()]);
+        assert_eq!(p.train.per_algo["bc"], overrides(&["bc.updates=5"]));
         // Other keys kept.
         assert_eq!(p.eval.towns, Profile::quick().eval.towns);
         let before = p.clone();
@@ -953,6 +1157,31 @@ mod tests {
             let err = p.set(bad).unwrap_err();
             assert!(format!("{err:#}").contains("--set") || format!("{err:#}").contains('`'));
             assert_eq!(p, before, "`{bad}` left the profile unchanged");
+        }
+    }
+
+    /// An override's form is checked when it is read, what it sets when the profile is built.
+    #[test]
+    fn an_override_is_key_eq_value_and_keeps_its_text() {
+        let o: Override = " a2c.gamma = 0.99".parse().unwrap();
+        assert_eq!(o.to_string(), " a2c.gamma = 0.99");
+        let lap: Override = "episode.kind=lap".parse().unwrap();
+        assert_eq!(lap.under("env").as_str(), "env.episode.kind=lap");
+        assert_eq!(
+            Override::new("env.reward.scale", 100.0).as_str(),
+            "env.reward.scale=100"
+        );
+        for bad in ["noequals", "=1", "a..b=1", ".a=1"] {
+            assert!(bad.parse::<Override>().is_err(), "{bad}");
+        }
+        let mut p = Profile::quick();
+        let e = format!("{:#}", p.set("train.common=[\"noequals\"]").unwrap_err());
+        assert!(e.contains("noequals"), "{e}");
+        p.set("train.common=[\"a2c.lrr=1\"]").unwrap();
+        let e = format!("{:#}", p.check_training().unwrap_err());
+        assert!(e.contains("a2c.lrr") && e.contains("`train.common`"), "{e}");
+        for builtin in ProfileKind::ALL {
+            builtin.profile().check_training().unwrap();
         }
     }
 
@@ -984,7 +1213,7 @@ mod tests {
                 let mut p = Profile::quick();
                 if p.overlay_toml(text, "broken.toml").is_ok() {
                     let dir = std::path::Path::new("/nonexistent/ocirl-fuzz");
-                    let _ = crate::reproduce::plan::stages(dir, &p);
+                    let _ = crate::reproduce::study::stages(dir, &p);
                 }
             },
         );

@@ -3,8 +3,8 @@
 
 use std::fmt::Write as _;
 
-use super::learn::TrustSummary;
-use super::profile::{Profile, Study};
+use super::learners::TrustSummary;
+use super::profile::{Override, Profile, Study};
 use super::stages::{State, format_secs};
 use super::table1::Row;
 
@@ -181,7 +181,15 @@ fn carracing_definitions(s: &mut String, p: &Profile) {
          training tracks (the paper recorded a human driver in CarRacing-v0).",
         p.collect.episodes
     );
-    let _ = writeln!(s, "- **Env**: `{}`.", p.env.join("`, `"));
+    let _ = writeln!(
+        s,
+        "- **Env**: `{}`.",
+        p.env
+            .iter()
+            .map(Override::as_str)
+            .collect::<Vec<_>>()
+            .join("`, `")
+    );
 }
 
 /// The report's markdown.

@@ -29,9 +29,10 @@ use anyhow::Result;
 use ocirl_agents::eval::{EvalReport, wilson_interval};
 use serde::{Deserialize, Serialize};
 
-use super::plan::{self, AUTOPILOT, Mode};
 use super::profile::{Profile, Study};
+use super::run_id::RunId;
 use super::stats::{bootstrap_ci95, mean_of_seed_means};
+use super::study::{self, AUTOPILOT, Mode};
 use ocirl_towns::Town;
 
 /// The town label of the pooled generated towns.
@@ -84,9 +85,9 @@ pub struct Row {
 }
 
 /// The rows of the table in order: the autopilot, the profile's algorithms and variants, and
-/// the pre-trained networks (`plan::table_rows`).
+/// the pre-trained networks (`study::table_rows`).
 pub fn algos(profile: &Profile) -> Vec<String> {
-    plan::table_rows(profile)
+    study::table_rows(profile)
 }
 
 /// The town columns: the named towns, then [`GENERATED`] when the profile has any.
@@ -108,7 +109,7 @@ pub fn build(dir: &Path, profile: &Profile) -> Result<Vec<Row>> {
             profile
                 .seeds
                 .iter()
-                .map(|&s| plan::run_id(&algo, s))
+                .map(|&s| RunId::of_row(&algo, s).to_string())
                 .collect()
         };
         for town in towns(profile) {
@@ -120,7 +121,7 @@ pub fn build(dir: &Path, profile: &Profile) -> Result<Vec<Row>> {
             let mut duration = Vec::new();
             let mut navigation = Vec::new();
             for p in &policies {
-                duration.push(load_all(dir, p, &specs, plan::primary_mode(profile))?);
+                duration.push(load_all(dir, p, &specs, study::primary_mode(profile))?);
                 navigation.push(load_all(dir, p, &specs, Mode::Navigation)?);
             }
             rows.push(row(&algo, &town, &duration, &navigation, profile));
@@ -138,7 +139,7 @@ fn load_all(
 ) -> Result<Option<Vec<EvalReport>>> {
     let mut v = Vec::new();
     for t in specs {
-        match plan::read_eval(dir, policy, t, mode)? {
+        match study::read_eval(dir, policy, t, mode)? {
             Some(r) => v.push(r),
             None => return Ok(None),
         }
@@ -147,7 +148,7 @@ fn load_all(
 }
 
 /// One row from per-seed reports (`None`: that seed's evaluations are missing): `duration`
-/// holds the main mode's ([`plan::primary_mode`]: the fixed-duration drives, or the laps of
+/// holds the main mode's ([`study::primary_mode`]: the fixed-duration drives, or the laps of
 /// the CarRacing study, whose route completion is the lap completed).
 pub fn row(
     algo: &str,
@@ -164,12 +165,12 @@ pub fn row(
                 reports
                     .iter()
                     .flat_map(|r| &r.rows)
-                    .map(|e| f64::from(u8::from(plan::success(profile, mode, e))))
+                    .map(|e| f64::from(u8::from(study::success(profile, mode, e))))
                     .collect()
             })
             .collect()
     };
-    let primary = plan::primary_mode(profile);
+    let primary = study::primary_mode(profile);
     let d = successes(duration, primary);
     let n = successes(navigation, Mode::Navigation);
     let completed = if primary == Mode::Lap {

@@ -101,7 +101,7 @@ pub fn collect(
 
 /// The default env with the sections of `env` a dataset is recorded under (and a policy
 /// trained on it acts in): the vehicle, sensors, reward and world. The collection's own
-/// episode rules stay the default ones; [`plan::demos_name`](super::plan::demos_name) names a
+/// episode rules stay the default ones; [`study::demos_name`](super::study::demos_name) names a
 /// dataset by these sections.
 pub fn recorded_sections(env: &EnvConfig) -> EnvConfig {
     EnvConfig {

@@ -34,8 +34,9 @@ use ocirl_agents::trust::BetaScale;
 use ocirl_sim::{EnvConfig, EpisodeKind, WorldConfig};
 use ocirl_towns::RouteKind;
 
-use super::learn::{self, TrainJob};
-use super::profile::{Profile, Study};
+use super::learners::{self, TrainJob};
+use super::profile::{Override, Profile, Study};
+use super::run_id::{PRETRAINED, RunId};
 use super::stages::{Stage, StageCtx, StageKind, write_atomic};
 use super::table1;
 use crate::rerun_log::RerunRecorder;
@@ -63,11 +64,6 @@ impl Mode {
             Mode::Lap => "lap",
         }
     }
-}
-
-/// The policy id of a training run: "bc-s0".
-pub fn run_id(algo: &str, seed: u64) -> String {
-    format!("{algo}-s{seed}")
 }
 
 /// The id of the reference policy.
@@ -156,18 +152,13 @@ pub fn primary_mode(profile: &Profile) -> Mode {
     }
 }
 
-/// The row of the pre-trained networks: A2CfD's and A2CfDoC's shared pre-training of each
-/// seed (`runs/pretrain-sSEED`), evaluated as it is before the RL phase, so that the table
-/// shows what that phase adds (the paper's question).
-pub const PRETRAINED: &str = "pretrain";
-
 /// The policies Table 1 evaluates: the autopilot, then every training run, then the
 /// pre-trained networks when the study has them ([`table_rows`]).
 pub fn policies(profile: &Profile) -> Vec<String> {
     let mut v = vec![AUTOPILOT.to_string()];
     for a in table_rows(profile).iter().filter(|a| *a != AUTOPILOT) {
         for &s in &profile.seeds {
-            v.push(run_id(a, s));
+            v.push(RunId::of_row(a, s).to_string());
         }
     }
     v
@@ -180,53 +171,37 @@ pub fn policies(profile: &Profile) -> Vec<String> {
 pub fn table_rows(profile: &Profile) -> Vec<String> {
     let mut v = vec![AUTOPILOT.to_string()];
     v.extend(profile.algos.iter().cloned());
-    let ids: Vec<String> = training_runs(Path::new(""), profile)
+    let ids: Vec<RunId> = training_runs(Path::new(""), profile)
         .map(|runs| runs.into_iter().map(|r| r.id).collect())
         .unwrap_or_default();
     let shared = !profile.seeds.is_empty()
         && profile
             .seeds
             .iter()
-            .all(|&s| ids.contains(&run_id(PRETRAINED, s)));
+            .all(|&s| ids.contains(&RunId::of_row(PRETRAINED, s)));
     let first_fd = v
         .iter()
-        .position(|a| matches!(profile.base_algo(a), "a2cfd" | "a2cfdoc"));
+        .position(|a| matches!(profile.base_algo(a), Ok(Algo::A2cfd | Algo::A2cfdoc)));
     if let (true, Some(i)) = (shared, first_fd) {
         v.insert(i, PRETRAINED.to_string());
     }
     v
 }
 
-/// How a sweep margin is scaled.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BetaKind {
-    /// In the env's reward units.
-    Absolute,
-    /// A fraction of the Expert's return over the trust window.
-    Fraction,
-}
-
-/// The sweep's two scales with their margins.
-pub fn sweep_kinds(profile: &Profile) -> [(BetaKind, Vec<f64>); 2] {
+/// The sweep's two scales with their margins: `sweep.absolute` in the env's reward units,
+/// `sweep.fraction` as fractions of the Expert's return over the trust window.
+pub fn sweep_kinds(profile: &Profile) -> [(BetaScale, Vec<f64>); 2] {
     [
-        (BetaKind::Absolute, profile.sweep.absolute.clone()),
-        (BetaKind::Fraction, profile.sweep.fraction.clone()),
+        (BetaScale::Absolute, profile.sweep.absolute.clone()),
+        (BetaScale::FractionOfExpert, profile.sweep.fraction.clone()),
     ]
 }
 
-/// The run id of one sweep run: "sweep-abs300-s0", "sweep-frac0.03-s0".
-pub fn sweep_id(kind: BetaKind, beta: f64, seed: u64) -> String {
-    match kind {
-        BetaKind::Absolute => format!("sweep-abs{beta}-s{seed}"),
-        BetaKind::Fraction => format!("sweep-frac{beta}-s{seed}"),
-    }
-}
-
 /// The legend label of a margin.
-pub fn beta_label(kind: BetaKind, beta: f64) -> String {
+pub fn beta_label(kind: BetaScale, beta: f64) -> String {
     match kind {
-        BetaKind::Absolute => format!("beta = {beta}"),
-        BetaKind::Fraction => format!("beta = {beta} x |R_Expert|"),
+        BetaScale::Absolute => format!("beta = {beta}"),
+        BetaScale::FractionOfExpert => format!("beta = {beta} x |R_Expert|"),
     }
 }
 
@@ -236,17 +211,14 @@ pub fn beta_label(kind: BetaKind, beta: f64) -> String {
 fn with_beta(
     config: &TrainConfig,
     profile: &Profile,
-    kind: BetaKind,
+    kind: BetaScale,
     beta: f64,
 ) -> Result<TrainConfig> {
     let mut c = config.clone();
     c.doc.trust.beta = beta;
-    match kind {
-        BetaKind::Absolute => c.doc.trust.scale = BetaScale::Absolute,
-        BetaKind::Fraction => {
-            c.doc.trust.scale = BetaScale::FractionOfExpert;
-            c.doc.trust.alpha = profile.sweep.fraction_alpha;
-        }
+    c.doc.trust.scale = kind;
+    if kind == BetaScale::FractionOfExpert {
+        c.doc.trust.alpha = profile.sweep.fraction_alpha;
     }
     c.validate().with_context(|| {
         format!(
@@ -263,14 +235,14 @@ fn with_beta(
 /// `train.per_algo.ALGO`) in order, validated. A bad override is an error naming the
 /// profile, the list and the key.
 pub fn train_config(profile: &Profile, label: &str, seed: u64) -> Result<TrainConfig> {
-    let algo: Algo = profile.base_algo(label).parse()?;
+    let algo = profile.base_algo(label)?;
     let mut config = TrainConfig::defaults(algo);
     config.town = profile.train_town.clone();
     config.seed = seed;
     let name = &profile.name;
     let per_algo = profile.train.per_algo.get(algo.name());
     let variant = profile.variants.get(label);
-    let study_env: Vec<String> = profile.env.iter().map(|o| format!("env.{o}")).collect();
+    let study_env: Vec<Override> = profile.env.iter().map(|o| o.under("env")).collect();
     let lists = [
         ("env".to_string(), study_env.as_slice()),
         ("train.common".to_string(), profile.train.common.as_slice()),
@@ -285,7 +257,7 @@ pub fn train_config(profile: &Profile, label: &str, seed: u64) -> Result<TrainCo
     ];
     for (list, overrides) in &lists {
         for o in overrides.iter() {
-            config = set_dotted(&config, o)
+            config = set_dotted(&config, o.as_str())
                 .with_context(|| format!("profile `{name}`: `{list}` override `{o}`"))?;
         }
     }
@@ -303,14 +275,14 @@ pub fn train_config(profile: &Profile, label: &str, seed: u64) -> Result<TrainCo
 
 /// The demonstrations folder (under the study's folder) a run trained in `env` learns from:
 /// `demos` when `env` records what the default env records (vehicle, sensors, reward and
-/// world, [`learn::recorded_sections`], decide a dataset's spec, and a dataset is refused by
+/// world, [`learners::recorded_sections`], decide a dataset's spec, and a dataset is refused by
 /// an env of another spec), else `demos-KEY`, `KEY` a hash of those sections, so a variant
 /// that changes the reward (e.g. charging collisions by impulse) or the control period gets
 /// demonstrations recorded under its settings. The name depends on the settings alone, never
 /// on the order of the runs.
 pub fn demos_name(env: &EnvConfig) -> String {
     let recorded = |e: &EnvConfig| {
-        let e = learn::recorded_sections(e);
+        let e = learners::recorded_sections(e);
         // The world joined the key later: with the default world the key is what it was, so
         // the folders of earlier studies keep their names.
         if e.world == WorldConfig::default() {
@@ -336,22 +308,28 @@ fn collect_stage_id(demos: &str) -> String {
 
 /// The training job of `label` (an algorithm or a variant) with `seed` in the run folder
 /// `runs/ID`.
-fn train_job(dir: &Path, profile: &Profile, label: &str, seed: u64, id: &str) -> Result<TrainJob> {
+fn train_job(
+    dir: &Path,
+    profile: &Profile,
+    label: &str,
+    seed: u64,
+    id: &RunId,
+) -> Result<TrainJob> {
     let config = train_config(profile, label, seed)?;
     Ok(TrainJob {
         algo: config.algo,
         seed,
         demos_dir: dir.join(demos_name(&config.env)),
         config,
-        run_dir: dir.join("runs").join(id),
+        run_dir: dir.join("runs").join(id.to_string()),
     })
 }
 
 /// One training stage: its run id (the folder under `runs/`), job, and the training stages it
 /// waits for.
 pub struct TrainingRun {
-    /// "a2c-s0", "sweep-frac0.03-s0", "pretrain-s0".
-    pub id: String,
+    /// `a2c-s0`, `sweep-frac0.03-s0`, `pretrain-s0`.
+    pub id: RunId,
     /// What to train.
     pub job: TrainJob,
     /// Training stages (`train/ID`) that must finish first.
@@ -366,7 +344,7 @@ pub fn training_runs(dir: &Path, profile: &Profile) -> Result<Vec<TrainingRun>> 
     let mut runs = Vec::new();
     for label in &profile.algos {
         for &s in &profile.seeds {
-            let id = run_id(label, s);
+            let id = RunId::of_row(label, s);
             let job = train_job(dir, profile, label, s, &id)?;
             runs.push(TrainingRun {
                 id,
@@ -380,7 +358,11 @@ pub fn training_runs(dir: &Path, profile: &Profile) -> Result<Vec<TrainingRun>> 
         for (kind, betas) in sweep_kinds(profile) {
             for beta in betas {
                 for &s in &profile.sweep.seeds {
-                    let id = sweep_id(kind, beta, s);
+                    let id = RunId::Sweep {
+                        scale: kind,
+                        beta,
+                        seed: s,
+                    };
                     if sweep_run_id(profile, kind, beta, s)? != id {
                         continue;
                     }
@@ -403,21 +385,25 @@ pub fn training_runs(dir: &Path, profile: &Profile) -> Result<Vec<TrainingRun>> 
 /// The run whose curve is Fig. 7's `(kind, beta)` line for `seed`: the sweep run, or the main
 /// A2CfDoC run of that seed when the sweep run would train exactly its config (the paper's
 /// beta = 300 is the default).
-pub fn sweep_run_id(profile: &Profile, kind: BetaKind, beta: f64, seed: u64) -> Result<String> {
+pub fn sweep_run_id(profile: &Profile, kind: BetaScale, beta: f64, seed: u64) -> Result<RunId> {
     let main_trained =
-        profile.algos.iter().any(|a| a == "a2cfdoc") && profile.seeds.contains(&seed);
+        profile.algos.iter().any(|a| a == Algo::A2cfdoc.name()) && profile.seeds.contains(&seed);
     if main_trained {
         let main = train_config(profile, Algo::A2cfdoc.name(), seed)?;
         if with_beta(&main, profile, kind, beta)? == main {
-            return Ok(run_id(Algo::A2cfdoc.name(), seed));
+            return Ok(RunId::of_row(Algo::A2cfdoc.name(), seed));
         }
     }
-    Ok(sweep_id(kind, beta, seed))
+    Ok(RunId::Sweep {
+        scale: kind,
+        beta,
+        seed,
+    })
 }
 
 /// Every A2CfDoC run id (the main runs per seed, then Fig. 7's sweep runs that are not main
 /// runs), for the report's trust-region section.
-pub fn a2cfdoc_runs(profile: &Profile) -> Result<Vec<String>> {
+pub fn a2cfdoc_runs(profile: &Profile) -> Result<Vec<RunId>> {
     Ok(training_runs(Path::new(""), profile)?
         .into_iter()
         .filter(|r| r.job.algo == Algo::A2cfdoc)
@@ -446,15 +432,12 @@ fn share_pretraining(dir: &Path, runs: &mut [TrainingRun]) -> Vec<TrainingRun> {
             Some(i) => i,
             None => {
                 let n = shared.iter().filter(|(p, _)| p.job.seed == seed).count();
-                let id = match n {
-                    0 => format!("pretrain-s{seed}"),
-                    n => format!("pretrain-s{seed}-{}", n + 1),
-                };
+                let id = RunId::Pretrain { seed, n: n + 1 };
                 let mut job = run.job.clone();
                 job.algo = Algo::A2cfd;
                 job.config.algo = Algo::A2cfd;
                 job.config.env_steps = 0;
-                job.run_dir = dir.join("runs").join(&id);
+                job.run_dir = dir.join("runs").join(id.to_string());
                 shared.push((
                     TrainingRun {
                         id,
@@ -468,7 +451,7 @@ fn share_pretraining(dir: &Path, runs: &mut [TrainingRun]) -> Vec<TrainingRun> {
         };
         let pre = &shared[i].0;
         run.job.config.fd.pretrained = Some(pre.job.run_dir.clone());
-        run.after.push(format!("train/{}", pre.id));
+        run.after.push(pre.id.stage());
     }
     shared.into_iter().map(|(run, _)| run).collect()
 }
@@ -501,14 +484,27 @@ pub fn stages_recorded<'s>(
     profile: &'s Profile,
     rerun: Option<&'s Path>,
 ) -> Result<Vec<Stage<'s>>> {
-    let mut out = Vec::new();
     let runs = training_runs(dir, profile)?;
     // A policy is evaluated in the world it was trained in (its control period is part of
     // how it acts); the autopilot in the default one.
     let worlds: BTreeMap<String, WorldConfig> = runs
         .iter()
-        .map(|r| (r.id.clone(), r.job.config.env.world.clone()))
+        .map(|r| (r.id.to_string(), r.job.config.env.world.clone()))
         .collect();
+    let mut out = collect_stages(profile, &runs)?;
+    // Runs that other runs start from (the shared pre-trainings) keep their checkpoints.
+    let started_from: Vec<String> = runs.iter().flat_map(|r| r.after.clone()).collect();
+    for run in runs {
+        let keep_checkpoint = started_from.contains(&run.id.stage());
+        out.push(train_stage(run, keep_checkpoint, rerun));
+    }
+    out.extend(eval_stages(profile, &worlds, rerun));
+    Ok(out)
+}
+
+/// The collection stages of `runs`: one per demonstrations folder they learn from.
+fn collect_stages<'s>(profile: &'s Profile, runs: &[TrainingRun]) -> Result<Vec<Stage<'s>>> {
+    let mut out = Vec::new();
     // One collection per demonstrations folder the runs learn from (`demos` first, then the
     // variants' in the order of their first run).
     let mut collections: Vec<(String, EnvConfig)> = Vec::new();
@@ -529,7 +525,7 @@ pub fn stages_recorded<'s>(
             outputs: vec![folder.clone()],
             cost: profile.collect.episodes as f64 * 0.3,
             work: Box::new(move |ctx: &StageCtx<'_>| {
-                learn::collect(
+                learners::collect(
                     &profile.train_town,
                     &env,
                     &study_env,
@@ -540,47 +536,57 @@ pub fn stages_recorded<'s>(
             }),
         });
     }
-    // Runs that other runs start from (the shared pre-trainings) keep their checkpoints.
-    let started_from: Vec<String> = runs.iter().flat_map(|r| r.after.clone()).collect();
-    for run in runs {
-        let keep_checkpoint = started_from.contains(&format!("train/{}", run.id));
-        let TrainingRun { id, job, mut after } = run;
-        if job.algo.needs_demos() {
-            after.insert(0, collect_stage_id(&demos_name(&job.config.env)));
-        }
-        let stage_id = format!("train/{id}");
-        out.push(Stage {
-            kind: StageKind::Train,
-            outputs: vec![PathBuf::from("runs").join(&id)],
-            id: stage_id.clone(),
-            after,
-            cost: learn::estimated_cost(&job.config),
-            work: Box::new(move |ctx: &StageCtx<'_>| {
-                let mut recorder = recorder(rerun, &stage_id)?;
-                let run = learn::train(&job, &|f| ctx.set_fraction(f), recorder.as_mut());
-                // Closed on every path, so a failed stage leaves a whole recording.
-                let closed = recorder.map(RerunRecorder::finish).transpose();
-                let run = run?;
-                closed?;
-                let json = serde_json::to_string_pretty(&run)?;
-                write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
-                // Only resuming the run needed its checkpoints, which in the CarRacing study
-                // hold 2 GB of rasters a run (its full profile filled a disk with them). A
-                // study killed before this stage's record redoes the run from its start: the
-                // same seed gives the same policy.
-                if !keep_checkpoint {
-                    ocirl_agents::train::checkpoint::remove_checkpoints(&job.run_dir)
-                        .with_context(|| {
-                            format!("removing the checkpoints of {}", job.run_dir.display())
-                        })?;
-                }
-                Ok(format!(
-                    "{} env steps, {} updates in {:.0} s",
-                    run.env_steps, run.updates, run.wall_s
-                ))
-            }),
-        });
+    Ok(out)
+}
+
+/// The stage that trains `run` (and removes its checkpoints after, unless `keep_checkpoint`:
+/// other runs start from it), recording it into `rerun` if given.
+fn train_stage<'s>(run: TrainingRun, keep_checkpoint: bool, rerun: Option<&'s Path>) -> Stage<'s> {
+    let TrainingRun { id, job, mut after } = run;
+    if job.algo.needs_demos() {
+        after.insert(0, collect_stage_id(&demos_name(&job.config.env)));
     }
+    let stage_id = id.stage();
+    Stage {
+        kind: StageKind::Train,
+        outputs: vec![PathBuf::from("runs").join(id.to_string())],
+        id: stage_id.clone(),
+        after,
+        cost: learners::estimated_cost(&job.config),
+        work: Box::new(move |ctx: &StageCtx<'_>| {
+            let mut recorder = recorder(rerun, &stage_id)?;
+            let run = learners::train(&job, &|f| ctx.set_fraction(f), recorder.as_mut());
+            // Closed on every path, so a failed stage leaves a whole recording.
+            let closed = recorder.map(RerunRecorder::finish).transpose();
+            let run = run?;
+            closed?;
+            let json = serde_json::to_string_pretty(&run)?;
+            write_atomic(&job.run_dir.join("curve.json"), json.as_bytes())?;
+            // Only resuming the run needed its checkpoints, which in the CarRacing study
+            // hold 2 GB of rasters a run (its full profile filled a disk with them). A
+            // study killed before this stage's record redoes the run from its start: the
+            // same seed gives the same policy.
+            if !keep_checkpoint {
+                ocirl_agents::train::checkpoint::remove_checkpoints(&job.run_dir).with_context(
+                    || format!("removing the checkpoints of {}", job.run_dir.display()),
+                )?;
+            }
+            Ok(format!(
+                "{} env steps, {} updates in {:.0} s",
+                run.env_steps, run.updates, run.wall_s
+            ))
+        }),
+    }
+}
+
+/// The evaluation stages: every policy on every town in every mode, each in the world it was
+/// trained in (`worlds`, by policy id), recording into `rerun` if given.
+fn eval_stages<'s>(
+    profile: &'s Profile,
+    worlds: &BTreeMap<String, WorldConfig>,
+    rerun: Option<&'s Path>,
+) -> Vec<Stage<'s>> {
+    let mut out = Vec::new();
     for policy in policies(profile) {
         for (town, duration_episodes) in eval_towns(profile) {
             for mode in modes(profile) {
@@ -631,7 +637,7 @@ pub fn stages_recorded<'s>(
             }
         }
     }
-    Ok(out)
+    out
 }
 
 /// Whether an episode is a success of `mode`: navigation, the sim's (goal reached in time);
@@ -650,7 +656,7 @@ fn make_policy(dir: &Path, id: &str) -> Result<Box<dyn Policy>> {
         let p = Autopilot::new(AutopilotConfig::default()).context("building the autopilot")?;
         Ok(Box::new(p))
     } else {
-        learn::load_policy(&dir.join("runs").join(id))
+        learners::load_policy(&dir.join("runs").join(id))
     }
 }
 
@@ -714,23 +720,24 @@ mod tests {
     fn runs_share_one_pretraining_per_seed_and_the_sweep_reuses_the_main_run() {
         let p = Profile::quick();
         let runs = runs(&p);
-        let ids: Vec<&str> = runs.iter().map(|r| r.id.as_str()).collect();
+        let ids: Vec<String> = runs.iter().map(|r| r.id.to_string()).collect();
+        let ids: Vec<&str> = ids.iter().map(String::as_str).collect();
         // 4 algorithms x 2 seeds, the sweep's 6 margins on seed 0 less beta = 300 (the main
         // run's default), 2 pre-trainings.
         assert_eq!(ids.len(), 8 + 5 + 2, "{ids:?}");
         assert!(!ids.contains(&"sweep-abs300-s0"), "{ids:?}");
         assert_eq!(
-            sweep_run_id(&p, BetaKind::Absolute, 300.0, 0).unwrap(),
-            "a2cfdoc-s0".to_string()
+            sweep_run_id(&p, BetaScale::Absolute, 300.0, 0).unwrap(),
+            "a2cfdoc-s0".parse().unwrap()
         );
         assert_eq!(
-            sweep_run_id(&p, BetaKind::Absolute, 100.0, 0).unwrap(),
-            "sweep-abs100-s0".to_string()
+            sweep_run_id(&p, BetaScale::Absolute, 100.0, 0).unwrap(),
+            "sweep-abs100-s0".parse().unwrap()
         );
         for r in &runs {
             let c = &r.job.config;
             let warm = c.fd.pretrained.as_ref().map(|d| d.display().to_string());
-            match r.id.as_str() {
+            match r.id.to_string().as_str() {
                 "bc-s0" | "bc-s1" | "a2c-s0" | "a2c-s1" => {
                     assert!(warm.is_none() && r.after.is_empty(), "{}", r.id)
                 }
@@ -743,12 +750,18 @@ mod tests {
                     assert_eq!(r.after, vec![format!("train/pretrain-s{seed}")], "{id}");
                     assert_eq!(warm, Some(format!("out/runs/pretrain-s{seed}")), "{id}");
                     // The pre-training run has the same pre-training settings.
-                    let pre = runs.iter().find(|q| q.id == format!("pretrain-s{seed}"));
+                    let pre = runs
+                        .iter()
+                        .find(|q| q.id == RunId::of_row(PRETRAINED, seed));
                     let pre = &pre.unwrap().job.config;
                     assert_eq!(pre.pretraining_view(), c.pretraining_view(), "{id}");
                 }
             }
-            if r.id.starts_with("sweep-frac") {
+            if let RunId::Sweep {
+                scale: BetaScale::FractionOfExpert,
+                ..
+            } = r.id
+            {
                 assert_eq!(c.doc.trust.alpha, p.sweep.fraction_alpha, "{}", r.id);
             }
         }
@@ -758,8 +771,11 @@ mod tests {
             .per_algo
             .get_mut("a2cfd")
             .unwrap()
-            .push("fd.pretrain_lr=1e-4".into());
-        let ids: Vec<String> = super::tests::runs(&q).into_iter().map(|r| r.id).collect();
+            .push("fd.pretrain_lr=1e-4".parse().unwrap());
+        let ids: Vec<String> = super::tests::runs(&q)
+            .into_iter()
+            .map(|r| r.id.to_string())
+            .collect();
         assert!(ids.contains(&"pretrain-s0-2".to_string()), "{ids:?}");
     }
 
@@ -773,8 +789,8 @@ mod tests {
         p.variants.insert(
             "bc-crash".into(),
             super::super::profile::Variant {
-                algo: "bc".into(),
-                set: vec!["env.reward.carla.collision_unit=intensity".into()],
+                algo: Algo::Bc,
+                set: vec!["env.reward.carla.collision_unit=intensity".parse().unwrap()],
                 note: String::new(),
             },
         );
@@ -798,7 +814,13 @@ mod tests {
         assert_eq!(after("train/bc-crash-s1"), &[collects[1].id.clone()]);
         assert!(after("train/a2c-s0").is_empty());
         let runs = runs(&p);
-        let job = |id: &str| &runs.iter().find(|r| r.id == id).unwrap().job;
+        let job = |id: &str| {
+            &runs
+                .iter()
+                .find(|r| r.id == id.parse().unwrap())
+                .unwrap()
+                .job
+        };
         assert_eq!(job("bc-s0").demos_dir, dir.join("demos"));
         assert_eq!(
             job("bc-crash-s0").demos_dir,
@@ -851,7 +873,7 @@ mod tests {
         let mut long = EnvConfig::default();
         long.episode.duration_s *= 2.0;
         assert_eq!(demos_name(&long), "demos");
-        let recorded = learn::recorded_sections(&only_world);
+        let recorded = learners::recorded_sections(&only_world);
         assert_eq!(recorded.world.control_dt, 0.2);
         assert_eq!(recorded.episode, EnvConfig::default().episode);
     }
@@ -867,7 +889,10 @@ mod tests {
         assert_eq!(rows[0], AUTOPILOT);
         assert_eq!(at(PRETRAINED) + 1, at("a2cfdoc"), "{rows:?}");
         let runs = runs(&p);
-        let config = |id: &str| &runs.iter().find(|r| r.id == id).unwrap().job.config;
+        let config = |id: &str| {
+            let id: RunId = id.parse().unwrap();
+            &runs.iter().find(|r| r.id == id).unwrap().job.config
+        };
         let (plain, varied) = (config("a2c-s1"), config("a2c-all-s1"));
         assert_eq!(varied.algo, Algo::A2c);
         assert_eq!(varied.env.episode.kind, EpisodeKind::Duration);
@@ -886,18 +911,18 @@ mod tests {
         assert!(policies(&p).contains(&"pretrain-s1".to_string()));
         // Bad variants are refused, naming them.
         let mut q = Profile::quick();
+        let fast = "[variants.fast]\nalgo = \"ppo\"\nset = []\n";
+        let e = format!("{:#}", q.overlay_toml(fast, "fast.toml").unwrap_err());
+        assert!(e.contains("variants.fast.algo"), "{e}");
         q.variants.insert(
             "fast".into(),
             super::super::profile::Variant {
-                algo: "ppo".into(),
+                algo: Algo::A2c,
                 set: vec![],
                 note: String::new(),
             },
         );
-        let e = format!("{:#}", q.validate().unwrap_err());
-        assert!(e.contains("variants.fast.algo"), "{e}");
-        q.variants.get_mut("fast").unwrap().algo = "a2c".into();
-        q.variants.get_mut("fast").unwrap().set = vec!["a2c.gama=1".into()];
+        q.variants.get_mut("fast").unwrap().set = vec!["a2c.gama=1".parse().unwrap()];
         q.algos.push("fast".into());
         let e = format!("{:#}", training_runs(Path::new("out"), &q).err().unwrap());
         assert!(e.contains("variants.fast.set") && e.contains("gama"), "{e}");
@@ -917,7 +942,8 @@ mod tests {
                 c.town = p.train_town.clone();
                 c.seed = seed;
                 let per_algo = p.train.per_algo.get(algo).cloned().unwrap_or_default();
-                for o in p.train.common.iter().chain(&per_algo).chain(more) {
+                let lists = p.train.common.iter().chain(&per_algo).map(Override::as_str);
+                for o in lists.chain(more.iter().map(String::as_str)) {
                     c.set(o).unwrap();
                 }
                 c.validate().unwrap();
@@ -927,23 +953,26 @@ mod tests {
                 let mut c = r.job.config.clone();
                 c.fd.pretrained = None;
                 let (algo, seed) = (r.job.algo.name(), r.job.seed);
-                let more: Vec<String> = if let Some(rest) = r.id.strip_prefix("sweep-abs") {
-                    let beta = rest.split("-s").next().unwrap();
-                    vec![
+                let more: Vec<String> = match r.id {
+                    RunId::Sweep {
+                        scale: BetaScale::Absolute,
+                        beta,
+                        ..
+                    } => vec![
                         format!("doc.trust.beta={beta}"),
                         "doc.trust.scale=absolute".into(),
-                    ]
-                } else if let Some(rest) = r.id.strip_prefix("sweep-frac") {
-                    let beta = rest.split("-s").next().unwrap();
-                    vec![
+                    ],
+                    RunId::Sweep {
+                        scale: BetaScale::FractionOfExpert,
+                        beta,
+                        ..
+                    } => vec![
                         format!("doc.trust.beta={beta}"),
                         "doc.trust.scale=fraction_of_expert".into(),
                         format!("doc.trust.alpha={}", p.sweep.fraction_alpha),
-                    ]
-                } else if r.id.starts_with("pretrain-") {
-                    vec!["env_steps=0".into()]
-                } else {
-                    vec![]
+                    ],
+                    RunId::Pretrain { .. } => vec!["env_steps=0".into()],
+                    RunId::Row { .. } => vec![],
                 };
                 assert_eq!(c, replay(algo, seed, &more), "{} {}", p.name, r.id);
             }
@@ -971,7 +1000,7 @@ mod tests {
             if r.job.algo != Algo::Bc {
                 assert_eq!(
                     c.env_steps,
-                    if r.id.starts_with("pretrain") {
+                    if matches!(r.id, RunId::Pretrain { .. }) {
                         0
                     } else {
                         200_000
@@ -979,7 +1008,8 @@ mod tests {
                 );
             }
         }
-        let ids: Vec<&str> = runs.iter().map(|r| r.id.as_str()).collect();
+        let ids: Vec<String> = runs.iter().map(|r| r.id.to_string()).collect();
+        let ids: Vec<&str> = ids.iter().map(String::as_str).collect();
         assert!(ids.contains(&"sweep-abs100-s0") && ids.contains(&"sweep-abs1000-s0"));
         assert!(
             !ids.contains(&"sweep-abs300-s0"),
@@ -1012,14 +1042,18 @@ mod tests {
         ] {
             let mut p = Profile::quick();
             p.name = "mine".into();
-            p.train.per_algo.get_mut(list).unwrap().push(bad.into());
+            p.train
+                .per_algo
+                .get_mut(list)
+                .unwrap()
+                .push(bad.parse().unwrap());
             let e = format!("{:#}", stages(Path::new("out"), &p).err().unwrap());
             assert!(e.contains("profile `mine`"), "{bad}: {e}");
             assert!(e.contains(needle), "{bad}: {e}");
             assert!(training_runs(Path::new("out"), &p).is_err(), "{bad}");
         }
         let mut p = Profile::quick();
-        p.train.common.push("a2c.lrr=1".into());
+        p.train.common.push("a2c.lrr=1".parse().unwrap());
         let e = format!("{:#}", stages(Path::new("out"), &p).err().unwrap());
         assert!(
             e.contains("profile `quick`") && e.contains("`train.common`") && e.contains("a2c.lrr"),
