@@ -338,7 +338,7 @@ pub struct TrainingRun {
 
 /// Every training run of the study, in stage order: each algorithm per seed, then Fig. 7's
 /// sweep runs (one whose config is a main run's is left out: it *is* that run,
-/// [`sweep_run_id`]), then the shared pre-trainings ([`share_pretraining`]). Every run's
+/// [`sweep_run_id`]), then the shared pre-trainings (`share_pretraining`). Every run's
 /// config is built and validated here: a bad override is an error before any stage runs.
 pub fn training_runs(dir: &Path, profile: &Profile) -> Result<Vec<TrainingRun>> {
     let mut runs = Vec::new();
