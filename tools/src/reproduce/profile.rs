@@ -254,6 +254,9 @@ pub fn carracing_env() -> Vec<Override> {
 /// The CarRacing study's network: the paper's CNN (§5: convolutions with batch norm and ReLU,
 /// dropout in the head) on the raster, two layers sized for 32x32 inputs.
 pub fn carracing_net() -> Vec<Override> {
+    // Text, not a serialised `TrunkConfig`: TOML would write the table's keys sorted, and the
+    // profile's TOML (a folder's fingerprint) keeps this order; a test reads it back as the
+    // typed CNN.
     overrides(&[
         "net.actor_hidden=[128]",
         "net.critic_hidden=[128]",
@@ -1130,6 +1133,49 @@ mod tests {
             c.set(kv.as_str()).unwrap();
         }
         c.validate().unwrap();
+    }
+
+    /// The CarRacing study's settings read as the profiles always wrote them (a profile's
+    /// TOML, and so a folder's fingerprint, keeps its text), and its net is the paper's CNN.
+    #[test]
+    fn the_carracing_settings_keep_their_text() {
+        use ocirl_agents::nets::{ConvLayer, TrunkConfig};
+        let mut c = ocirl_agents::train::TrainConfig::defaults(Algo::A2c);
+        for o in carracing_net() {
+            c.set(o.as_str()).unwrap();
+        }
+        let conv = |out_channels, kernel, stride| ConvLayer {
+            out_channels,
+            kernel,
+            stride,
+        };
+        let cnn = TrunkConfig::Cnn {
+            convs: vec![conv(16, 5, 2), conv(32, 3, 2)],
+            hidden: vec![128],
+        };
+        assert_eq!(
+            (c.net.trunk, c.net.actor_hidden, c.net.critic_hidden),
+            (cnn, vec![128], vec![128])
+        );
+        let texts = |v: Vec<Override>| -> Vec<String> { v.iter().map(|o| o.to_string()).collect() };
+        assert_eq!(
+            texts(carracing_net()),
+            [
+                "net.actor_hidden=[128]",
+                "net.critic_hidden=[128]",
+                "net.trunk={ kind = \"cnn\", convs = [{ out_channels = 16, kernel = 5, stride = \
+                 2 }, { out_channels = 32, kernel = 3, stride = 2 }], hidden = [128] }",
+            ]
+        );
+        assert_eq!(
+            texts(carracing_env()),
+            [
+                "episode.kind=lap",
+                "reward.kind=car_racing",
+                "reward.car_racing.speed_weight_kmh=30",
+                "sensors.raster={ size = 32, resolution = 1.0 }",
+            ]
+        );
     }
 
     #[test]
