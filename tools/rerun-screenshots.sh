@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Screenshots of the default Rerun views, for the README (not part of the tests or CI):
+# Screenshots of the default Rerun views, for docs/rerun.md (not part of the tests or CI):
 #   tools/rerun-screenshots.sh [OUT_DIR]        default OUT_DIR: tools/screenshots
 #
 # Records an evaluation (tools/results/full/policies/a2c-s0, two 60 s drives on town1) and a

@@ -2,7 +2,7 @@
 //! chunk per entity for many steps) instead of one `log` call per entity and step. A step
 //! logs ~25 entities (the car's pose, four ray layers, two actions, twelve reward terms,
 //! speed, progress); logged one by one that cost ~5x the wall time of the episode itself,
-//! sent as columns it is a fraction of it (README "Rerun").
+//! sent as columns it is a fraction of it (docs/rerun.md).
 //!
 //! The style of each entity (colours, radii) is logged once, statically, by the recorder;
 //! the columns hold only what changes per step. Both timelines (`sim_time`, `episode_time`)

@@ -1,5 +1,5 @@
 """External learners train on ocirl: Stable-Baselines3 PPO learns, RLlib PPO runs on a local
-Ray cluster with two env runners. Small budgets; the README's numbers come from the examples."""
+Ray cluster with two env runners. Small budgets; docs/python.md's numbers come from the examples."""
 
 import json
 import os

@@ -38,7 +38,7 @@ pub struct ReproduceArgs {
     #[arg(long, value_enum, default_value_t = StudyChoice::Towns)]
     pub study: StudyChoice,
     /// The study's size: `quick` (2 seeds, small budgets; the README's first command), `full`
-    /// (5 seeds, the paper's budgets; A2C with the departures the README tables),
+    /// (5 seeds, the paper's budgets; A2C with the departures docs/departures.md tables),
     /// `full-literal` (`full` with the paper's A2C as written) or `ablate` (A2C and A2CfDoC
     /// with one variant per candidate cause of their failures, 2 seeds, on a development
     /// evaluation seed). The CarRacing study has `quick` and `full` (3 seeds, the paper's

@@ -210,7 +210,8 @@ fn overrides(texts: &[&str]) -> Vec<Override> {
 /// 100 N s) instead of an indicator, looks 10 s ahead (gamma 0.995, GAE 0.95, 16-step
 /// segments), lowers its learning rate linearly to 0, and takes 4M env steps (the paper:
 /// 450k). At 450k steps no variant reached 25%; at 4M with a constant learning rate the
-/// seeds split 14-100%; the linear schedule gave 79% / 78% on town1 / town2 (README).
+/// seeds split 14-100%; the linear schedule gave 79% / 78% on town1 / town2
+/// (docs/ablation-a2c-lr-linear.md).
 pub fn a2c_departures() -> Vec<Override> {
     use ocirl_agents::train::LrSchedule;
     use ocirl_sim::EpisodeKind;
@@ -518,8 +519,8 @@ impl Profile {
 
     /// The `full-literal` profile: `full` with A2C as the paper describes it (SB3's A2C on
     /// route-mode episodes, eq. 10's collision as an indicator, 450k env steps), without
-    /// [`a2c_departures`]: the reading the README's "paper's literal reading" numbers come
-    /// from.
+    /// [`a2c_departures`]: the reading the "paper's literal reading" numbers of
+    /// docs/departures.md come from.
     pub fn full_literal() -> Self {
         let mut p = Self::full();
         p.name = "full-literal".into();
@@ -649,7 +650,7 @@ impl Profile {
     /// an evaluation seed (11) that no development run looked at.
     ///
     /// Its departures from the paper, chosen on development tracks (`track:1000..`,
-    /// evaluation seed 5; the README's table): eq. 9's terms are weighted by the speed up to
+    /// evaluation seed 5; docs/results-carracing.md): eq. 9's terms are weighted by the speed up to
     /// 30 km/h (literal eq. 9 pays most for standing still on the centre line: A2C learned
     /// exactly that, 0.00 km/h on 20 development tracks), and pre-training is 3,000 updates
     /// (the paper: 60,000), which already completes 20 of 20 development laps and keeps the

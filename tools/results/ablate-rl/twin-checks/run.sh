@@ -4,7 +4,7 @@
 # 10,000-step windows), the Explorer at learning rate 1e-5 or 1e-12 (too small to move its
 # weights), both agents sampling (the paper), both driving their mean action, or the Expert
 # drawing the Explorer's noise (`doc.common_noise`). Each run's
-# checks.csv lands in OUT/NAME; the README's "What the trust check measures" table is
+# checks.csv lands in OUT/NAME; docs/issue13-blocked.md's "What the trust check measures" table is
 # R_Explorer - R_Expert from them. 3 min 14 s on 2 cores with the build done (d396a99),
 # every checks.csv byte for byte the committed one.
 #   tools/results/ablate-rl/twin-checks/run.sh [OUT]
