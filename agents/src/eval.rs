@@ -356,7 +356,7 @@ pub trait EpisodeObserver {
     /// drove the same episode for this observer (the Explorer's drive, then the Expert's,
     /// labelled `trust_NNNN_explorer_...` and `trust_NNNN_expert_...`), with the weights the
     /// check compared. By default nothing.
-    fn trust_check(&mut self, check: &crate::train::TrustCheckRow) {
+    fn trust_check(&mut self, check: &crate::trust::TrustCheck) {
         let _ = check;
     }
 }

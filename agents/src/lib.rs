@@ -2,21 +2,32 @@
 //! BC, A2C, prioritized replay, A2CfD and A2CfDoC, and evaluation.
 #![warn(missing_docs)]
 
-// The crate's parts, one folder each: the expert and its data, the learning blocks, and
-// evaluation; beside them the file and config helpers every part uses (atomic writes, CSV,
-// dotted `--set` overrides). The modules are re-exported at the crate root, so their public
-// paths (`ocirl_agents::train`, `ocirl_agents::dataset`, ...) are those of every earlier release.
+// Each module's path is its file or folder. The expert and its data: `autopilot` (the
+// simulator's rule-based expert, re-exported) driven as a `Policy` (`autopilot_policy`),
+// `collect` and `dataset`. The learning blocks: `nets`, `losses`, `returns`, `per`, `trust`,
+// `torch_check`, and `train` with its four learners; `train_bench` measures a training run.
+// Evaluation: `eval`. Beside them the file and config helpers every part uses (atomic writes,
+// CSV, dotted `--set` overrides).
+pub use ocirl_sim::autopilot;
+mod autopilot_policy;
+pub mod collect;
+pub mod dataset;
+
+pub mod losses;
+pub mod nets;
+pub mod per;
+pub mod returns;
+pub mod torch_check;
+pub mod train;
+pub mod train_bench;
+pub mod trust;
+
 pub mod eval;
-pub mod expert;
-pub mod learn;
 
 pub mod csvio;
 pub mod dirlock;
 pub mod fsio;
 pub mod overrides;
-
-pub use expert::{autopilot, collect, dataset};
-pub use learn::{bench, losses, nets, per, returns, torch_check, train, trust};
 
 pub use autopilot::{Autopilot, AutopilotConfig, AutopilotOutput, SteerNoise};
 pub use eval::{EvalConfig, EvalError, EvalReport, Policy, PolicyError, evaluate};

@@ -1,11 +1,13 @@
-//! The Expert's trust region (eq. 1), its options, Expert gradient clipping (eq. 2) and the
-//! Expert <- Explorer weight copy, on scripted rewards and real tch stores.
+//! The Expert's trust region (eq. 1), its options, Expert gradient clipping (eq. 2, the
+//! optimiser's value clip) and the Expert <- Explorer weight copy, on scripted rewards and real
+//! tch stores.
 
 use ocirl_agents::losses::expert_gradient_clip;
 use ocirl_agents::nets::{ActorCritic, NetConfig, ObsShape, copy_weights};
+use ocirl_agents::train::optim::{OptimKind, Optimizer};
 use ocirl_agents::trust::{
     BetaScale, TrustCheck, TrustCheckKind, TrustConfig, TrustDecision, TrustError, TrustRegion,
-    TrustWindow, clip_grad_value,
+    TrustWindow,
 };
 use tch::{Device, Kind, Tensor, nn};
 
@@ -62,7 +64,7 @@ fn defaults_are_the_papers_literal_reading() {
     assert!(!c.rollback_on_reject);
     assert_eq!(c.clip_value(), expert_gradient_clip(c.alpha, 300.0));
     let region = TrustRegion::new(c).unwrap();
-    assert_eq!(region.clip_value(), 30.0 / 300.0);
+    assert_eq!(region.config().clip_value(), 30.0 / 300.0);
 }
 
 #[test]
@@ -99,20 +101,16 @@ fn config_toml_defaults_round_trip_and_unknown_keys() {
 }
 
 #[test]
-fn option_strings_parse_and_display() {
-    for kind in [TrustCheckKind::TwoSided, TrustCheckKind::OneSided] {
-        assert_eq!(kind.to_string().parse::<TrustCheckKind>().unwrap(), kind);
-    }
-    for scale in [BetaScale::Absolute, BetaScale::FractionOfExpert] {
-        assert_eq!(scale.to_string().parse::<BetaScale>().unwrap(), scale);
-    }
-    for w in [TrustWindow::Steps(10_000), TrustWindow::Episodes(4)] {
-        assert_eq!(w.to_string().parse::<TrustWindow>().unwrap(), w);
-    }
-    for bad in ["steps", "steps:x", "laps:3", "episodes:-1"] {
-        assert!(bad.parse::<TrustWindow>().is_err(), "{bad}");
-    }
-    assert!("two-sided".parse::<TrustCheckKind>().is_err());
+fn options_display_as_their_toml_names() {
+    assert_eq!(TrustCheckKind::TwoSided.to_string(), "two_sided");
+    assert_eq!(TrustCheckKind::OneSided.to_string(), "one_sided");
+    assert_eq!(BetaScale::Absolute.to_string(), "absolute");
+    assert_eq!(
+        BetaScale::FractionOfExpert.to_string(),
+        "fraction_of_expert"
+    );
+    assert_eq!(TrustWindow::Steps(10_000).to_string(), "steps:10000");
+    assert_eq!(TrustWindow::Episodes(4).to_string(), "episodes:4");
 }
 
 #[test]
@@ -414,17 +412,28 @@ fn values(t: &Tensor) -> Vec<f32> {
     Vec::<f32>::try_from(t.to_kind(Kind::Float).flatten(0, -1)).unwrap()
 }
 
+/// The Explorer's optimiser (A2C's RMSprop) over `vs`.
+fn rmsprop(vs: &nn::VarStore) -> Optimizer {
+    let kind = OptimKind::RmsProp {
+        alpha: 0.99,
+        eps: 1e-5,
+    };
+    Optimizer::new(vs, kind, 7e-4)
+}
+
 #[test]
 fn gradient_values_are_clipped_at_alpha_over_beta() {
     let region = TrustRegion::new(TrustConfig::default()).unwrap();
-    let eps = region.clip_value();
+    let eps = region.config().clip_value();
     assert_eq!(eps, 0.1);
     let (vs, net) = net(6);
+    let mut opt = rmsprop(&vs);
     let obs = Tensor::randn([8, 6], (Kind::Float, Device::Cpu)) * 3.0;
     let out = net.forward_t(&obs, true).unwrap();
     // A loss large enough that many gradient components exceed eps, small enough that some
     // do not.
     let loss = (out.value.square().sum(Kind::Float) + out.dist.mean.sum(Kind::Float)) * 5.0;
+    opt.zero_grad();
     loss.backward();
     let vars = vs.variables();
     let before: Vec<(String, Vec<f32>)> = vars
@@ -433,12 +442,12 @@ fn gradient_values_are_clipped_at_alpha_over_beta() {
         .map(|(n, v)| (n.clone(), values(&v.grad())))
         .collect();
     assert!(!before.is_empty());
-    clip_grad_value(&vs, eps).unwrap();
+    let fraction = opt.clip_grad_value(eps);
     let (mut clipped, mut kept) = (0, 0);
     for (name, old) in &before {
         let new = values(&vars[name].grad());
         for (o, n) in old.iter().zip(&new) {
-            // libtorch clamps a float tensor at eps rounded to f32.
+            // The clip bounds a float gradient at eps rounded to f32, as libtorch's clamp.
             let bound = eps as f32;
             assert!(n.abs() <= bound, "{name}: {n} > {eps}");
             if o.abs() <= bound {
@@ -451,20 +460,29 @@ fn gradient_values_are_clipped_at_alpha_over_beta() {
         }
     }
     assert!(clipped > 0 && kept > 0, "clipped {clipped}, kept {kept}");
-    for eps in [0.0, -0.1, f64::NAN, f64::INFINITY] {
+    assert_eq!(fraction, clipped as f64 / (clipped + kept) as f64);
+    // A clip that is not a finite positive number is refused with the config.
+    for (alpha, beta) in [(1e300, 1e-300), (1e-300, 1e300)] {
+        let c = TrustConfig {
+            alpha,
+            beta,
+            ..TrustConfig::default()
+        };
         assert!(matches!(
-            clip_grad_value(&vs, eps),
+            TrustRegion::new(c),
             Err(TrustError::ClipValue { .. })
         ));
     }
 }
 
 #[test]
-fn clipping_skips_variables_without_gradients() {
+fn clipping_leaves_zero_gradients_alone() {
     let (vs, _net) = net(4);
-    clip_grad_value(&vs, 0.5).unwrap();
+    let mut opt = rmsprop(&vs);
+    opt.zero_grad();
+    assert_eq!(opt.clip_grad_value(0.5), 0.0);
     for v in vs.trainable_variables() {
-        assert!(!v.grad().defined());
+        assert!(values(&v.grad()).iter().all(|&g| g.to_bits() == 0));
     }
 }
 

@@ -1,11 +1,11 @@
 //! `ocirl bench sim [--json]`: simulator speed (see `ocirl_sim::bench` for what is measured
 //! and how); `ocirl bench train [--algo ...] [--json]`: each learner's training speed and
-//! where its time goes (see `ocirl_agents::bench`).
+//! where its time goes (see `ocirl_agents::train_bench`).
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use ocirl_agents::bench::{TrainBench, TrainBenchConfig, run_train_bench};
 use ocirl_agents::train::Algo;
+use ocirl_agents::train_bench::{TrainBench, TrainBenchConfig, run_train_bench};
 use ocirl_sim::EnvConfig;
 use ocirl_sim::bench::{BenchConfig, run_bench};
 

@@ -662,7 +662,7 @@ impl EpisodeObserver for RerunRecorder {
     /// Pairs the two drives just recorded into a twin tab and logs the check's window
     /// returns (`training/trust/{r_explorer,r_expert,difference,threshold}` on `env_steps`) and
     /// its decision as an event.
-    fn trust_check(&mut self, check: &ocirl_agents::train::TrustCheckRow) {
+    fn trust_check(&mut self, check: &ocirl_agents::trust::TrustCheck) {
         let n = self.twins.len();
         let d = check.r_explorer - check.r_expert;
         let verdict = if check.accepted {

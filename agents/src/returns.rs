@@ -245,32 +245,15 @@ mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// An owned rollout for tests.
-    struct Owned {
-        t: usize,
-        b: usize,
-        rewards: Vec<f32>,
-        values: Vec<f32>,
-        terminated: Vec<bool>,
-        truncated: Vec<bool>,
-        final_values: Vec<f32>,
-        bootstrap: Vec<f32>,
+    // An owned rollout for tests: the acting loop's segment, whose other fields stay empty.
+    use crate::train::rollout::Segment as Owned;
+
+    /// Random rollouts.
+    trait Random {
+        fn random(t: usize, b: usize, seed: u64) -> Self;
     }
 
-    impl Owned {
-        fn view(&self) -> Rollout<'_> {
-            Rollout {
-                t: self.t,
-                b: self.b,
-                rewards: &self.rewards,
-                values: &self.values,
-                terminated: &self.terminated,
-                truncated: &self.truncated,
-                final_values: &self.final_values,
-                bootstrap_values: &self.bootstrap,
-            }
-        }
-
+    impl Random for Owned {
         fn random(t: usize, b: usize, seed: u64) -> Self {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let n = t * b;
@@ -293,6 +276,7 @@ mod tests {
                 truncated,
                 final_values,
                 bootstrap,
+                ..Owned::default()
             }
         }
     }
@@ -371,7 +355,7 @@ mod tests {
         for (seed, gamma, lambda) in [(0, 0.99, 0.95), (1, 0.9, 1.0), (2, 0.5, 0.0), (3, 1.0, 0.7)]
         {
             let r = Owned::random(37, 5, seed);
-            let got = gae(&r.view(), gamma, lambda).unwrap();
+            let got = gae(&r.rollout(), gamma, lambda).unwrap();
             let (adv, ret) = reference_gae(&r, gamma, lambda);
             assert_close(&got.advantages, &adv, 1e-5);
             assert_close(&got.returns, &ret, 1e-5);
@@ -382,9 +366,9 @@ mod tests {
     fn n_step_returns_match_forward_sum_and_gae_lambda_one() {
         for seed in 0..4 {
             let r = Owned::random(23, 3, 10 + seed);
-            let got = n_step_returns(&r.view(), 0.97).unwrap();
+            let got = n_step_returns(&r.rollout(), 0.97).unwrap();
             assert_close(&got, &reference_n_step(&r, 0.97), 1e-5);
-            let via_gae = gae(&r.view(), 0.97, 1.0).unwrap().returns;
+            let via_gae = gae(&r.rollout(), 0.97, 1.0).unwrap().returns;
             assert_close(&got, &via_gae, 1e-5);
         }
     }
@@ -400,13 +384,14 @@ mod tests {
             truncated: truncated.to_vec(),
             final_values: vec![100.0, 200.0, 300.0, 400.0],
             bootstrap: vec![8.0],
+            ..Owned::default()
         }
     }
 
     #[test]
     fn hand_computed_no_episode_end_bootstraps_from_last_value() {
         let r = hand_case([false; 4], [false; 4]);
-        let ret = n_step_returns(&r.view(), 0.5).unwrap();
+        let ret = n_step_returns(&r.rollout(), 0.5).unwrap();
         // R3 = 4 + 0.5*8 = 8; R2 = 3 + 4 = 7; R1 = 2 + 3.5 = 5.5; R0 = 1 + 2.75 = 3.75.
         assert_eq!(ret, vec![3.75, 5.5, 7.0, 8.0]);
     }
@@ -414,11 +399,11 @@ mod tests {
     #[test]
     fn hand_computed_termination_does_not_bootstrap() {
         let r = hand_case([false, true, false, false], [false; 4]);
-        let ret = n_step_returns(&r.view(), 0.5).unwrap();
+        let ret = n_step_returns(&r.rollout(), 0.5).unwrap();
         // Episode ends at t=1: R1 = 2, R0 = 1 + 0.5*2 = 2. New episode: R3 = 8, R2 = 3 + 4 = 7.
         assert_eq!(ret, vec![2.0, 2.0, 7.0, 8.0]);
         // GAE with lambda = 0 gives TD errors: at t=1, delta = 2 - 20 = -18 (V(s2) unused).
-        let adv = gae(&r.view(), 0.5, 0.0).unwrap().advantages;
+        let adv = gae(&r.rollout(), 0.5, 0.0).unwrap().advantages;
         assert_eq!(
             adv,
             vec![
@@ -433,18 +418,18 @@ mod tests {
     #[test]
     fn hand_computed_truncation_bootstraps_from_final_value() {
         let r = hand_case([false, false, false, false], [false, true, false, false]);
-        let ret = n_step_returns(&r.view(), 0.5).unwrap();
+        let ret = n_step_returns(&r.rollout(), 0.5).unwrap();
         // Cut at t=1 with V(s_final) = 200: R1 = 2 + 100 = 102, R0 = 1 + 51 = 52.
         assert_eq!(ret, vec![52.0, 102.0, 7.0, 8.0]);
         // GAE lambda = 1: A1 = 102 - 20 = 82, A0 = (1 + 0.5*20 - 10) + 0.5*82 = 42.
-        let adv = gae(&r.view(), 0.5, 1.0).unwrap().advantages;
+        let adv = gae(&r.rollout(), 0.5, 1.0).unwrap().advantages;
         assert_eq!(adv, vec![42.0, 82.0, -23.0, -32.0]);
     }
 
     #[test]
     fn termination_wins_over_truncation() {
         let r = hand_case([false, true, false, false], [false, true, false, false]);
-        let ret = n_step_returns(&r.view(), 0.5).unwrap();
+        let ret = n_step_returns(&r.rollout(), 0.5).unwrap();
         assert_eq!(ret, vec![2.0, 2.0, 7.0, 8.0]);
     }
 
@@ -460,8 +445,9 @@ mod tests {
             truncated: vec![false; 4],
             final_values: vec![0.0; 4],
             bootstrap: vec![2.0, 4.0],
+            ..Owned::default()
         };
-        let ret = n_step_returns(&r.view(), 0.5).unwrap();
+        let ret = n_step_returns(&r.rollout(), 0.5).unwrap();
         // Layout [t0b0, t0b1, t1b0, t1b1]. b0: R0 = 1, R1 = 1 + 1 = 2. b1: R1 = 1 + 2 = 3,
         // R0 = 1 + 1.5 = 2.5.
         assert_eq!(ret, vec![1.0, 2.5, 2.0, 3.0]);
@@ -470,7 +456,7 @@ mod tests {
     #[test]
     fn shape_and_parameter_errors() {
         let r = hand_case([false; 4], [false; 4]);
-        let mut v = r.view();
+        let mut v = r.rollout();
         v.bootstrap_values = &[];
         assert!(matches!(
             n_step_returns(&v, 0.9),
@@ -479,16 +465,16 @@ mod tests {
                 ..
             })
         ));
-        let mut v = r.view();
+        let mut v = r.rollout();
         v.values = &r.values[..3];
         let err = gae(&v, 0.9, 0.9).unwrap_err();
         assert!(err.to_string().contains("`values` has length 3"), "{err}");
         assert!(matches!(
-            gae(&r.view(), 1.5, 0.9),
+            gae(&r.rollout(), 1.5, 0.9),
             Err(ReturnsError::Parameter { name: "gamma", .. })
         ));
         assert!(matches!(
-            gae(&r.view(), 0.9, f32::NAN),
+            gae(&r.rollout(), 0.9, f32::NAN),
             Err(ReturnsError::Parameter { name: "lambda", .. })
         ));
     }

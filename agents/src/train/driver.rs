@@ -48,9 +48,9 @@ use crate::train::policy::{
 };
 use crate::train::rollout::Segment;
 use crate::train::{
-    Phase, TrainConfig, TrainError, TrainOptions, TrainProgress, TrainSummary, TrustCheckRow,
-    torch_generator,
+    Phase, TrainConfig, TrainError, TrainOptions, TrainProgress, TrainSummary, torch_generator,
 };
+use crate::trust::TrustCheck;
 
 /// A network with its variable store.
 pub(crate) struct Net {
@@ -207,7 +207,7 @@ pub(crate) trait Learner {
     }
 
     /// A2CfDoC's trust-region checks.
-    fn trust_checks(&self) -> Vec<TrustCheckRow> {
+    fn trust_checks(&self) -> Vec<TrustCheck> {
         Vec::new()
     }
 }
@@ -511,7 +511,7 @@ impl EpisodeObserver for Labelled<'_> {
         self.inner.end_episode(row);
     }
 
-    fn trust_check(&mut self, check: &TrustCheckRow) {
+    fn trust_check(&mut self, check: &TrustCheck) {
         self.inner.trust_check(check);
     }
 }

@@ -28,7 +28,8 @@ use crate::train::driver::Net;
 use crate::train::metrics::{EpisodeWindow, MetricsFiles, MetricsRow, write_atomic};
 use crate::train::optim::Optimizer;
 use crate::train::replay::Replay;
-use crate::train::{Algo, Phase, TrainConfig, TrainError, TrustCheckRow};
+use crate::train::{Algo, Phase, TrainConfig, TrainError};
+use crate::trust::TrustCheck;
 
 /// `format` of `state.json`.
 pub const STATE_FORMAT: &str = "ocirl-train-checkpoint";
@@ -122,7 +123,7 @@ pub struct State {
     /// The trust region's state (A2CfDoC).
     pub trust: Option<serde_json::Value>,
     /// Trust-region checks so far (A2CfDoC).
-    pub checks: Vec<TrustCheckRow>,
+    pub checks: Vec<TrustCheck>,
     /// Which tensor files the checkpoint holds.
     pub files: Vec<String>,
 }

@@ -166,6 +166,20 @@ impl ObsShape {
         }
     }
 
+    /// The raster's `(channels, height, width)` and the number of extra vector features, or
+    /// `None` for a flat vector.
+    pub fn raster(&self) -> Option<((i64, i64, i64), i64)> {
+        match *self {
+            ObsShape::Vector { .. } => None,
+            ObsShape::Raster {
+                channels,
+                height,
+                width,
+                extra,
+            } => Some(((channels, height, width), extra)),
+        }
+    }
+
     /// Length of the flat observation row: `dim`, or `channels * height * width + extra`.
     pub fn flat_dim(&self) -> i64 {
         match *self {
@@ -200,6 +214,20 @@ impl ConvLayer {
             (w - self.kernel) / self.stride + 1,
         )
     }
+}
+
+/// The shapes `(channels, height, width)` a stack of convolutions goes through from a raster
+/// of shape `input`: `input` first, then each layer's output (the last one is what the fully
+/// connected layers flatten). It stops before a layer with a non-positive stride, which
+/// [`Trunk::new`] refuses.
+pub fn conv_shapes(layers: &[ConvLayer], input: (i64, i64, i64)) -> Vec<(i64, i64, i64)> {
+    let mut shapes = vec![input];
+    let (_, mut h, mut w) = input;
+    for layer in layers.iter().take_while(|l| l.stride > 0) {
+        (h, w) = layer.output_size(h, w);
+        shapes.push((layer.out_channels, h, w));
+    }
+    shapes
 }
 
 /// Which trunk turns the observation into features.
@@ -501,8 +529,9 @@ impl Trunk {
                 if channels <= 0 || height <= 0 || width <= 0 || extra < 0 {
                     return Err(NetError::Config(format!("bad raster shape {obs:?}")));
                 }
-                let (mut c, mut h, mut w) = (channels, height, width);
+                let shapes = conv_shapes(layers, (channels, height, width));
                 for (i, layer) in layers.iter().enumerate() {
+                    let (c, h, w) = shapes[i];
                     if !(1..=MAX_LAYER_WIDTH).contains(&layer.out_channels)
                         || layer.kernel <= 0
                         || layer.stride <= 0
@@ -531,9 +560,8 @@ impl Trunk {
                         nn::batch_norm2d(p / format!("conv{i}_bn"), layer.out_channels, bn_config())
                     });
                     convs.push((conv, bn));
-                    c = layer.out_channels;
-                    (h, w) = layer.output_size(h, w);
                 }
+                let (c, h, w) = shapes[layers.len()];
                 c * h * w + extra
             }
             (TrunkConfig::Cnn { .. }, ObsShape::Vector { .. }) => {

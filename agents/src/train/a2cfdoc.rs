@@ -5,9 +5,10 @@
 //! evaluation (the Expert's) and checkpoints.
 //!
 //! - **Line 1, inputs** (`A2cfdoc::new`, `Learner::start`): the replay `D^PER` holds the
-//!   demonstrations; the Explorer is A2CfD's learner (envs, network, optimiser, episode
-//!   window, replay), the Expert a network built from the same generator state (so equal).
-//! - **Lines 2-7, pre-training**: exactly A2CfD's (`A2cfd::update`) on the
+//!   demonstrations; the Explorer is an agent (envs, network, optimiser, episode window) with
+//!   the replay, the Expert a network in its own envs with its own episode window and no
+//!   optimiser, built from the same generator state (so equal).
+//! - **Lines 2-7, pre-training**: exactly A2CfD's (`a2cfd::pretrain_update`) on the
 //!   Explorer's network and optimiser. The Expert equals the trained network throughout
 //!   (line 6: each pre-training checkpoint stores it under both names) and takes its weights
 //!   when the interaction starts (§5.4: "both explorer and expert critic networks are
@@ -21,8 +22,10 @@
 //!   only with `doc.store_expert_transitions`); one gradient step on A2CfD's loss
 //!   (`fd.onpolicy_coef` times the on-policy n-step loss plus the loss of a replayed
 //!   mini-batch, `lambda_E` on demonstrations only), its gradients **value-clipped** at
-//!   `eps = alpha / beta` (eq. 2; [`clip_grad_value`](crate::train::optim::Optimizer::clip_grad_value))
-//!   instead of A2C's norm clip
+//!   `eps = alpha / beta` (eq. 2, computed and validated once with the config:
+//!   [`TrustConfig::clip_value`](crate::trust::TrustConfig::clip_value); the clip is
+//!   [`Optimizer::clip_grad_value`](crate::train::optim::Optimizer::clip_grad_value)) instead
+//!   of A2C's norm clip
 //!   (the fraction of components it changed is logged as `clip_fraction`). The Expert never
 //!   learns.
 //! - **Lines 13 and 18, the trust region**: every env step of the update, in time-major order
@@ -49,31 +52,50 @@ use std::path::{Path, PathBuf};
 use crate::dataset::Dataset;
 use crate::eval::{EpisodeObserver, evaluate_observed};
 use crate::nets::copy_weights;
-use crate::train::a2c::rmsprop;
-use crate::train::a2cfd::{self, A2cfd};
+use crate::train::a2cfd;
+use crate::train::agent::{self, Agent, interaction_lr, onpolicy_terms, stage_lr};
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
 use crate::train::driver::{
-    Counters, Eval, Labelled, Learner, Losses, Net, Plan, Step, Terms, Update, row, run_eval_config,
+    Counters, Eval, Labelled, Learner, Losses, Net, Plan, Step, Update, row, run_eval_config,
 };
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
+use crate::train::optim::backward;
 use crate::train::policy::{BorrowedPolicy, obs_shape};
+use crate::train::replay::Replay;
 use crate::train::rollout::{Rollouts, Segment, draw_noise};
-use crate::train::{Phase, TrainConfig, TrainError, TrustCheckRow};
+use crate::train::{Phase, TrainConfig, TrainError};
 use crate::trust::{TrustCheck, TrustDecision, TrustRegion};
+
+/// The Expert-critic network: it acts in its own envs and never learns (no optimiser).
+struct Expert {
+    envs: Rollouts,
+    net: Net,
+    window: EpisodeWindow,
+}
+
+impl Expert {
+    /// Plays a segment with the given noise ([`Rollouts::play`]).
+    fn play(&mut self, noise: Option<&[f32]>, config: &TrainConfig) -> Result<Segment, TrainError> {
+        self.envs
+            .play(&self.net.net, noise, config, &mut self.window)
+    }
+}
 
 /// A2CfDoC's learner.
 pub(crate) struct A2cfdoc<'a> {
     config: &'a TrainConfig,
     /// The run directory (for `checks.csv`).
     run_dir: PathBuf,
-    /// The Explorer: A2CfD's learner (envs, network, optimiser, episode window, replay); the
-    /// Expert has no optimiser.
-    explorer: A2cfd<'a>,
-    expert_envs: Rollouts,
-    expert: Net,
-    expert_window: EpisodeWindow,
+    demos: &'a Dataset,
+    /// The Explorer: envs, network, optimiser, episode window.
+    explorer: Agent,
+    /// The Explorer's replay `D^PER`.
+    replay: Replay,
+    expert: Expert,
     trust: TrustRegion,
-    checks: Vec<TrustCheckRow>,
+    /// Eq. 2's `eps = alpha / beta` of `doc.trust` (validated with the config).
+    clip: f64,
+    checks: Vec<TrustCheck>,
     /// Whether the interaction has started (the Expert is its own network).
     interacting: bool,
 }
@@ -85,18 +107,25 @@ impl<'a> A2cfdoc<'a> {
         demos: &'a Dataset,
         run_dir: PathBuf,
     ) -> Result<Self, TrainError> {
-        let explorer = A2cfd::new(config, demos)?;
-        let expert_envs = Rollouts::of(config)?;
-        let expert = Net::seeded(obs_shape(expert_envs.env()), config)?;
+        let explorer = Agent::new(config, Some(demos))?;
+        let replay = Replay::new(config, explorer.envs.dim())?;
+        let envs = Rollouts::of(config)?;
+        let net = Net::seeded(obs_shape(envs.env()), config)?;
+        let expert = Expert {
+            envs,
+            net,
+            window: EpisodeWindow::new(config.log.window_episodes),
+        };
         let trust = TrustRegion::new(config.doc.trust.clone())
             .map_err(|e| TrainError::Config(format!("doc.{e}")))?;
         Ok(A2cfdoc {
             config,
             run_dir,
+            demos,
             explorer,
-            expert_envs,
+            replay,
             expert,
-            expert_window: EpisodeWindow::new(config.log.window_episodes),
+            clip: config.doc.trust.clip_value(),
             trust,
             checks: Vec::new(),
             interacting: false,
@@ -107,15 +136,15 @@ impl<'a> A2cfdoc<'a> {
 impl Learner for A2cfdoc<'_> {
     /// Line 2: `k` pre-training updates; line 8: the interaction updates of the budget.
     fn plan(&self) -> Plan {
-        self.explorer.plan()
+        agent::plan(self.config, Some(self.config.fd.pretrain_updates))
     }
 
     /// A2CfD's learning rates; line 8: both agents start the interaction from the pre-trained
     /// network.
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
-        self.explorer.begin_stage(phase)?;
+        self.explorer.opt.set_lr(stage_lr(self.config, phase));
         if phase == Phase::Train && !self.interacting {
-            copy_weights(&mut self.expert.vs, &self.explorer.a2c.net.vs)?;
+            copy_weights(&mut self.expert.net.vs, &self.explorer.net.vs)?;
             self.interacting = true;
         }
         Ok(())
@@ -123,19 +152,49 @@ impl Learner for A2cfdoc<'_> {
 
     /// Both agents' envs start the segment's episodes from the same seeds.
     fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
-        self.explorer.a2c.envs.reset(env_seed)?;
-        self.expert_envs.reset(env_seed)
+        self.explorer.envs.reset(env_seed)?;
+        self.expert.envs.reset(env_seed)
     }
 
     fn update(&mut self, mut u: Update<'_>) -> Result<Step, TrainError> {
+        let config = self.config;
         if u.phase == Phase::Pretrain {
-            // Lines 2-7: A2CfD's pre-training update.
-            return self.explorer.update(u);
+            // Lines 2-7: A2CfD's pre-training update of the Explorer.
+            return a2cfd::pretrain_update(&mut self.explorer, &mut self.replay, config, u);
         }
-        // Lines 9-18.
-        let (seg, expert_seg, mut terms) = self.interact(&mut u)?;
-        let expert_reward = expert_seg.reward_per_step();
-        terms.push(("expert_reward_per_step".into(), expert_reward));
+        // Lines 9-12: the Explorer and the Expert act, each in its own envs.
+        let (seg, expert_seg) = self.act(&mut u)?;
+        // Lines 14-16: the on-policy loss of the Explorer's segment; its transitions go into
+        // the replay (the Expert's too with `doc.store_expert_transitions`); a prioritized
+        // mini-batch is sampled and its loss (eq. 6-8) added: A2CfD's loss.
+        let onpolicy = onpolicy_terms(&self.explorer.net, &seg, config)?;
+        self.replay.push_segment(&seg)?;
+        if config.doc.store_expert_transitions {
+            self.replay.push_segment(&expert_seg)?;
+        }
+        let replayed = self
+            .replay
+            .step_loss(&self.explorer.net.net, config, u.rng, u.env_steps)?;
+        let what = "the Explorer's loss";
+        let (total, mut terms) = a2cfd::loss(&onpolicy, replayed, config, u.number, what)?;
+        // Line 17: a gradient step with value-clipped gradients (eq. 2).
+        let opt = &mut self.explorer.opt;
+        opt.zero_grad();
+        backward(&total);
+        let norm = opt.grad_norm();
+        let clipped = opt.clip_grad_value(self.clip);
+        terms.push(("grad_norm".into(), norm));
+        terms.push(("grad_norm_clipped".into(), opt.grad_norm()));
+        // How often eq. 2's clip binds: the fraction of gradient components it changed.
+        terms.push(("clip_fraction".into(), clipped));
+        opt.set_lr(interaction_lr(config, u.env_steps));
+        opt.step();
+        self.replay.commit_priorities()?;
+        terms.push((
+            "expert_reward_per_step".into(),
+            expert_seg.reward_per_step(),
+        ));
+        // Lines 13 and 18: the trust region's checks on the update's steps.
         let observer = u.observer.take();
         let (accepted, rejected) =
             self.trust_region(&seg, &expert_seg, u.ends_segment, observer)?;
@@ -150,33 +209,34 @@ impl Learner for A2cfdoc<'_> {
         &self,
         c: &Counters,
         mut losses: Losses,
-        eval: Eval,
+        _: Eval,
     ) -> Result<Vec<MetricsRow>, TrainError> {
+        let (explorer, expert) = (&self.explorer, &self.expert);
         if !self.interacting {
-            return self.explorer.rows(c, losses, eval);
+            return Ok(vec![row(
+                c,
+                "policy",
+                &explorer.window,
+                &explorer.net,
+                losses,
+            )]);
         }
-        losses.insert("clip_value".into(), self.trust.clip_value());
-        let explorer = row(
-            c,
-            "explorer",
-            &self.explorer.a2c.window,
-            &self.explorer.a2c.net,
-            losses,
-        );
+        losses.insert("clip_value".into(), self.clip);
+        let explorer = row(c, "explorer", &explorer.window, &explorer.net, losses);
         let (accepted, rejected) = (self.trust.accepted() as f64, self.trust.rejected() as f64);
         let totals = Losses::from([
             ("trust_accepted_total".into(), accepted),
             ("trust_rejected_total".into(), rejected),
         ]);
-        let expert = row(c, "expert", &self.expert_window, &self.expert, totals);
+        let expert = row(c, "expert", &expert.window, &expert.net, totals);
         Ok(vec![explorer, expert])
     }
 
     fn evaluated(&self) -> &Net {
         if self.interacting {
-            &self.expert
+            &self.expert.net
         } else {
-            &self.explorer.a2c.net
+            &self.explorer.net
         }
     }
 
@@ -184,33 +244,37 @@ impl Learner for A2cfdoc<'_> {
         if self.interacting { "expert" } else { "policy" }
     }
 
-    fn trust_checks(&self) -> Vec<TrustCheckRow> {
+    fn trust_checks(&self) -> Vec<TrustCheck> {
         self.checks.clone()
     }
 
     fn env(&self) -> &ocirl_sim::Env {
-        self.explorer.a2c.envs.env()
+        self.explorer.envs.env()
     }
 
+    /// Line 1: the demonstrations go into the replay (or the run starts from `fd.pretrained`).
     fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
-        let (config, demos) = (self.config, self.explorer.demos);
-        let start = a2cfd::start(self, |l| &mut l.explorer.replay, config, demos)?;
-        if start.is_none() {
+        let config = self.config;
+        let Some((st, dir)) = a2cfd::pretrained(config)? else {
+            self.replay.push_demos(self.demos, config.a2c.gamma)?;
             write_checks(&self.run_dir, &self.checks)?;
-        }
-        Ok(start)
+            return Ok(None);
+        };
+        self.load(&Loader::new(&dir, &st))?;
+        a2cfd::check_pretrained_demos(config, &self.replay, self.demos)?;
+        Ok(Some((st, dir)))
     }
 
     /// Takes over a checkpoint of this run, or of A2CfD's pre-training (`fd.pretrained`: no
     /// Expert, no trust region, no checks).
     fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &mut self.explorer.a2c.net)?;
+        ck.net(NET_FILE, &mut self.explorer.net)?;
         if ck.has(EXPERT_FILE) {
-            ck.net(EXPERT_FILE, &mut self.expert)?;
+            ck.net(EXPERT_FILE, &mut self.expert.net)?;
         }
-        ck.optim(&mut self.explorer.a2c.opt)?;
-        ck.window("explorer", &mut self.explorer.a2c.window);
-        ck.window("expert", &mut self.expert_window);
+        ck.optim(&mut self.explorer.opt)?;
+        ck.window("explorer", &mut self.explorer.window);
+        ck.window("expert", &mut self.expert.window);
         if let Some(v) = &ck.state.trust {
             self.trust = serde_json::from_value(v.clone())
                 .map_err(|e| ck.corrupt(format!("trust region state: {e}")))?;
@@ -221,20 +285,20 @@ impl Learner for A2cfdoc<'_> {
             self.interacting = true;
         }
         self.checks = ck.state.checks.clone();
-        self.explorer.replay = ck.replay(self.config, self.explorer.a2c.envs.dim())?;
-        self.explorer.replay.label_demos(self.explorer.demos)?;
+        self.replay = ck.replay(self.config, self.explorer.envs.dim())?;
+        self.replay.label_demos(self.demos)?;
         write_checks(&self.run_dir, &self.checks)
     }
 
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        ck.net(NET_FILE, &self.explorer.a2c.net)?;
+        ck.net(NET_FILE, &self.explorer.net)?;
         // Line 6: in pre-training the Expert is the trained network.
         ck.net(EXPERT_FILE, self.evaluated())?;
-        ck.optim(&self.explorer.a2c.opt)?;
-        ck.replay(&self.explorer.replay)?;
+        ck.optim(&self.explorer.opt)?;
+        ck.replay(&self.replay)?;
         if self.interacting {
-            ck.window("explorer", &self.explorer.a2c.window);
-            ck.window("expert", &self.expert_window);
+            ck.window("explorer", &self.explorer.window);
+            ck.window("expert", &self.expert.window);
             ck.state.trust =
                 Some(serde_json::to_value(&self.trust).expect("a trust region serialises"));
             ck.state.checks = self.checks.clone();
@@ -250,7 +314,7 @@ impl A2cfdoc<'_> {
     /// turn would draw it, so the segments do not depend on the threads.
     fn act(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment), TrainError> {
         let config = self.config;
-        let explorer_noise = self.explorer.a2c.noise(u.rng);
+        let explorer_noise = agent::noise(config, u.rng);
         let (t, b) = (config.a2c.n_steps, config.a2c.num_envs);
         let doc = &config.doc;
         let expert_noise = match (doc.expert_stochastic, doc.common_noise) {
@@ -258,53 +322,20 @@ impl A2cfdoc<'_> {
             (true, true) => explorer_noise.clone(),
             (true, false) => Some(draw_noise(u.rng, t, b)),
         };
-        let explorer = &mut self.explorer.a2c;
-        let (expert, expert_envs) = (&mut self.expert, &mut self.expert_envs);
-        let expert_window = &mut self.expert_window;
+        let (explorer, expert) = (&mut self.explorer, &mut self.expert);
         std::thread::scope(|scope| {
             let expert_run = scope.spawn(move || {
                 // libtorch's intra-op thread count is per thread under OpenMP: a new thread
                 // would use every core (and contend with the Explorer's thread).
                 tch::set_num_threads(config.torch_threads as i32);
-                expert_envs.play(&expert.net, expert_noise.as_deref(), config, expert_window)
+                expert.play(expert_noise.as_deref(), config)
             });
-            let seg = explorer.play_with(explorer_noise.as_deref());
+            let seg = explorer.play(explorer_noise.as_deref(), config);
             let expert_seg = expert_run
                 .join()
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
             Ok((seg?, expert_seg?))
         })
-    }
-
-    /// Lines 9-17: both agents act (`act`), the Explorer learns.
-    fn interact(&mut self, u: &mut Update<'_>) -> Result<(Segment, Segment, Terms), TrainError> {
-        let config = self.config;
-        let (seg, expert_seg) = self.act(u)?;
-        // Lines 14-16: the Explorer's transitions go into the replay (the Expert's too with
-        // `doc.store_expert_transitions`), a mini-batch is sampled, and the loss is A2CfD's.
-        let stored: &[&Segment] = if config.doc.store_expert_transitions {
-            &[&seg, &expert_seg]
-        } else {
-            &[&seg]
-        };
-        let (total, mut terms) = self.explorer.loss(&seg, stored, u, "the Explorer's loss")?;
-        // Line 17: a gradient step with value-clipped gradients (eq. 2).
-        let ex = &mut self.explorer.a2c;
-        ex.opt.zero_grad();
-        crate::train::optim::backward(&total);
-        let norm = ex.opt.grad_norm();
-        let eps = self.trust.clip_value();
-        crate::trust::check_clip_value(eps)
-            .map_err(|e| TrainError::Config(format!("doc.trust: {e}")))?;
-        let clipped = ex.opt.clip_grad_value(eps);
-        terms.push(("grad_norm".into(), norm));
-        terms.push(("grad_norm_clipped".into(), ex.opt.grad_norm()));
-        // How often eq. 2's clip binds: the fraction of gradient components it changed.
-        terms.push(("clip_fraction".into(), clipped));
-        ex.set_interaction_lr(u.env_steps);
-        ex.opt.step();
-        self.explorer.replay.commit_priorities()?;
-        Ok((seg, expert_seg, terms))
     }
 
     /// Lines 13 and 18: feeds the update's steps to the trust region and acts on every
@@ -329,26 +360,22 @@ impl A2cfdoc<'_> {
                 );
                 // Before the weights move: the observer sees the two networks the check
                 // compared drive the same episode.
-                if let (
-                    Some(obs),
-                    TrustDecision::Accept(c) | TrustDecision::Reject { check: c, .. },
-                ) = (observer.as_deref_mut(), &decision)
-                {
-                    self.twin_drives(obs, &check_row(c))?;
+                if let (Some(obs), Some(c)) = (observer.as_deref_mut(), decision.check()) {
+                    self.twin_drives(obs, c)?;
                 }
                 match decision {
                     TrustDecision::Continue => continue,
-                    TrustDecision::Accept(c) => {
-                        copy_weights(&mut self.expert.vs, &self.explorer.a2c.net.vs)?;
-                        self.checks.push(check_row(&c));
+                    TrustDecision::Accept(check) => {
+                        copy_weights(&mut self.expert.net.vs, &self.explorer.net.vs)?;
+                        self.checks.push(check);
                         accepted += 1;
                     }
                     TrustDecision::Reject { check, rollback } => {
                         if rollback {
-                            copy_weights(&mut self.explorer.a2c.net.vs, &self.expert.vs)?;
-                            self.explorer.a2c.opt = rmsprop(&self.explorer.a2c.net, self.config);
+                            copy_weights(&mut self.explorer.net.vs, &self.expert.net.vs)?;
+                            self.explorer.opt = agent::rmsprop(&self.explorer.net, self.config);
                         }
-                        self.checks.push(check_row(&check));
+                        self.checks.push(check);
                         rejected += 1;
                     }
                 }
@@ -368,15 +395,15 @@ impl A2cfdoc<'_> {
     fn twin_drives(
         &self,
         observer: &mut dyn EpisodeObserver,
-        check: &TrustCheckRow,
+        check: &TrustCheck,
     ) -> Result<(), TrainError> {
         let mut eval = run_eval_config(self.config, 1);
         eval.tasks = vec![ocirl_towns::RouteKind::Navigation];
-        let spec = crate::train::env_spec(self.explorer.a2c.envs.env());
+        let spec = crate::train::env_spec(self.explorer.envs.env());
         let n = self.checks.len();
         for (agent, net) in [
-            ("explorer", &self.explorer.a2c.net),
-            ("expert", &self.expert),
+            ("explorer", &self.explorer.net),
+            ("expert", &self.expert.net),
         ] {
             let mut policy = BorrowedPolicy {
                 net: &net.net,
@@ -393,51 +420,35 @@ impl A2cfdoc<'_> {
     }
 }
 
-/// `checks.csv`: header `step,r_explorer,r_expert,threshold,accepted`, one line per check.
-pub fn checks_csv(checks: &[TrustCheckRow]) -> String {
-    use crate::csvio::Plain;
-    /// A line: the fields of [`TrustCheckRow`] (destructured whole below, so that a new field
-    /// cannot be missed), floats printed as `{}`.
-    #[derive(serde::Serialize)]
-    struct Line {
-        step: u64,
-        r_explorer: Plain,
-        r_expert: Plain,
-        threshold: Plain,
-        accepted: bool,
-    }
-    let line = |c: &TrustCheckRow| {
-        let TrustCheckRow {
+/// `checks.csv`: header `step,r_explorer,r_expert,threshold,accepted` (the fields of
+/// [`TrustCheck`]), one line per check, floats printed as `{}`.
+pub fn checks_csv(checks: &[TrustCheck]) -> String {
+    use crate::csvio::{Plain, field_names, lines};
+    let line = |c: &TrustCheck| {
+        // Destructured whole, so that a new field cannot be missed.
+        let TrustCheck {
             step,
             r_explorer,
             r_expert,
             threshold,
             accepted,
         } = *c;
-        Line {
+        let plain = |v| Plain(Some(v));
+        (
             step,
-            r_explorer: Plain(Some(r_explorer)),
-            r_expert: Plain(Some(r_expert)),
-            threshold: Plain(Some(threshold)),
+            plain(r_explorer),
+            plain(r_expert),
+            plain(threshold),
             accepted,
-        }
+        )
     };
-    let lines: Vec<Line> = checks.iter().map(line).collect();
-    crate::csvio::table(&line(&TrustCheckRow::default()), &lines)
+    let mut text = lines([field_names(&TrustCheck::default())]);
+    text.push_str(&lines(checks.iter().map(line)));
+    text
 }
 
 /// Rewrites `checks.csv` of `dir` atomically (checks come every tau steps: rewriting is cheap,
 /// and a resumed run's file is exactly its checkpoint's checks).
-fn write_checks(dir: &Path, checks: &[TrustCheckRow]) -> Result<(), TrainError> {
+fn write_checks(dir: &Path, checks: &[TrustCheck]) -> Result<(), TrainError> {
     write_atomic(&dir.join(CHECKS_FILE), checks_csv(checks).as_bytes())
-}
-
-fn check_row(c: &TrustCheck) -> TrustCheckRow {
-    TrustCheckRow {
-        step: c.step,
-        r_explorer: c.r_explorer,
-        r_expert: c.r_expert,
-        threshold: c.threshold,
-        accepted: c.accepted,
-    }
 }

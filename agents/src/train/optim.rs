@@ -17,7 +17,7 @@
 //! of it. The arithmetic is elementwise and unchanged, so every number is what the per-tensor
 //! chains computed (the global norm sums the squares in another order: it may differ in the
 //! last bit of an `f64`). On the CPU the step is one pass in Rust over the buffers
-//! ([`super::fused`]): the same arithmetic but for `sqrt`, which is IEEE's there (libtorch's
+//! ([`super::optim_steps`]): the same arithmetic but for `sqrt`, which is IEEE's there (libtorch's
 //! MKL vector sqrt is within 1 ulp of it), so a parameter may differ from the op chain's in
 //! its last bit.
 //!
@@ -31,30 +31,46 @@ use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
 use crate::train::TrainError;
-use crate::train::fused;
-use crate::train::profile::{Part, span};
+use crate::train::optim_steps;
+use crate::train::timing::{Part, span};
 
 /// Adam's `(beta1, beta2, eps)`.
 const ADAM: (f64, f64, f64) = (0.9, 0.999, 1e-8);
 
-/// A flat optimiser buffer as a mutable slice.
+/// A flat optimiser buffer as a mutable slice of its `numel` elements.
 ///
 /// # Safety
 ///
-/// `t` must be a contiguous `Float` CPU tensor, and nothing else may read or write its storage
-/// while the slice lives.
+/// Nothing else may read or write `t`'s storage while the slice lives: no libtorch op on `t`
+/// or on a view of it (the variables and their gradients are views into the optimiser's
+/// buffers), and no other slice of it.
+///
+/// # Panics
+///
+/// Unless `t` is a contiguous `Float` tensor on the CPU: the layout the slice stands for,
+/// checked here so that no caller can get it wrong.
 #[allow(clippy::mut_from_ref)]
 unsafe fn cpu_slice(t: &Tensor) -> &mut [f32] {
-    debug_assert!(t.is_contiguous() && t.kind() == Kind::Float && t.device() == Device::Cpu);
+    assert!(
+        t.is_contiguous() && t.kind() == Kind::Float && t.device() == Device::Cpu,
+        "a flat optimiser buffer is a contiguous Float CPU tensor, got {:?} {:?} on {:?}",
+        t.kind(),
+        t.size(),
+        t.device()
+    );
     let n = t.numel();
     if n == 0 {
         return &mut [];
     }
-    // SAFETY: per the contract, `n` contiguous f32 of a live tensor, unaliased for the borrow.
+    // SAFETY: `t` is a contiguous Float CPU tensor (asserted above), so `data_ptr` (which
+    // includes the storage offset) points at `n` initialised, f32-aligned values in one live
+    // CPU allocation, which `t` keeps alive for the borrow the slice carries; the caller
+    // guarantees that nothing else touches that storage while the slice lives, so the
+    // mutable slice is the only access to it.
     unsafe { std::slice::from_raw_parts_mut(t.data_ptr().cast::<f32>(), n) }
 }
 
-/// `loss.backward()`, profiled as [`Part::LossBackward`].
+/// `loss.backward()`, timed as [`Part::LossBackward`].
 pub fn backward(loss: &Tensor) {
     let _s = span(Part::LossBackward);
     loss.backward();
@@ -171,8 +187,11 @@ impl Optimizer {
     pub fn grad_norm(&self) -> f64 {
         let _s = span(Part::Optim);
         if self.grads.device() == Device::Cpu {
-            // SAFETY: the flat gradient buffer, read while no libtorch op runs.
-            return fused::sum_squares(unsafe { cpu_slice(&self.grads) }).sqrt();
+            // SAFETY: `grads` is this optimiser's own flat buffer; its only other handles are
+            // the variables' gradients (views into it), which only `backward` writes, and no
+            // libtorch op runs on them during this call (the optimiser and its variables are
+            // used from one thread, and the slice ends with the sum).
+            return optim_steps::sum_squares(unsafe { cpu_slice(&self.grads) }).sqrt();
         }
         tch::no_grad(|| {
             self.grads
@@ -202,9 +221,11 @@ impl Optimizer {
     pub fn clip_grad_value(&mut self, eps: f64) -> f64 {
         let _s = span(Part::Optim);
         if self.grads.device() == Device::Cpu {
-            // SAFETY: the flat gradient buffer, written while no libtorch op runs.
+            // SAFETY: `grads` is this optimiser's own flat buffer (`&mut self`); its only
+            // other handles are the variables' gradients (views into it), on which no libtorch
+            // op runs while the slice lives (it ends with the clamp).
             let g = unsafe { cpu_slice(&self.grads) };
-            return fused::clamp(g, eps as f32) as f64 / g.len().max(1) as f64;
+            return optim_steps::clamp(g, eps as f32) as f64 / g.len().max(1) as f64;
         }
         tch::no_grad(|| {
             let bound = self.grads.abs().gt(eps).sum(Kind::Float).double_value(&[]);
@@ -223,7 +244,7 @@ impl Optimizer {
         norm
     }
 
-    /// One update from the current gradients: on the CPU one fused pass ([`super::fused`]),
+    /// One update from the current gradients: on the CPU one fused pass ([`super::optim_steps`]),
     /// elsewhere libtorch's op chain (the same arithmetic).
     pub fn step(&mut self) {
         let _s = span(Part::Optim);
@@ -231,9 +252,11 @@ impl Optimizer {
         let t = self.steps as i32;
         let lr = self.lr;
         if self.params.device() == Device::Cpu {
-            // SAFETY: four distinct contiguous Float CPU buffers owned by this optimiser (the
-            // variables and gradients are views into the first two); no libtorch op runs
-            // while the slices live.
+            // SAFETY: four distinct flat buffers, each its own allocation (`Tensor::zeros` in
+            // `new`), owned by this optimiser (`&mut self`), so the four slices do not overlap;
+            // their only other handles are the variables and their gradients (views into the
+            // first two), on which no libtorch op runs while the slices live (they end with
+            // the update below).
             let (p, g, m, v) = unsafe {
                 (
                     cpu_slice(&self.params),
@@ -243,8 +266,8 @@ impl Optimizer {
                 )
             };
             match self.kind {
-                OptimKind::RmsProp { alpha, eps } => fused::rmsprop(p, g, v, alpha, eps, lr),
-                OptimKind::Adam => fused::adam(p, g, m, v, ADAM, lr, t),
+                OptimKind::RmsProp { alpha, eps } => optim_steps::rmsprop(p, g, v, alpha, eps, lr),
+                OptimKind::Adam => optim_steps::adam(p, g, m, v, ADAM, lr, t),
             }
             return;
         }
@@ -397,6 +420,42 @@ mod tests {
         let norm = opt.clip_grad_norm(0.5);
         assert!((norm - (3.0f64 * 36.0).sqrt()).abs() < 1e-4);
         assert!((opt.grad_norm() - 0.5).abs() < 1e-4);
+    }
+
+    #[test]
+    fn a_flat_buffer_is_a_slice_of_every_variable_in_name_order() {
+        let vs = VarStore::new(Device::Cpu);
+        let _ = vs.root().var("b", &[2, 2], nn::Init::Const(2.0));
+        let _ = vs.root().var("a", &[3], nn::Init::Const(1.0));
+        let opt = Optimizer::new(&vs, OptimKind::Adam, 0.1);
+        // SAFETY: no libtorch op runs on the buffers while the slices live.
+        let (p, g) = unsafe { (cpu_slice(&opt.params), cpu_slice(&opt.grads)) };
+        assert_eq!((p.len(), g.len()), (7, 7));
+        assert_eq!(p, [1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0]);
+        // Written through the slice, read through the variable's gradient (a view).
+        g[4] = 5.0;
+        let grad = Vec::<f32>::try_from(vs.variables()["b"].grad().flatten(0, -1)).unwrap();
+        assert_eq!(grad, [0.0, 5.0, 0.0, 0.0]);
+        let empty = Tensor::zeros([0], (Kind::Float, Device::Cpu));
+        // SAFETY: a fresh tensor, used by nothing else.
+        assert!(unsafe { cpu_slice(&empty) }.is_empty());
+    }
+
+    #[test]
+    #[should_panic(expected = "contiguous Float CPU tensor")]
+    fn a_non_contiguous_buffer_is_refused() {
+        let t = Tensor::zeros([3, 4], (Kind::Float, Device::Cpu)).transpose(0, 1);
+        assert!(!t.is_contiguous());
+        // SAFETY: a fresh tensor, used by nothing else (and refused before any access).
+        let _ = unsafe { cpu_slice(&t) };
+    }
+
+    #[test]
+    #[should_panic(expected = "contiguous Float CPU tensor")]
+    fn a_buffer_of_another_kind_is_refused() {
+        let t = Tensor::zeros([4], (Kind::Double, Device::Cpu));
+        // SAFETY: a fresh tensor, used by nothing else (and refused before any access).
+        let _ = unsafe { cpu_slice(&t) };
     }
 
     #[test]

@@ -49,8 +49,8 @@ use crate::losses::{a2c_loss, margin_imitation, nll_imitation};
 use crate::nets::{ActionGrid, ActorCritic};
 use crate::per::{PerSnapshot, PrioritizedReplay, Sample};
 use crate::returns::td_targets;
-use crate::train::profile::{Part, span};
 use crate::train::rollout::Segment;
+use crate::train::timing::{Part, span};
 use crate::train::{TrainConfig, TrainError};
 
 /// One stored transition. Rewards are in env units (scaled when used).

@@ -2,7 +2,7 @@
 //! privileged ground truth, shared with the Python package, which carries no libtorch); here it
 //! becomes a [`Policy`] that evaluation and collection drive like any learned one.
 
-pub use ocirl_sim::autopilot::*;
+use ocirl_sim::autopilot::{Autopilot, AutopilotError};
 use ocirl_sim::{Action, Env, Obs};
 
 use crate::eval::{Policy, PolicyError};

@@ -675,6 +675,15 @@ mod tests {
         }
     }
 
+    /// An empty replay of `config(capacity)` with `replacement`.
+    fn replay(replacement: Replacement, capacity: usize) -> PrioritizedReplay<i32> {
+        PrioritizedReplay::new(PerConfig {
+            replacement,
+            ..config(capacity)
+        })
+        .unwrap()
+    }
+
     #[test]
     fn sum_tree_prefix_search_and_invariants() {
         let mut t = SumTree::new(5);
@@ -854,11 +863,7 @@ mod tests {
     #[test]
     fn demo_slots_survive_overfilling() {
         for replacement in [Replacement::Oldest, Replacement::LowestPriority] {
-            let mut per = PrioritizedReplay::new(PerConfig {
-                replacement,
-                ..config(8)
-            })
-            .unwrap();
+            let mut per = replay(replacement, 8);
             for d in 0..3 {
                 per.push_demo(-1 - d).unwrap();
             }
@@ -896,11 +901,7 @@ mod tests {
 
     #[test]
     fn lowest_priority_replacement_takes_the_minimum_agent_slot() {
-        let mut per = PrioritizedReplay::new(PerConfig {
-            replacement: Replacement::LowestPriority,
-            ..config(5)
-        })
-        .unwrap();
+        let mut per = replay(Replacement::LowestPriority, 5);
         per.push_demo(100).unwrap();
         for k in 0..4 {
             per.push(k).unwrap();
@@ -997,11 +998,7 @@ mod tests {
 
     #[test]
     fn snapshot_restores_identical_sampling() {
-        let mut per = PrioritizedReplay::new(PerConfig {
-            replacement: Replacement::Oldest,
-            ..config(6)
-        })
-        .unwrap();
+        let mut per = replay(Replacement::Oldest, 6);
         per.push_demo(0).unwrap();
         for k in 1..9 {
             per.push_with_td(k, k as f64 * 0.3).unwrap();

@@ -4,9 +4,13 @@
 //! # Code
 //!
 //! [`driver`] is the one training loop; each algorithm is a learner it runs: [`bc`], [`a2c`],
-//! [`a2cfd`] and [`a2cfdoc`] (the paper's Algorithm 1). Their blocks: [`rollout`] (batched
-//! acting), [`replay`] (`D^PER` and its loss), [`optim`], [`metrics`], [`checkpoint`] (the run
-//! directory and every file name in it), [`policy`] (the final policy) and [`config`].
+//! [`a2cfd`] and [`a2cfdoc`] (the paper's Algorithm 1). No learner holds another: each holds
+//! its own parts and calls the pure pieces they share. Their blocks: [`agent`] (what A2C,
+//! A2CfD and A2CfDoC's Explorer share: envs, network, optimiser, episode window, the on-policy
+//! loss, the learning rates), [`rollout`] (batched acting), [`replay`] (`D^PER` and its loss),
+//! [`optim`] (with its CPU steps, [`optim_steps`]), [`metrics`], [`checkpoint`] (the run
+//! directory and every file name in it), [`policy`] (the final policy), [`config`], and
+//! [`timing`] (where a run's time goes, for `ocirl bench train`).
 //!
 //! # Run directory
 //!
@@ -33,17 +37,18 @@
 pub mod a2c;
 pub mod a2cfd;
 pub mod a2cfdoc;
+pub mod agent;
 pub mod bc;
 pub mod checkpoint;
 pub mod config;
 pub mod driver;
-pub mod fused;
 pub mod metrics;
 pub mod optim;
+pub mod optim_steps;
 pub mod policy;
-pub mod profile;
 pub mod replay;
 pub mod rollout;
+pub mod timing;
 
 use std::path::{Path, PathBuf};
 
@@ -61,6 +66,7 @@ use crate::train::a2cfd::A2cfd;
 use crate::train::a2cfdoc::A2cfdoc;
 use crate::train::bc::Bc;
 use crate::train::driver::Context;
+use crate::trust::TrustCheck;
 
 /// Errors of training and of trained policies.
 #[derive(Debug, thiserror::Error)]
@@ -252,31 +258,6 @@ pub struct CurvePoint {
     pub success_rate: Option<f64>,
 }
 
-/// One trust-region check of A2CfDoC, as logged to `checks.csv`. A non-finite value (a
-/// window with a non-finite reward, always rejected) is written to JSON as `null` and read
-/// back as NaN, so such a check never makes a checkpoint unreadable.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct TrustCheckRow {
-    /// Env step of the check.
-    pub step: u64,
-    /// Explorer's reward summed over the window.
-    #[serde(deserialize_with = "nan_if_null")]
-    pub r_explorer: f64,
-    /// Expert's reward summed over the window.
-    #[serde(deserialize_with = "nan_if_null")]
-    pub r_expert: f64,
-    /// The margin the difference was compared with.
-    #[serde(deserialize_with = "nan_if_null")]
-    pub threshold: f64,
-    /// Whether the Expert took the Explorer's weights.
-    pub accepted: bool,
-}
-
-/// An `f64` that serde_json wrote as `null` (it writes non-finite numbers so) is NaN.
-fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
 /// The result of [`train`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainSummary {
@@ -287,7 +268,7 @@ pub struct TrainSummary {
     /// The learning curve.
     pub curve: Vec<CurvePoint>,
     /// A2CfDoC's trust-region checks (empty otherwise).
-    pub trust_checks: Vec<TrustCheckRow>,
+    pub trust_checks: Vec<TrustCheck>,
     /// Env steps.
     pub env_steps: u64,
     /// Gradient updates.
@@ -358,24 +339,4 @@ pub(crate) fn seed_torch_for_update(seed: u64, update: u64) {
     tch::manual_seed(
         (ocirl_sim::seed::derive(seed, ocirl_sim::seed::Purpose::Dropout, update) >> 1) as i64,
     );
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn check_rows_with_non_finite_values_round_trip() {
-        let row = TrustCheckRow {
-            step: 7,
-            r_explorer: f64::NAN,
-            r_expert: 1.25,
-            threshold: f64::INFINITY,
-            accepted: false,
-        };
-        let json = serde_json::to_string(&row).unwrap();
-        let back: TrustCheckRow = serde_json::from_str(&json).unwrap();
-        assert!(back.r_explorer.is_nan() && back.threshold.is_nan());
-        assert_eq!((back.step, back.r_expert, back.accepted), (7, 1.25, false));
-    }
 }

@@ -3,7 +3,7 @@
 //!
 //! Each learner runs through [`crate::train::train`] itself (the same driver, envs and
 //! network as a user's run) into a temporary run directory, with the periodic evaluation off
-//! and one checkpoint at the end, under [`crate::train::profile`]. The interaction learners
+//! and one checkpoint at the end, under [`crate::train::timing`]. The interaction learners
 //! (A2C, A2CfD, A2CfDoC) are timed over their interaction phase alone (no pre-training: it is
 //! timed separately as A2CfD's offline updates), BC over its updates.
 //!
@@ -24,8 +24,8 @@ use tch::{Device, Kind, Tensor};
 
 use crate::collect::{CollectConfig, collect_demos};
 use crate::dataset::Dataset;
-use crate::nets::{ObsShape, TrunkConfig};
-use crate::train::profile::{Profile, TimeSplit};
+use crate::nets::{ObsShape, TrunkConfig, conv_shapes};
+use crate::train::timing::{TimeSplit, Timing};
 use crate::train::{Algo, TrainConfig, TrainError, TrainOptions, train};
 
 /// What to benchmark.
@@ -198,21 +198,21 @@ pub fn run_train_bench(
     })
 }
 
-/// Trains `config` once under the profiler.
+/// Trains `config` once under the timer ([`Timing`]).
 fn measure(
     config: &TrainConfig,
     demos: Option<&Dataset>,
     phase: &'static str,
 ) -> Result<LearnerBench, TrainError> {
     let dir = tempfile::tempdir().map_err(|e| TrainError::io(&std::env::temp_dir(), e))?;
-    let profile = Profile::start();
+    let timing = Timing::start();
     let summary = train(
         config,
         demos,
         &dir.path().join("run"),
         TrainOptions::default(),
     );
-    let split = profile.stop();
+    let split = timing.stop();
     let summary = summary?;
     let offline = phase == "offline";
     let env_steps = if offline { 0 } else { summary.env_steps };
@@ -239,22 +239,15 @@ fn row_flops(config: &TrainConfig, obs: ObsShape) -> f64 {
     let net = &config.net;
     let trunk = net.trunk.hidden().to_vec();
     // The input of the fully connected layers, and the convolutions' work before them.
-    let (obs_dim, conv_flops) = match (&net.trunk, obs) {
-        (
-            TrunkConfig::Cnn { convs, .. },
-            ObsShape::Raster {
-                channels,
-                height,
-                width,
-                extra,
-            },
-        ) => {
-            let (mut c, mut h, mut w, mut flops) = (channels, height, width, 0.0);
-            for l in convs {
-                (h, w) = l.output_size(h, w);
-                flops += 2.0 * (h * w * l.out_channels * l.kernel * l.kernel * c) as f64;
-                c = l.out_channels;
+    let (obs_dim, conv_flops) = match (&net.trunk, obs.raster()) {
+        (TrunkConfig::Cnn { convs, .. }, Some((raster, extra))) => {
+            let shapes = conv_shapes(convs, raster);
+            let mut flops = 0.0;
+            for (l, s) in convs.iter().zip(shapes.windows(2)) {
+                let ((c, _, _), (out_c, h, w)) = (s[0], s[1]);
+                flops += 2.0 * (h * w * out_c * l.kernel * l.kernel * c) as f64;
             }
+            let (c, h, w) = shapes[shapes.len() - 1];
             (c * h * w + extra, flops)
         }
         _ => (obs.flat_dim(), 0.0),

@@ -38,15 +38,15 @@
 //! Eq. (3) clips the objective's ratio in a PPO-like form, which has no ratio in A2C; the issue
 //! and Algorithm 1's text ("Gradient Value Clipping instead of Gradient Norm Scaling") make it
 //! value clipping of the Explorer's gradients at `eps = alpha / beta` (eq. 2,
-//! [`losses::expert_gradient_clip`](crate::losses::expert_gradient_clip)): call
-//! [`clip_grad_value`] between `backward` and the optimizer step.
+//! [`losses::expert_gradient_clip`](crate::losses::expert_gradient_clip)), validated with the
+//! config ([`TrustConfig::validate`]) and read once ([`TrustConfig::clip_value`]); the clip
+//! itself is [`Optimizer::clip_grad_value`](crate::train::optim::Optimizer::clip_grad_value),
+//! between `backward` and the optimizer step.
 
 use std::collections::VecDeque;
 use std::fmt;
-use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
-use tch::nn;
 
 use crate::losses::expert_gradient_clip;
 
@@ -82,21 +82,14 @@ pub enum TrustError {
         /// The rejected window.
         window: TrustWindow,
     },
-    /// A gradient clipping threshold that is not a finite positive number.
-    #[error("gradient clip value {eps}: must be finite and > 0")]
+    /// `alpha / beta`, the gradient clip of eq. (2), is not a finite positive number (each
+    /// being finite and positive, their ratio can still overflow or underflow).
+    #[error(
+        "trust.alpha / trust.beta = {eps}: the gradient clip of eq. (2) must be finite and > 0"
+    )]
     ClipValue {
         /// The rejected value.
         eps: f64,
-    },
-    /// A string that names no option (from `FromStr`).
-    #[error("{what} = {got:?}: expected {expected}")]
-    Parse {
-        /// Which option.
-        what: &'static str,
-        /// What was given.
-        got: String,
-        /// What is accepted.
-        expected: &'static str,
     },
 }
 
@@ -122,25 +115,10 @@ impl fmt::Display for TrustCheckKind {
     }
 }
 
-impl FromStr for TrustCheckKind {
-    type Err = TrustError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "two_sided" => Ok(TrustCheckKind::TwoSided),
-            "one_sided" => Ok(TrustCheckKind::OneSided),
-            _ => Err(TrustError::Parse {
-                what: "trust.kind",
-                got: s.to_owned(),
-                expected: "\"two_sided\" or \"one_sided\"",
-            }),
-        }
-    }
-}
-
 /// Over what the cumulative rewards `R_Explorer` and `R_Expert` are taken.
 ///
-/// Serde (TOML): `window = { steps = 10000 }` or `window = { episodes = 5 }`; `FromStr` and
-/// `Display`: `"steps:10000"` or `"episodes:5"`.
+/// Serde (TOML): `window = { steps = 10000 }` or `window = { episodes = 5 }`; `Display`:
+/// `"steps:10000"` or `"episodes:5"`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TrustWindow {
@@ -173,24 +151,6 @@ impl fmt::Display for TrustWindow {
     }
 }
 
-impl FromStr for TrustWindow {
-    type Err = TrustError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let bad = || TrustError::Parse {
-            what: "trust.window",
-            got: s.to_owned(),
-            expected: "\"steps:N\" or \"episodes:N\" with N a positive integer",
-        };
-        let (unit, n) = s.split_once(':').ok_or_else(bad)?;
-        let n: u64 = n.trim().parse().map_err(|_| bad())?;
-        match unit.trim() {
-            "steps" => Ok(TrustWindow::Steps(n)),
-            "episodes" => Ok(TrustWindow::Episodes(n)),
-            _ => Err(bad()),
-        }
-    }
-}
-
 /// How `beta` becomes the check's threshold. Serde: `"absolute"` | `"fraction_of_expert"`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -211,21 +171,6 @@ impl fmt::Display for BetaScale {
             BetaScale::Absolute => "absolute",
             BetaScale::FractionOfExpert => "fraction_of_expert",
         })
-    }
-}
-
-impl FromStr for BetaScale {
-    type Err = TrustError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "absolute" => Ok(BetaScale::Absolute),
-            "fraction_of_expert" => Ok(BetaScale::FractionOfExpert),
-            _ => Err(TrustError::Parse {
-                what: "trust.scale",
-                got: s.to_owned(),
-                expected: "\"absolute\" or \"fraction_of_expert\"",
-            }),
-        }
     }
 }
 
@@ -293,6 +238,10 @@ impl TrustConfig {
         if !(self.alpha.is_finite() && self.alpha > 0.0) {
             return Err(TrustError::Alpha { alpha: self.alpha });
         }
+        let eps = self.clip_value();
+        if !(eps.is_finite() && eps > 0.0) {
+            return Err(TrustError::ClipValue { eps });
+        }
         match self.window {
             TrustWindow::Steps(0) | TrustWindow::Episodes(0) => Err(TrustError::EmptyWindow {
                 window: self.window,
@@ -301,25 +250,38 @@ impl TrustConfig {
         }
     }
 
-    /// `eps = alpha / beta` (eq. 2), via [`expert_gradient_clip`].
+    /// `eps = alpha / beta` (eq. 2, [`expert_gradient_clip`]): the bound of the Explorer's
+    /// gradient components. Finite and positive in a validated config.
     pub fn clip_value(&self) -> f64 {
         expert_gradient_clip(self.alpha, self.beta)
     }
 }
 
-/// One trust-region check, as logged (`checks.csv`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// One trust-region check, as logged (`checks.csv`, the checkpoint's state, the training
+/// summary). A non-finite value (a window with a non-finite reward, always rejected) is
+/// written to JSON as `null` and read back as NaN, so such a check never makes a checkpoint
+/// unreadable.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrustCheck {
-    /// Env steps recorded by this [`TrustRegion`] up to and including the window's last step.
+    /// Env steps recorded by this [`TrustRegion`] up to and including the window's last step
+    /// (in a training run: the Explorer's env steps in the interaction phase).
     pub step: u64,
     /// The Explorer's cumulative reward over the window (NaN if it had a non-finite reward).
+    #[serde(deserialize_with = "nan_if_null")]
     pub r_explorer: f64,
     /// The Expert's cumulative reward over the window (NaN if it had a non-finite reward).
+    #[serde(deserialize_with = "nan_if_null")]
     pub r_expert: f64,
     /// The threshold the difference was held to (`beta` or `beta * |R_Expert|`).
+    #[serde(deserialize_with = "nan_if_null")]
     pub threshold: f64,
     /// Whether the Expert takes the Explorer's weights.
     pub accepted: bool,
+}
+
+/// An `f64` that serde_json wrote as `null` (it writes non-finite numbers so) is NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// What the caller does after [`TrustRegion::record`].
@@ -514,12 +476,6 @@ impl TrustRegion {
         &self.config
     }
 
-    /// `eps = alpha / beta` (eq. 2), via [`expert_gradient_clip`]: the bound for
-    /// [`clip_grad_value`] on the Explorer's gradients.
-    pub fn clip_value(&self) -> f64 {
-        self.config.clip_value()
-    }
-
     /// Env steps recorded since construction.
     pub fn steps(&self) -> u64 {
         self.steps
@@ -615,27 +571,22 @@ impl TrustRegion {
     }
 }
 
-/// A usable value-clip bound: finite and positive ([`TrustError::ClipValue`] otherwise).
-pub fn check_clip_value(eps: f64) -> Result<(), TrustError> {
-    if eps.is_finite() && eps > 0.0 {
-        Ok(())
-    } else {
-        Err(TrustError::ClipValue { eps })
-    }
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-/// Clamps every defined gradient of `vs`'s trainable variables elementwise to `[-eps, eps]`
-/// (gradient *value* clipping, eq. 2-3, not norm scaling), in place. Call it after `backward`
-/// and before the optimizer step. Variables without a gradient are left alone.
-pub fn clip_grad_value(vs: &nn::VarStore, eps: f64) -> Result<(), TrustError> {
-    check_clip_value(eps)?;
-    tch::no_grad(|| {
-        for var in vs.trainable_variables() {
-            let mut grad = var.grad();
-            if grad.defined() {
-                let _ = grad.clamp_(-eps, eps);
-            }
-        }
-    });
-    Ok(())
+    #[test]
+    fn checks_with_non_finite_values_round_trip() {
+        let row = TrustCheck {
+            step: 7,
+            r_explorer: f64::NAN,
+            r_expert: 1.25,
+            threshold: f64::INFINITY,
+            accepted: false,
+        };
+        let json = serde_json::to_string(&row).unwrap();
+        let back: TrustCheck = serde_json::from_str(&json).unwrap();
+        assert!(back.r_explorer.is_nan() && back.threshold.is_nan());
+        assert_eq!((back.step, back.r_expert, back.accepted), (7, 1.25, false));
+    }
 }

@@ -12,7 +12,7 @@ use tch::Tensor;
 use crate::nets::{ActorCritic, standard_normal};
 use crate::returns::Rollout;
 use crate::train::metrics::EpisodeWindow;
-use crate::train::profile::{Part, span};
+use crate::train::timing::{Part, span};
 use crate::train::{TrainConfig, TrainError};
 
 /// The standard-normal action noise of a segment of `steps` steps in `envs` envs, drawn from

@@ -1,13 +1,13 @@
 //! Where a training run's time goes: wall time per part of an update (env stepping, acting
 //! forward passes, loss + backward, the optimiser, replay sampling), for `ocirl bench train`.
 //!
-//! The counters are process-wide and off by default: [`Profile::start`] switches them on and
-//! zeroes them, [`Profile::stop`] reads them. A [`span`] costs two `Instant::now` calls when on
+//! The counters are process-wide and off by default: [`Timing::start`] switches them on and
+//! zeroes them, [`Timing::stop`] reads them. A [`span`] costs two `Instant::now` calls when on
 //! (~50 ns, against updates of a few ms) and one thread-local read when off. Spans nest: time in an
 //! inner span (acting inside a rollout) is counted there and subtracted from the outer one, so
 //! the parts add up to at most the wall time and "other" is the rest.
 //!
-//! Spans are counted on the thread that started the profile only: the training thread. Work a
+//! Spans are counted on the thread that started the timing only: the training thread. Work a
 //! learner hands to another thread (A2CfDoC's Expert acts on its own) overlaps the training
 //! thread's; the training thread's wait for it, if any, is "other".
 
@@ -51,7 +51,7 @@ impl Part {
 static NANOS: [AtomicU64; PARTS] = [const { AtomicU64::new(0) }; PARTS];
 
 thread_local! {
-    /// Whether this thread is the profiled one.
+    /// Whether this thread is the timed one.
     static ON: Cell<bool> = const { Cell::new(false) };
     /// Nanoseconds spent in spans nested inside the innermost open span of this thread.
     static INNER: Cell<u64> = const { Cell::new(0) };
@@ -63,7 +63,7 @@ pub struct Span {
     open: Option<(Part, Instant, u64)>,
 }
 
-/// Opens a span of `part` (a no-op unless profiling is on).
+/// Opens a span of `part` (a no-op unless timing is on).
 #[inline]
 pub fn span(part: Part) -> Span {
     if !ON.with(Cell::get) {
@@ -86,7 +86,7 @@ impl Drop for Span {
     }
 }
 
-/// Seconds per part of a profiled stretch of training, and its wall time.
+/// Seconds per part of a timed stretch of training, and its wall time.
 #[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
 pub struct TimeSplit {
     /// Wall seconds of the stretch.
@@ -119,25 +119,25 @@ impl TimeSplit {
     }
 }
 
-/// A profiled stretch (see the [module documentation](self)).
-pub struct Profile {
+/// A timed stretch (see the [module documentation](self)).
+pub struct Timing {
     start: Instant,
 }
 
-impl Profile {
-    /// Zeroes the counters and switches profiling on.
+impl Timing {
+    /// Zeroes the counters and switches timing on.
     pub fn start() -> Self {
         for n in &NANOS {
             n.store(0, Ordering::Relaxed);
         }
         INNER.with(|c| c.set(0));
         ON.with(|on| on.set(true));
-        Profile {
+        Timing {
             start: Instant::now(),
         }
     }
 
-    /// Switches profiling off and returns the split since [`Profile::start`].
+    /// Switches timing off and returns the split since [`Timing::start`].
     pub fn stop(self) -> TimeSplit {
         let wall = self.start.elapsed();
         ON.with(|on| on.set(false));
@@ -172,7 +172,7 @@ mod tests {
 
     #[test]
     fn nested_spans_are_counted_once() {
-        let p = Profile::start();
+        let p = Timing::start();
         {
             let _outer = span(Part::Env);
             busy(Duration::from_millis(20));
@@ -190,7 +190,7 @@ mod tests {
         assert!(s.env_s < 0.0295 + (s.wall_s - 0.05), "{s:?}");
         // Off, and on other threads: nothing is counted.
         drop(span(Part::Optim));
-        let again = Profile::start();
+        let again = Timing::start();
         std::thread::spawn(|| {
             let _s = span(Part::Optim);
             busy(Duration::from_millis(5));

@@ -179,7 +179,7 @@ impl Learner for Bc<'_> {
         self.opt
             .set_lr(bc.lr_schedule.at(bc.lr, u.number, bc.updates));
         let loss = {
-            let _s = crate::train::profile::span(crate::train::profile::Part::LossBackward);
+            let _s = crate::train::timing::span(crate::train::timing::Part::LossBackward);
             let _generator = torch_generator();
             seed_torch_for_update(self.config.seed, u.number);
             bc_loss(&self.net.net, &o, &a, bc.loss, true)?

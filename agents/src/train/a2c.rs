@@ -1,0 +1,96 @@
+//! A2C: synchronous n-step advantage actor-critic on a `VecEnv` (eq. 4-5), Stable-Baselines3's
+//! defaults (RMSprop lr 7e-4 alpha 0.99 eps 1e-5, 5 steps, gamma 0.99, value coefficient 0.5,
+//! gradient-norm clip 0.5).
+//!
+//! Each update: act for `a2c.n_steps` in every env with one batched forward per step; compute
+//! n-step returns and advantages (truncated episodes bootstrap from `V` of their real final
+//! observation); evaluate the actions again, with gradient, in the evaluation mode they were
+//! sampled in (`agent::onpolicy_terms`); minimise the A2C loss; clip the gradient norm; step. The
+//! agent and these pure steps are shared with A2CfD and A2CfDoC ([`crate::train::agent`]).
+//!
+//! A2CfD's interaction phase is this update with a replayed mini-batch added
+//! ([`crate::train::a2cfd`]).
+
+use crate::dataset::Dataset;
+use crate::train::agent::{self, Agent, interaction_lr, onpolicy_terms, stage_lr};
+use crate::train::checkpoint::{Loader, Saver};
+use crate::train::driver::{
+    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite, row,
+};
+use crate::train::metrics::MetricsRow;
+use crate::train::{Phase, TrainConfig, TrainError};
+
+/// A2C's learner: one [`Agent`].
+pub(crate) struct A2c<'a> {
+    pub config: &'a TrainConfig,
+    pub agent: Agent,
+}
+
+impl<'a> A2c<'a> {
+    /// The envs, network and optimiser of `config`.
+    pub fn new(config: &'a TrainConfig, demos: Option<&Dataset>) -> Result<Self, TrainError> {
+        Ok(A2c {
+            config,
+            agent: Agent::new(config, demos)?,
+        })
+    }
+}
+
+impl Learner for A2c<'_> {
+    fn plan(&self) -> Plan {
+        agent::plan(self.config, None)
+    }
+
+    fn env(&self) -> &ocirl_sim::Env {
+        self.agent.envs.env()
+    }
+
+    fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
+        self.agent.load(ck, "policy")
+    }
+
+    fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
+        self.agent.save_net_and_optim(ck)?;
+        ck.window("policy", &self.agent.window);
+        Ok(())
+    }
+
+    /// `a2c.lr` ([`stage_lr`]).
+    fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
+        self.agent.opt.set_lr(stage_lr(self.config, phase));
+        Ok(())
+    }
+
+    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
+        self.agent.envs.reset(env_seed)
+    }
+
+    /// Act, the on-policy loss, a norm-clipped step.
+    fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
+        let (config, agent) = (self.config, &mut self.agent);
+        let noise = agent::noise(config, u.rng);
+        let seg = agent.play(noise.as_deref(), config)?;
+        let onpolicy = onpolicy_terms(&agent.net, &seg, config)?;
+        let mut terms: Terms = agent::named(&onpolicy, "");
+        let total = finite(u.number, "the loss", &onpolicy.total)?;
+        terms.push(("total".into(), total));
+        agent.opt.set_lr(interaction_lr(config, u.env_steps));
+        let norm = agent.opt.descend(&onpolicy.total, config.a2c.max_grad_norm);
+        terms.push(("grad_norm".into(), norm));
+        Ok(Step::played(&seg, terms))
+    }
+
+    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
+        Ok(vec![row(
+            c,
+            "policy",
+            &self.agent.window,
+            &self.agent.net,
+            losses,
+        )])
+    }
+
+    fn evaluated(&self) -> &Net {
+        &self.agent.net
+    }
+}

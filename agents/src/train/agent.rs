@@ -1,0 +1,174 @@
+//! What A2C, A2CfD and A2CfDoC's Explorer have in common: an `Agent` (its envs, network,
+//! optimiser and episode window), and the pure pieces of their updates: the run's stages
+//! (`plan`), the learning rates (`stage_lr`, `interaction_lr`, `pretrain_lr`), the action
+//! noise (`noise`) and the on-policy loss terms (`onpolicy_terms`, eq. 4-5).
+//!
+//! Each learner holds its own parts and calls these; none reaches into another learner.
+
+use rand_chacha::ChaCha8Rng;
+use tch::Tensor;
+
+use crate::dataset::Dataset;
+use crate::losses::{A2cTerms, a2c_loss};
+use crate::returns::gae;
+use crate::train::checkpoint::{Loader, NET_FILE, Saver};
+use crate::train::driver::{Net, Plan, Terms};
+use crate::train::metrics::EpisodeWindow;
+use crate::train::optim::{OptimKind, Optimizer};
+use crate::train::policy::obs_shape;
+use crate::train::rollout::{Rollouts, Segment, draw_noise};
+use crate::train::timing::{Part, span};
+use crate::train::{Phase, TrainConfig, TrainError};
+
+/// An agent that acts and learns: its envs, its network with A2C's RMSprop, and the window of
+/// its finished training episodes.
+pub(crate) struct Agent {
+    pub envs: Rollouts,
+    pub net: Net,
+    pub opt: Optimizer,
+    pub window: EpisodeWindow,
+}
+
+impl Agent {
+    /// The envs, network and optimiser of `config`; `demos`, when given, must fit the envs.
+    pub fn new(config: &TrainConfig, demos: Option<&Dataset>) -> Result<Self, TrainError> {
+        let envs = Rollouts::of(config)?;
+        if let Some(demos) = demos {
+            demos.check_compatible(&crate::train::env_spec(envs.env()))?;
+        }
+        let net = Net::seeded(obs_shape(envs.env()), config)?;
+        let opt = rmsprop(&net, config);
+        Ok(Agent {
+            envs,
+            net,
+            opt,
+            window: EpisodeWindow::new(config.log.window_episodes),
+        })
+    }
+
+    /// Plays a segment with the given noise ([`Rollouts::play`]).
+    pub fn play(
+        &mut self,
+        noise: Option<&[f32]>,
+        config: &TrainConfig,
+    ) -> Result<Segment, TrainError> {
+        self.envs
+            .play(&self.net.net, noise, config, &mut self.window)
+    }
+
+    /// Takes over the network, the optimiser and the episode window of `series` from `ck`.
+    pub fn load(&mut self, ck: &Loader<'_>, series: &str) -> Result<(), TrainError> {
+        ck.net(NET_FILE, &mut self.net)?;
+        ck.optim(&mut self.opt)?;
+        ck.window(series, &mut self.window);
+        Ok(())
+    }
+
+    /// Saves the network and the optimiser into `ck`.
+    pub fn save_net_and_optim(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
+        ck.net(NET_FILE, &self.net)?;
+        ck.optim(&self.opt)
+    }
+}
+
+/// The RMSprop of A2C (`a2c.lr`, `a2c.rms_alpha`, `a2c.rms_eps`) over `net`, with zeroed
+/// moments.
+pub(crate) fn rmsprop(net: &Net, config: &TrainConfig) -> Optimizer {
+    Optimizer::new(
+        &net.vs,
+        OptimKind::RmsProp {
+            alpha: config.a2c.rms_alpha,
+            eps: config.a2c.rms_eps,
+        },
+        config.a2c.lr,
+    )
+}
+
+/// The run of A2C, A2CfD and A2CfDoC: `pretrain_updates` of pre-training (none for A2C), then
+/// the interaction updates of the env-step budget.
+pub(crate) fn plan(config: &TrainConfig, pretrain_updates: Option<u64>) -> Plan {
+    let per = (config.a2c.num_envs * config.a2c.n_steps) as u64;
+    let interaction = (Phase::Train, config.env_steps.div_ceil(per));
+    Plan {
+        stages: match pretrain_updates {
+            None => vec![interaction],
+            Some(k) => vec![(Phase::Pretrain, k), interaction],
+        },
+        env_steps: config.env_steps,
+    }
+}
+
+/// The learning rate a stage starts with: `fd.pretrain_lr` in pre-training, `a2c.lr` in the
+/// interaction.
+pub(crate) fn stage_lr(config: &TrainConfig, phase: Phase) -> f64 {
+    match phase {
+        Phase::Pretrain => config.fd.pretrain_lr,
+        Phase::Train => config.a2c.lr,
+    }
+}
+
+/// The interaction's learning rate for an update after `env_steps` of the budget
+/// (`a2c.lr_schedule`).
+pub(crate) fn interaction_lr(config: &TrainConfig, env_steps: u64) -> f64 {
+    config.a2c.lr_at(env_steps, config.env_steps)
+}
+
+/// Pre-training's learning rate at update `update` of its `fd.pretrain_updates`
+/// (`fd.pretrain_lr_schedule`).
+pub(crate) fn pretrain_lr(config: &TrainConfig, update: u64) -> f64 {
+    let fd = &config.fd;
+    fd.pretrain_lr_schedule
+        .at(fd.pretrain_lr, update, fd.pretrain_updates)
+}
+
+/// The action noise of a segment ([`draw_noise`]) when `a2c.stochastic`, else `None` (the
+/// agent takes its mean action).
+pub(crate) fn noise(config: &TrainConfig, rng: &mut ChaCha8Rng) -> Option<Vec<f32>> {
+    let a = &config.a2c;
+    a.stochastic.then(|| draw_noise(rng, a.n_steps, a.num_envs))
+}
+
+/// The on-policy A2C loss of a segment (eq. 4-5), from one forward pass in evaluation mode.
+///
+/// Evaluation mode (dropout off, batch norm on its running statistics) is the mode the
+/// actions were sampled in ([`Rollouts::play`]), so `log pi(a|s)` is the log-probability
+/// under the policy that acted, as the policy gradient requires, and `V(s)` is the function
+/// that bootstrapped the returns (in training mode, batch norm's statistics of the segment
+/// and a fresh dropout mask moved the mean far enough for A2C not to learn: see the README).
+/// Dropout and batch norm stay active in BC only.
+pub(crate) fn onpolicy_terms(
+    net: &Net,
+    seg: &Segment,
+    config: &TrainConfig,
+) -> Result<A2cTerms, TrainError> {
+    let adv = gae(
+        &seg.rollout(),
+        config.a2c.gamma as f32,
+        config.a2c.gae_lambda as f32,
+    )?;
+    let _s = span(Part::LossBackward);
+    let n = (seg.t * seg.b) as i64;
+    let obs = Tensor::from_slice(&seg.obs).reshape([n, seg.dim as i64]);
+    let actions = Tensor::from_slice(&seg.actions).reshape([n, 2]);
+    let e = net.net.evaluate_actions(&obs, &actions, false)?;
+    let returns = Tensor::from_slice(&adv.returns);
+    let advantages = Tensor::from_slice(&adv.advantages);
+    Ok(a2c_loss(
+        &e.log_prob,
+        &e.entropy,
+        &e.value,
+        &returns,
+        &advantages,
+        None,
+        &config.a2c.loss,
+    )?)
+}
+
+/// The logged values of on-policy terms, each name with `prefix` before it.
+pub(crate) fn named(onpolicy: &A2cTerms, prefix: &str) -> Terms {
+    onpolicy
+        .values()
+        .into_iter()
+        .map(|(k, v)| (format!("{prefix}{k}"), v))
+        .collect()
+}
