@@ -176,6 +176,25 @@ pub enum PerError {
     },
 }
 
+/// Sets leaf `i` of a tree of `size` leaf slots (`capacity` of them used; leaves from `size`,
+/// node `k`'s children at `2k` and `2k + 1`) to `value`, and recomputes each ancestor as
+/// `combine` of its children.
+fn set_leaf(
+    nodes: &mut [f64],
+    size: usize,
+    capacity: usize,
+    (i, value): (usize, f64),
+    combine: fn(f64, f64) -> f64,
+) {
+    assert!(i < capacity, "leaf {i} out of range");
+    let mut k = i + size;
+    nodes[k] = value;
+    while k > 1 {
+        k /= 2;
+        nodes[k] = combine(nodes[2 * k], nodes[2 * k + 1]);
+    }
+}
+
 /// A binary tree over `capacity` leaves whose inner nodes hold the sum of their children, for
 /// `O(log n)` updates and prefix-sum search. Sums are `f64` and inner nodes are recomputed from
 /// their children on every update (never incremented), so no rounding drift accumulates.
@@ -205,13 +224,13 @@ impl SumTree {
 
     /// Sets leaf `i` to `value` (>= 0) and updates its ancestors.
     pub fn set(&mut self, i: usize, value: f64) {
-        assert!(i < self.capacity, "leaf {i} out of range");
-        let mut k = i + self.size;
-        self.nodes[k] = value;
-        while k > 1 {
-            k /= 2;
-            self.nodes[k] = self.nodes[2 * k] + self.nodes[2 * k + 1];
-        }
+        set_leaf(
+            &mut self.nodes,
+            self.size,
+            self.capacity,
+            (i, value),
+            |a, b| a + b,
+        );
     }
 
     /// Leaf `i`.
@@ -276,13 +295,13 @@ impl MinTree {
 
     /// Sets leaf `i` to `value` and updates its ancestors.
     pub fn set(&mut self, i: usize, value: f64) {
-        assert!(i < self.capacity, "leaf {i} out of range");
-        let mut k = i + self.size;
-        self.nodes[k] = value;
-        while k > 1 {
-            k /= 2;
-            self.nodes[k] = self.nodes[2 * k].min(self.nodes[2 * k + 1]);
-        }
+        set_leaf(
+            &mut self.nodes,
+            self.size,
+            self.capacity,
+            (i, value),
+            f64::min,
+        );
     }
 
     /// Leaf `i`.

@@ -12,10 +12,10 @@
 //! ([`crate::train::a2cfd`]).
 
 use crate::dataset::Dataset;
-use crate::train::agent::{self, Agent, interaction_lr, onpolicy_terms, stage_lr};
+use crate::train::agent::{self, Agent, onpolicy_terms, stage_lr};
 use crate::train::checkpoint::{Loader, Saver};
 use crate::train::driver::{
-    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite, row,
+    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite,
 };
 use crate::train::metrics::MetricsRow;
 use crate::train::{Phase, TrainConfig, TrainError};
@@ -74,20 +74,13 @@ impl Learner for A2c<'_> {
         let mut terms: Terms = agent::named(&onpolicy, "");
         let total = finite(u.number, "the loss", &onpolicy.total)?;
         terms.push(("total".into(), total));
-        agent.opt.set_lr(interaction_lr(config, u.env_steps));
-        let norm = agent.opt.descend(&onpolicy.total, config.a2c.max_grad_norm);
+        let norm = agent.interaction_step(&onpolicy.total, config, u.env_steps);
         terms.push(("grad_norm".into(), norm));
         Ok(Step::played(&seg, terms))
     }
 
     fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
-        Ok(vec![row(
-            c,
-            "policy",
-            &self.agent.window,
-            &self.agent.net,
-            losses,
-        )])
+        Ok(vec![self.agent.policy_row(c, losses)])
     }
 
     fn evaluated(&self) -> &Net {

@@ -19,13 +19,13 @@ use tch::Tensor;
 
 use crate::dataset::Dataset;
 use crate::losses::A2cTerms;
-use crate::train::agent::{self, Agent, interaction_lr, onpolicy_terms, pretrain_lr, stage_lr};
+use crate::train::agent::{self, Agent, onpolicy_terms, pretrain_lr, stage_lr};
 use crate::train::checkpoint::{CHECKPOINT_DIR, CONFIG_FILE, Loader, Saver, State, read_state};
 use crate::train::driver::{
-    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite, row,
+    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite,
 };
 use crate::train::metrics::MetricsRow;
-use crate::train::replay::Replay;
+use crate::train::replay::{Replay, ReplayedLoss, replayed_loss};
 use crate::train::{Algo, Phase, TrainConfig, TrainError};
 
 /// A2CfD's learner: one [`Agent`] and the replay `D^PER`.
@@ -104,23 +104,17 @@ impl Learner for A2cfd<'_> {
         let seg = agent.play(noise.as_deref(), config)?;
         let onpolicy = onpolicy_terms(&agent.net, &seg, config)?;
         replay.push_segment(&seg)?;
-        let replayed = replay.step_loss(&agent.net.net, config, u.rng, u.env_steps)?;
-        let (total, mut terms) = loss(&onpolicy, replayed, config, u.number, "the loss")?;
-        agent.opt.set_lr(interaction_lr(config, u.env_steps));
-        let norm = agent.opt.descend(&total, config.a2c.max_grad_norm);
-        replay.commit_priorities()?;
+        let sampled = replay.sample(&agent.net.net, config, u.rng, u.env_steps)?;
+        let replayed = replayed_loss(&agent.net.net, &sampled, config)?;
+        let (total, mut terms) = loss(&onpolicy, &replayed, config, u.number, "the loss")?;
+        let norm = agent.interaction_step(&total, config, u.env_steps);
+        replay.set_priorities(&sampled.slots, &replayed.td)?;
         terms.push(("grad_norm".into(), norm));
         Ok(Step::played(&seg, terms))
     }
 
     fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
-        Ok(vec![row(
-            c,
-            "policy",
-            &self.agent.window,
-            &self.agent.net,
-            losses,
-        )])
+        Ok(vec![self.agent.policy_row(c, losses)])
     }
 
     fn evaluated(&self) -> &Net {
@@ -137,30 +131,35 @@ pub(crate) fn pretrain_update(
     config: &TrainConfig,
     u: Update<'_>,
 ) -> Result<Step, TrainError> {
-    let (loss, mut terms) = replay.step_loss(&agent.net.net, config, u.rng, u.env_steps)?;
+    let sampled = replay.sample(&agent.net.net, config, u.rng, u.env_steps)?;
+    let ReplayedLoss {
+        total: loss,
+        mut terms,
+        td,
+    } = replayed_loss(&agent.net.net, &sampled, config)?;
     let total = finite(u.number, "the pre-training loss", &loss)?;
     agent.opt.set_lr(pretrain_lr(config, u.number));
     let norm = agent.opt.descend(&loss, config.a2c.max_grad_norm);
-    replay.commit_priorities()?;
+    replay.set_priorities(&sampled.slots, &td)?;
     terms.push(("total".into(), total));
     terms.push(("grad_norm".into(), norm));
     Ok(Step::offline(terms))
 }
 
 /// The loss of an interaction update (eq. 6-8): `fd.onpolicy_coef` times the on-policy loss
-/// plus the loss of the `replayed` mini-batch ([`Replay::step_loss`]); with its terms (the
+/// plus the loss of the `replayed` mini-batch ([`replayed_loss`]); with its terms (the
 /// on-policy ones as `onpolicy_*`, the replayed ones, `total` checked finite at update
 /// `update`, naming the loss `what`).
 pub(crate) fn loss(
     onpolicy: &A2cTerms,
-    (replayed, replayed_terms): (Tensor, Terms),
+    replayed: &ReplayedLoss,
     config: &TrainConfig,
     update: u64,
     what: &str,
 ) -> Result<(Tensor, Terms), TrainError> {
     let mut terms = agent::named(onpolicy, "onpolicy_");
-    terms.extend(replayed_terms);
-    let total = &onpolicy.total * config.fd.onpolicy_coef + &replayed;
+    terms.extend(replayed.terms.iter().cloned());
+    let total = &onpolicy.total * config.fd.onpolicy_coef + &replayed.total;
     terms.push(("total".into(), finite(update, what, &total)?));
     Ok((total, terms))
 }

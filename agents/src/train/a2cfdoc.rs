@@ -61,7 +61,7 @@ use crate::train::driver::{
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
 use crate::train::optim::backward;
 use crate::train::policy::{BorrowedPolicy, obs_shape};
-use crate::train::replay::Replay;
+use crate::train::replay::{Replay, replayed_loss};
 use crate::train::rollout::{Rollouts, Segment, draw_noise};
 use crate::train::{Phase, TrainConfig, TrainError};
 use crate::trust::{TrustCheck, TrustDecision, TrustRegion};
@@ -166,17 +166,17 @@ impl Learner for A2cfdoc<'_> {
         let (seg, expert_seg) = self.act(&mut u)?;
         // Lines 14-16: the on-policy loss of the Explorer's segment; its transitions go into
         // the replay (the Expert's too with `doc.store_expert_transitions`); a prioritized
-        // mini-batch is sampled and its loss (eq. 6-8) added: A2CfD's loss.
+        // mini-batch is sampled and its loss (DQfD's, eq. 6-8) added: A2CfD's loss.
         let onpolicy = onpolicy_terms(&self.explorer.net, &seg, config)?;
         self.replay.push_segment(&seg)?;
         if config.doc.store_expert_transitions {
             self.replay.push_segment(&expert_seg)?;
         }
-        let replayed = self
-            .replay
-            .step_loss(&self.explorer.net.net, config, u.rng, u.env_steps)?;
+        let net = &self.explorer.net.net;
+        let sampled = self.replay.sample(net, config, u.rng, u.env_steps)?;
+        let replayed = replayed_loss(net, &sampled, config)?;
         let what = "the Explorer's loss";
-        let (total, mut terms) = a2cfd::loss(&onpolicy, replayed, config, u.number, what)?;
+        let (total, mut terms) = a2cfd::loss(&onpolicy, &replayed, config, u.number, what)?;
         // Line 17: a gradient step with value-clipped gradients (eq. 2).
         let opt = &mut self.explorer.opt;
         opt.zero_grad();
@@ -189,7 +189,7 @@ impl Learner for A2cfdoc<'_> {
         terms.push(("clip_fraction".into(), clipped));
         opt.set_lr(interaction_lr(config, u.env_steps));
         opt.step();
-        self.replay.commit_priorities()?;
+        self.replay.set_priorities(&sampled.slots, &replayed.td)?;
         terms.push((
             "expert_reward_per_step".into(),
             expert_seg.reward_per_step(),
@@ -213,13 +213,7 @@ impl Learner for A2cfdoc<'_> {
     ) -> Result<Vec<MetricsRow>, TrainError> {
         let (explorer, expert) = (&self.explorer, &self.expert);
         if !self.interacting {
-            return Ok(vec![row(
-                c,
-                "policy",
-                &explorer.window,
-                &explorer.net,
-                losses,
-            )]);
+            return Ok(vec![explorer.policy_row(c, losses)]);
         }
         losses.insert("clip_value".into(), self.clip);
         let explorer = row(c, "explorer", &explorer.window, &explorer.net, losses);

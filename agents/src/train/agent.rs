@@ -12,8 +12,8 @@ use crate::dataset::Dataset;
 use crate::losses::{A2cTerms, a2c_loss};
 use crate::returns::gae;
 use crate::train::checkpoint::{Loader, NET_FILE, Saver};
-use crate::train::driver::{Net, Plan, Terms};
-use crate::train::metrics::EpisodeWindow;
+use crate::train::driver::{Counters, Losses, Net, Plan, Terms, row};
+use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::obs_shape;
 use crate::train::rollout::{Rollouts, Segment, draw_noise};
@@ -54,6 +54,19 @@ impl Agent {
     ) -> Result<Segment, TrainError> {
         self.envs
             .play(&self.net.net, noise, config, &mut self.window)
+    }
+
+    /// An interaction update's gradient step on `loss`: the learning rate of an update after
+    /// `env_steps` of the budget ([`interaction_lr`]), then a step with the gradient norm
+    /// clipped at `a2c.max_grad_norm`; returns the norm before clipping.
+    pub fn interaction_step(&mut self, loss: &Tensor, config: &TrainConfig, env_steps: u64) -> f64 {
+        self.opt.set_lr(interaction_lr(config, env_steps));
+        self.opt.descend(loss, config.a2c.max_grad_norm)
+    }
+
+    /// The agent's metrics row at `c` as a run's one series, `policy`, with `losses`.
+    pub fn policy_row(&self, c: &Counters, losses: Losses) -> MetricsRow {
+        row(c, "policy", &self.window, &self.net, losses)
     }
 
     /// Takes over the network, the optimiser and the episode window of `series` from `ck`.

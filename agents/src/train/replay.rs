@@ -35,7 +35,7 @@
 //! diverged), and the policy gradient needs the acting policy's log-probability.
 //!
 //! New priorities `|y - V(s)|` are written after the optimiser step
-//! ([`Replay::commit_priorities`]). The importance-sampling exponent `beta` anneals with the
+//! ([`Replay::set_priorities`] with [`ReplayedLoss::td`]). The importance-sampling exponent `beta` anneals with the
 //! interaction's env steps ([`crate::per::PerConfig::beta_at`]; `beta0` through pre-training).
 
 use std::collections::BTreeMap;
@@ -170,8 +170,6 @@ pub struct Replay {
     /// the imitation terms imitate. Not saved with the replay: [`Replay::label_demos`] takes
     /// it from the dataset again after a load.
     demo_labels: Vec<[f32; 2]>,
-    /// Priorities to write after the optimiser step.
-    pending: Option<(Vec<usize>, Vec<f32>)>,
 }
 
 impl Replay {
@@ -181,7 +179,6 @@ impl Replay {
             per: PrioritizedReplay::new(config.per.clone())?,
             dim,
             demo_labels: Vec::new(),
-            pending: None,
         })
     }
 
@@ -289,22 +286,22 @@ impl Replay {
         Ok(())
     }
 
-    /// Samples a mini-batch and computes its loss (with gradient) and every term of it for
-    /// logging; remembers the new priorities. The importance-sampling exponent is
+    /// Samples a prioritized mini-batch of `fd.batch_size` for `net` (the grid actions of its
+    /// discrete head, if any). The importance-sampling exponent is
     /// [`PerConfig::beta_at`](crate::per::PerConfig::beta_at) the run's interaction env steps
     /// so far (`beta0` through pre-training, 1 at `per.beta_anneal_steps`).
-    pub fn step_loss(
-        &mut self,
+    pub fn sample(
+        &self,
         net: &ActorCritic,
         config: &TrainConfig,
         rng: &mut ChaCha8Rng,
         env_steps: u64,
-    ) -> Result<(Tensor, Vec<(String, f64)>), TrainError> {
-        let sampling = span(Part::Replay);
+    ) -> Result<Sampled, TrainError> {
+        let _s = span(Part::Replay);
         let beta = self.per.config().beta_at(env_steps);
         let sample = self.per.sample(config.fd.batch_size, beta, rng)?;
         let grid = net.action_grid().cloned();
-        let b = assemble(
+        let batch = assemble(
             &self.per,
             &sample,
             self.dim,
@@ -312,71 +309,18 @@ impl Replay {
             grid.as_ref(),
             &self.demo_labels,
         )?;
-        drop(sampling);
-        let _s = span(Part::LossBackward);
-        // Evaluation mode, like the TD target's `V(s')` below (see the module docs).
-        let e = net.evaluate_actions(&b.obs, &b.actions, false)?;
-        // The imitation term imitates the expert's labels (the A2C term below credits the
-        // actions that were taken); without noise they are the same rows and the same tensor.
-        let label_log_prob = match &b.labels {
-            Some(labels) => Some(e.dist.log_prob(labels)),
-            None => None,
-        };
-        let next_v: Vec<f32> = {
-            let _g = tch::no_grad_guard();
-            Vec::try_from(&net.value(&b.next_obs, false)?)?
-        };
-        let y = td_targets(&b.rewards, &next_v, &b.terminated, config.a2c.gamma as f32)?;
-        let y = Tensor::from_slice(&y);
-        let adv = &y - e.value.detach();
-        let a2c = a2c_loss(
-            &e.log_prob,
-            &e.entropy,
-            &e.value,
-            &y,
-            &adv,
-            Some(&b.weights),
-            &config.a2c.loss,
-        )?;
-        let imit = &config.fd.imitation;
-        let nll = nll_imitation(
-            label_log_prob.as_ref().unwrap_or(&e.log_prob),
-            &b.is_demo,
-            imit.q_filter.then_some((&b.mc_return, &e.value)),
-            Some(&b.weights),
-            imit,
-        )?;
-        let mut total = &a2c.total + &nll.weighted;
-        let mut values: Vec<(String, f64)> = a2c
-            .values()
-            .into_iter()
-            .map(|(k, v)| (if k == "total" { "a2c_total" } else { k }.to_string(), v))
-            .collect();
-        values.extend(nll.values().into_iter().map(|(k, v)| (k.to_string(), v)));
-        if let (Some(logits), Some(idx)) = (&e.logits, &b.grid_actions) {
-            let m = margin_imitation(logits, idx, &b.is_demo, Some(&b.weights), imit)?;
-            total += &m.weighted;
-            values.push(("margin_loss".into(), m.loss.double_value(&[])));
-        }
-        values.push(("per_beta".into(), beta));
-        values.push((
-            "demo_fraction".into(),
-            b.is_demo
-                .to_kind(Kind::Float)
-                .mean(Kind::Float)
-                .double_value(&[]),
-        ));
-        let td: Vec<f32> = Vec::try_from(&a2c.td_error)?;
-        self.pending = Some((sample.indices, td));
-        Ok((total, values))
+        Ok(Sampled {
+            batch,
+            beta,
+            slots: sample.indices,
+        })
     }
 
-    /// Writes the priorities of the last mini-batch (after the optimiser step).
-    pub fn commit_priorities(&mut self) -> Result<(), TrainError> {
+    /// Writes the new priorities of a mini-batch's slots from its TD errors
+    /// ([`ReplayedLoss::td`]), after the optimiser step.
+    pub fn set_priorities(&mut self, slots: &[usize], td: &[f32]) -> Result<(), TrainError> {
         let _s = span(Part::Replay);
-        if let Some((idx, td)) = self.pending.take() {
-            self.per.update_priorities(&idx, &td)?;
-        }
+        self.per.update_priorities(slots, td)?;
         Ok(())
     }
 
@@ -464,9 +408,98 @@ impl Replay {
             per,
             dim,
             demo_labels: Vec::new(),
-            pending: None,
         })
     }
+}
+
+/// A mini-batch sampled from the replay ([`Replay::sample`]).
+pub struct Sampled {
+    /// Its tensors.
+    pub batch: Batch,
+    /// The importance-sampling exponent it was drawn with.
+    pub beta: f64,
+    /// The replay slots it came from, in row order (for [`Replay::set_priorities`]).
+    pub slots: Vec<usize>,
+}
+
+/// The loss of a replayed mini-batch ([`replayed_loss`]).
+pub struct ReplayedLoss {
+    /// The loss, with gradient.
+    pub total: Tensor,
+    /// Every term of it, for logging.
+    pub terms: Vec<(String, f64)>,
+    /// `y - V(s)` of each row: its new priority.
+    pub td: Vec<f32>,
+}
+
+/// The loss of a replayed mini-batch (eq. 6-8, see the [module documentation](self)): A2C on
+/// one-step TD targets with the importance weights, plus `lambda_E` times the imitation terms
+/// on its demonstrations; with every term of it for logging and the TD errors.
+pub fn replayed_loss(
+    net: &ActorCritic,
+    sampled: &Sampled,
+    config: &TrainConfig,
+) -> Result<ReplayedLoss, TrainError> {
+    let (b, beta) = (&sampled.batch, sampled.beta);
+    let _s = span(Part::LossBackward);
+    // Evaluation mode, like the TD target's `V(s')` below (see the module docs).
+    let e = net.evaluate_actions(&b.obs, &b.actions, false)?;
+    // The imitation term imitates the expert's labels (the A2C term below credits the
+    // actions that were taken); without noise they are the same rows and the same tensor.
+    let label_log_prob = match &b.labels {
+        Some(labels) => Some(e.dist.log_prob(labels)),
+        None => None,
+    };
+    let next_v: Vec<f32> = {
+        let _g = tch::no_grad_guard();
+        Vec::try_from(&net.value(&b.next_obs, false)?)?
+    };
+    let y = td_targets(&b.rewards, &next_v, &b.terminated, config.a2c.gamma as f32)?;
+    let y = Tensor::from_slice(&y);
+    let adv = &y - e.value.detach();
+    let a2c = a2c_loss(
+        &e.log_prob,
+        &e.entropy,
+        &e.value,
+        &y,
+        &adv,
+        Some(&b.weights),
+        &config.a2c.loss,
+    )?;
+    let imit = &config.fd.imitation;
+    let nll = nll_imitation(
+        label_log_prob.as_ref().unwrap_or(&e.log_prob),
+        &b.is_demo,
+        imit.q_filter.then_some((&b.mc_return, &e.value)),
+        Some(&b.weights),
+        imit,
+    )?;
+    let mut total = &a2c.total + &nll.weighted;
+    let mut values: Vec<(String, f64)> = a2c
+        .values()
+        .into_iter()
+        .map(|(k, v)| (if k == "total" { "a2c_total" } else { k }.to_string(), v))
+        .collect();
+    values.extend(nll.values().into_iter().map(|(k, v)| (k.to_string(), v)));
+    if let (Some(logits), Some(idx)) = (&e.logits, &b.grid_actions) {
+        let m = margin_imitation(logits, idx, &b.is_demo, Some(&b.weights), imit)?;
+        total += &m.weighted;
+        values.push(("margin_loss".into(), m.loss.double_value(&[])));
+    }
+    values.push(("per_beta".into(), beta));
+    values.push((
+        "demo_fraction".into(),
+        b.is_demo
+            .to_kind(Kind::Float)
+            .mean(Kind::Float)
+            .double_value(&[]),
+    ));
+    let td: Vec<f32> = Vec::try_from(&a2c.td_error)?;
+    Ok(ReplayedLoss {
+        total,
+        terms: values,
+        td,
+    })
 }
 
 /// Column `k` of a replay file, flattened; the error names it.
