@@ -180,9 +180,7 @@ pub enum PerError {
 /// node `k`'s children at `2k` and `2k + 1`) to `value`, and recomputes each ancestor as
 /// `combine` of its children.
 fn set_leaf(
-    nodes: &mut [f64],
-    size: usize,
-    capacity: usize,
+    (nodes, size, capacity): (&mut [f64], usize, usize),
     (i, value): (usize, f64),
     combine: fn(f64, f64) -> f64,
 ) {
@@ -224,13 +222,8 @@ impl SumTree {
 
     /// Sets leaf `i` to `value` (>= 0) and updates its ancestors.
     pub fn set(&mut self, i: usize, value: f64) {
-        set_leaf(
-            &mut self.nodes,
-            self.size,
-            self.capacity,
-            (i, value),
-            |a, b| a + b,
-        );
+        let tree = (&mut self.nodes[..], self.size, self.capacity);
+        set_leaf(tree, (i, value), |a, b| a + b);
     }
 
     /// Leaf `i`.
@@ -295,13 +288,8 @@ impl MinTree {
 
     /// Sets leaf `i` to `value` and updates its ancestors.
     pub fn set(&mut self, i: usize, value: f64) {
-        set_leaf(
-            &mut self.nodes,
-            self.size,
-            self.capacity,
-            (i, value),
-            f64::min,
-        );
+        let tree = (&mut self.nodes[..], self.size, self.capacity);
+        set_leaf(tree, (i, value), f64::min);
     }
 
     /// Leaf `i`.
