@@ -176,6 +176,23 @@ pub enum PerError {
     },
 }
 
+/// Sets leaf `i` of a tree of `size` leaf slots (`capacity` of them used; leaves from `size`,
+/// node `k`'s children at `2k` and `2k + 1`) to `value`, and recomputes each ancestor as
+/// `combine` of its children.
+fn set_leaf(
+    (nodes, size, capacity): (&mut [f64], usize, usize),
+    (i, value): (usize, f64),
+    combine: fn(f64, f64) -> f64,
+) {
+    assert!(i < capacity, "leaf {i} out of range");
+    let mut k = i + size;
+    nodes[k] = value;
+    while k > 1 {
+        k /= 2;
+        nodes[k] = combine(nodes[2 * k], nodes[2 * k + 1]);
+    }
+}
+
 /// A binary tree over `capacity` leaves whose inner nodes hold the sum of their children, for
 /// `O(log n)` updates and prefix-sum search. Sums are `f64` and inner nodes are recomputed from
 /// their children on every update (never incremented), so no rounding drift accumulates.
@@ -205,13 +222,8 @@ impl SumTree {
 
     /// Sets leaf `i` to `value` (>= 0) and updates its ancestors.
     pub fn set(&mut self, i: usize, value: f64) {
-        assert!(i < self.capacity, "leaf {i} out of range");
-        let mut k = i + self.size;
-        self.nodes[k] = value;
-        while k > 1 {
-            k /= 2;
-            self.nodes[k] = self.nodes[2 * k] + self.nodes[2 * k + 1];
-        }
+        let tree = (&mut self.nodes[..], self.size, self.capacity);
+        set_leaf(tree, (i, value), |a, b| a + b);
     }
 
     /// Leaf `i`.
@@ -276,13 +288,8 @@ impl MinTree {
 
     /// Sets leaf `i` to `value` and updates its ancestors.
     pub fn set(&mut self, i: usize, value: f64) {
-        assert!(i < self.capacity, "leaf {i} out of range");
-        let mut k = i + self.size;
-        self.nodes[k] = value;
-        while k > 1 {
-            k /= 2;
-            self.nodes[k] = self.nodes[2 * k].min(self.nodes[2 * k + 1]);
-        }
+        let tree = (&mut self.nodes[..], self.size, self.capacity);
+        set_leaf(tree, (i, value), f64::min);
     }
 
     /// Leaf `i`.
@@ -675,6 +682,15 @@ mod tests {
         }
     }
 
+    /// An empty replay of `config(capacity)` with `replacement`.
+    fn replay(replacement: Replacement, capacity: usize) -> PrioritizedReplay<i32> {
+        PrioritizedReplay::new(PerConfig {
+            replacement,
+            ..config(capacity)
+        })
+        .unwrap()
+    }
+
     #[test]
     fn sum_tree_prefix_search_and_invariants() {
         let mut t = SumTree::new(5);
@@ -854,11 +870,7 @@ mod tests {
     #[test]
     fn demo_slots_survive_overfilling() {
         for replacement in [Replacement::Oldest, Replacement::LowestPriority] {
-            let mut per = PrioritizedReplay::new(PerConfig {
-                replacement,
-                ..config(8)
-            })
-            .unwrap();
+            let mut per = replay(replacement, 8);
             for d in 0..3 {
                 per.push_demo(-1 - d).unwrap();
             }
@@ -896,11 +908,7 @@ mod tests {
 
     #[test]
     fn lowest_priority_replacement_takes_the_minimum_agent_slot() {
-        let mut per = PrioritizedReplay::new(PerConfig {
-            replacement: Replacement::LowestPriority,
-            ..config(5)
-        })
-        .unwrap();
+        let mut per = replay(Replacement::LowestPriority, 5);
         per.push_demo(100).unwrap();
         for k in 0..4 {
             per.push(k).unwrap();
@@ -997,11 +1005,7 @@ mod tests {
 
     #[test]
     fn snapshot_restores_identical_sampling() {
-        let mut per = PrioritizedReplay::new(PerConfig {
-            replacement: Replacement::Oldest,
-            ..config(6)
-        })
-        .unwrap();
+        let mut per = replay(Replacement::Oldest, 6);
         per.push_demo(0).unwrap();
         for k in 1..9 {
             per.push_with_td(k, k as f64 * 0.3).unwrap();
