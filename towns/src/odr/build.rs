@@ -92,8 +92,117 @@ struct Group {
     plus: Vec<bool>,
 }
 
+/// The piece of each (road, lane section, lane id).
+type PieceIndex = HashMap<(usize, usize, i32), usize>;
+
+/// Road and junction indexes by id.
+struct Ids<'m> {
+    road: HashMap<&'m str, usize>,
+    junction: HashMap<&'m str, usize>,
+}
+
+/// The driving lane pieces and their links in driving direction: the lane graph before its
+/// pieces are chained into lanes.
+struct Graph<'m> {
+    m: &'m Model,
+    ids: Ids<'m>,
+    pieces: Vec<Piece>,
+    succ: Vec<Vec<usize>>,
+    pred: Vec<Vec<usize>>,
+}
+
+impl Graph<'_> {
+    /// Whether piece `p` lies on a junction's connecting road.
+    fn in_junction(&self, p: usize) -> bool {
+        self.m.roads[self.pieces[p].road].junction.is_some()
+    }
+
+    /// The junction piece `p` lies in, if any.
+    fn junction_of(&self, p: usize) -> Option<usize> {
+        self.m.roads[self.pieces[p].road]
+            .junction
+            .as_ref()
+            .and_then(|j| self.ids.junction.get(j.as_str()).copied())
+    }
+
+    /// Whether `q` is driven right after `p` in the same lane: `p`'s only successor, `q`'s
+    /// only predecessor, both inside the same junction or both outside any.
+    fn continues(&self, p: usize, q: usize) -> bool {
+        self.succ[p] == [q] && self.pred[q] == [p] && self.junction_of(p) == self.junction_of(q)
+    }
+}
+
+/// The pieces chained into lanes.
+struct Chains {
+    chains: Vec<Chain>,
+    /// The chain of each piece.
+    chain_of: Vec<usize>,
+}
+
+/// The town's lane ids: road lanes by road (forward, then backward), then the connections.
+struct LaneNumbers {
+    /// The lane id of each chain.
+    of_chain: Vec<u32>,
+    /// The connection chains, by junction.
+    conn_chains: Vec<usize>,
+    /// How many lanes there are.
+    count: u32,
+}
+
+/// The lines and area cells drawn so far, in the order the town stores them.
+#[derive(Default)]
+struct Drawn {
+    road_edges: Vec<Segment>,
+    lane_boundaries: Vec<Segment>,
+    sidewalk_edges: Vec<Segment>,
+    cells: Vec<Cell>,
+}
+
+/// Builds a town from a model, stage by stage: the ids, the sampled roads, the driving lane
+/// pieces and their links, the lane chains, the roads (chains grouped by the OpenDRIVE roads
+/// they drive), the lane ids, the road geometry, the lanes and junction connections, the
+/// junction outlines, the area cells and painted lines, and the connectivity check. A stage
+/// that finds problems records all of them in `ctx` and the build stops there (`None`).
 pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
-    // Ids.
+    let ids = index_ids(ctx, m)?;
+    let geo = sample_roads(ctx, m)?;
+    let (pieces, piece_of) = cut_pieces(m, &geo);
+    let net = link_pieces(ctx, m, ids, pieces, &piece_of)?;
+    check_no_splits(ctx, &net)?;
+    let chains = chain_pieces(ctx, &net)?;
+    let groups = group_roads(&net, &chains);
+    let numbers = number_lanes(&net, &chains, &groups);
+    let mut drawn = Drawn::default();
+    let (roads, arms) = lay_roads(ctx, &net, &geo, &chains, &groups, &numbers, &mut drawn)?;
+    let (lanes, conn_info) = make_lanes(ctx, &net, &chains, &groups, &numbers)?;
+    let junctions = outline_junctions(m, &arms, &lanes, &conn_info, &mut drawn);
+    tag_lane_cells(&net, &chains, &numbers, &mut drawn.cells);
+    draw_sidewalks_and_lines(m, &geo, &mut drawn);
+    check_connected(ctx, m, &groups, &roads, &lanes, &junctions)?;
+    let drivable_length = drivable_length(&roads, &junctions);
+    // OpenDRIVE objects are not read: the scenery is placed as for a layout with a default
+    // `[scenery]` table (seed 0), so that imported towns have buildings, poles and a wall.
+    let town = crate::build::assemble(Parts {
+        name: m.name.clone(),
+        layout: None,
+        junctions,
+        roads,
+        lanes,
+        road_edges: drawn.road_edges,
+        lane_boundaries: drawn.lane_boundaries,
+        sidewalk_edges: drawn.sidewalk_edges,
+        cells: drawn.cells,
+        drivable_length,
+    });
+    Some(crate::build::with_scenery(
+        town,
+        &crate::layout::Scenery::default(),
+    ))
+}
+
+/// Indexes roads and junctions by id, and checks that ids are unique and that every link and
+/// connection names a road or junction that exists: everything later looks them up.
+fn index_ids<'m>(ctx: &mut Ctx<'_>, m: &'m Model) -> Option<Ids<'m>> {
     let mut road_idx: HashMap<&str, usize> = HashMap::new();
     for (i, r) in m.roads.iter().enumerate() {
         if road_idx.insert(r.id.as_str(), i).is_some() {
@@ -148,11 +257,15 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
             }
         }
     }
-    if !ctx.ok() {
-        return None;
-    }
+    ctx.ok().then_some(Ids {
+        road: road_idx,
+        junction: junction_idx,
+    })
+}
 
-    // Sampling.
+/// Samples every road ([`sample_road`]); a lane section of zero length or a geometry that
+/// evaluates to non-finite points is an error, since every later stage works on the samples.
+fn sample_roads(ctx: &mut Ctx<'_>, m: &Model) -> Option<Vec<Vec<SecGeo>>> {
     let geo: Vec<Vec<SecGeo>> = m.roads.iter().map(sample_road).collect();
     for (r, secs) in m.roads.iter().zip(&geo) {
         for (k, sg) in secs.iter().enumerate() {
@@ -177,13 +290,14 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
             }
         }
     }
-    if !ctx.ok() {
-        return None;
-    }
+    ctx.ok().then_some(geo)
+}
 
-    // Pieces.
+/// The driving lanes of every lane section as pieces, in driving direction, and the piece of
+/// each (road, section, lane id): the units the lane graph is built from.
+fn cut_pieces(m: &Model, geo: &[Vec<SecGeo>]) -> (Vec<Piece>, PieceIndex) {
     let mut pieces: Vec<Piece> = Vec::new();
-    let mut piece_of: HashMap<(usize, usize, i32), usize> = HashMap::new();
+    let mut piece_of: PieceIndex = HashMap::new();
     for (ri, r) in m.roads.iter().enumerate() {
         for (k, sec) in r.sections.iter().enumerate() {
             let sg = &geo[ri][k];
@@ -219,14 +333,24 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
             }
         }
     }
+    (pieces, piece_of)
+}
 
-    // Links between pieces, in driving direction.
+/// Links every piece to the pieces driven before and after it ([`neighbour`]); a broken link
+/// is an error, since the chains follow these links.
+fn link_pieces<'m>(
+    ctx: &mut Ctx<'_>,
+    m: &'m Model,
+    ids: Ids<'m>,
+    pieces: Vec<Piece>,
+    piece_of: &PieceIndex,
+) -> Option<Graph<'m>> {
     let np = pieces.len();
     let mut succ: Vec<Vec<usize>> = vec![Vec::new(); np];
     let mut pred: Vec<Vec<usize>> = vec![Vec::new(); np];
     for (p, piece) in pieces.iter().enumerate() {
         for ahead in [true, false] {
-            if let Some(q) = neighbour(ctx, m, &road_idx, &piece_of, piece, ahead) {
+            if let Some(q) = neighbour(ctx, m, &ids.road, piece_of, piece, ahead) {
                 let (a, b) = if ahead { (p, q) } else { (q, p) };
                 succ[a].push(b);
                 pred[b].push(a);
@@ -237,47 +361,52 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         v.sort_unstable();
         v.dedup();
     }
-    if !ctx.ok() {
-        return None;
-    }
-    let in_junction = |p: usize| m.roads[pieces[p].road].junction.is_some();
-    let junction_of = |p: usize| {
-        m.roads[pieces[p].road]
-            .junction
-            .as_ref()
-            .and_then(|j| junction_idx.get(j.as_str()).copied())
-    };
+    ctx.ok().then_some(Graph {
+        m,
+        ids,
+        pieces,
+        succ,
+        pred,
+    })
+}
 
-    // Chains: road lanes (outside junctions) and connections (inside one junction).
-    let same_side = |p: usize, q: usize| junction_of(p) == junction_of(q);
-    let continues = |p: usize, q: usize| succ[p] == [q] && pred[q] == [p] && same_side(p, q);
-    let mut chain_of = vec![usize::MAX; np];
-    let mut chains: Vec<Chain> = Vec::new();
-    for p in 0..np {
-        if !in_junction(p) {
-            let outside_next: Vec<usize> = succ[p]
+/// Outside junctions a lane must run on into exactly one lane: ocirl roads have no splits or
+/// merges, so a lane that forks there is an error.
+fn check_no_splits(ctx: &mut Ctx<'_>, net: &Graph<'_>) -> Option<()> {
+    let (m, pieces) = (net.m, &net.pieces);
+    for (p, piece) in pieces.iter().enumerate() {
+        if !net.in_junction(p) {
+            let outside_next: Vec<usize> = net.succ[p]
                 .iter()
                 .copied()
-                .filter(|&q| !in_junction(q))
+                .filter(|&q| !net.in_junction(q))
                 .collect();
-            let one_on = outside_next.len() == 1 && continues(p, outside_next[0]);
+            let one_on = outside_next.len() == 1 && net.continues(p, outside_next[0]);
             if !outside_next.is_empty() && !one_on {
-                let r = &m.roads[pieces[p].road];
+                let r = &m.roads[piece.road];
                 ctx.err(
-                    r.sections[pieces[p].sec].pos,
+                    r.sections[piece.sec].pos,
                     format!(
                         "road `{}` lane {}: lanes split or merge outside a junction (not supported: put the split in a junction)",
-                        r.id, pieces[p].id
+                        r.id, piece.id
                     ),
                 );
             }
         }
     }
-    if !ctx.ok() {
-        return None;
-    }
+    ctx.ok().then_some(())
+}
+
+/// Chains the pieces driven one after another: road lanes (outside junctions) and
+/// connections (inside one junction). Pieces left over run in a loop with no start, which is
+/// an error.
+fn chain_pieces(ctx: &mut Ctx<'_>, net: &Graph<'_>) -> Option<Chains> {
+    let np = net.pieces.len();
+    let (succ, pred) = (&net.succ, &net.pred);
+    let mut chain_of = vec![usize::MAX; np];
+    let mut chains: Vec<Chain> = Vec::new();
     for p in 0..np {
-        let starts = !(pred[p].len() == 1 && continues(pred[p][0], p));
+        let starts = !(pred[p].len() == 1 && net.continues(pred[p][0], p));
         if !starts || chain_of[p] != usize::MAX {
             continue;
         }
@@ -285,7 +414,7 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         let mut v = vec![p];
         chain_of[p] = c;
         let mut cur = p;
-        while succ[cur].len() == 1 && continues(cur, succ[cur][0]) {
+        while succ[cur].len() == 1 && net.continues(cur, succ[cur][0]) {
             let q = succ[cur][0];
             if chain_of[q] != usize::MAX {
                 break;
@@ -297,21 +426,26 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         chains.push(Chain { pieces: v });
     }
     if let Some(p) = (0..np).find(|&p| chain_of[p] == usize::MAX) {
-        let r = &m.roads[pieces[p].road];
+        let r = &net.m.roads[net.pieces[p].road];
         ctx.err(
             r.pos,
             format!(
                 "road `{}` lane {}: its lanes run in a loop without a junction (not supported)",
-                r.id, pieces[p].id
+                r.id, net.pieces[p].id
             ),
         );
         return None;
     }
+    Some(Chains { chains, chain_of })
+}
 
-    // Roads: road-lane chains grouped by the sequence of OpenDRIVE roads they drive.
+/// The ocirl roads: road-lane chains grouped by the sequence of OpenDRIVE roads they drive,
+/// each direction's lanes sorted from the centre out, with the orientation of each road.
+fn group_roads(net: &Graph<'_>, ch: &Chains) -> Vec<Group> {
+    let (pieces, chains) = (&net.pieces, &ch.chains);
     let mut groups: BTreeMap<Vec<usize>, Group> = BTreeMap::new();
     for (c, ch) in chains.iter().enumerate() {
-        if in_junction(ch.pieces[0]) {
+        if net.in_junction(ch.pieces[0]) {
             continue;
         }
         let mut seq: Vec<usize> = ch.pieces.iter().map(|&p| pieces[p].road).collect();
@@ -356,83 +490,138 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
             .map(|r| dir_of.get(r).copied().unwrap_or(true))
             .collect();
     }
+    groups
+}
 
-    // Lane ids: road lanes by road (forward, then backward), then the connections.
+/// Numbers the lanes: road lanes by road (forward, then backward), then the connections by
+/// junction, so that lane ids follow the town's road order.
+fn number_lanes(net: &Graph<'_>, ch: &Chains, groups: &[Group]) -> LaneNumbers {
+    let chains = &ch.chains;
     let mut lane_of_chain = vec![u32::MAX; chains.len()];
     let mut next_id = 0u32;
-    for g in &groups {
+    for g in groups {
         for &c in g.forward.iter().chain(g.backward.iter()) {
             lane_of_chain[c] = next_id;
             next_id += 1;
         }
     }
     let mut conn_chains: Vec<usize> = (0..chains.len())
-        .filter(|&c| in_junction(chains[c].pieces[0]))
+        .filter(|&c| net.in_junction(chains[c].pieces[0]))
         .collect();
-    conn_chains.sort_by_key(|&c| (junction_of(chains[c].pieces[0]), c));
+    conn_chains.sort_by_key(|&c| (net.junction_of(chains[c].pieces[0]), c));
     for &c in &conn_chains {
         lane_of_chain[c] = next_id;
         next_id += 1;
     }
+    LaneNumbers {
+        of_chain: lane_of_chain,
+        conn_chains,
+        count: next_id,
+    }
+}
 
-    // Road geometry: centre line, curbs, junction ends.
-    let nj = m.junctions.len();
-    let mut roads: Vec<Road> = Vec::new();
-    let mut arms: Vec<Vec<Arm>> = vec![Vec::new(); nj];
-    let mut road_edges: Vec<Segment> = Vec::new();
-    let mut lane_boundaries: Vec<Segment> = Vec::new();
-    let mut sidewalk_edges: Vec<Segment> = Vec::new();
-    let mut cells: Vec<Cell> = Vec::new();
-    let mut ends: Vec<(usize, usize)> = Vec::new();
-    for (gi, g) in groups.iter().enumerate() {
-        let mut center = Vec::new();
-        let mut right_curb = Vec::new();
-        let mut left_curb = Vec::new();
-        for (&ri, &plus) in g.seq.iter().zip(&g.plus) {
-            let mut c = Vec::new();
-            let mut lo = Vec::new();
-            let mut hi = Vec::new();
-            for (k, sg) in geo[ri].iter().enumerate() {
-                let sec = &m.roads[ri].sections[k];
-                let driving: Vec<i32> = sec
-                    .left
-                    .iter()
-                    .chain(sec.right.iter())
-                    .filter(|l| l.usage == LaneUse::Driving)
-                    .map(|l| l.id)
-                    .collect();
-                c.extend(sg.line(&sg.offset));
-                let n = sg.poses.len();
-                let ext = |f: fn(f64, f64) -> f64, init: f64| -> Vec<f64> {
-                    (0..n)
-                        .map(|i| {
-                            driving.iter().fold(init, |acc, id| {
-                                let (a, b) = &sg.bounds[id];
-                                f(f(acc, a[i]), b[i])
-                            })
+/// A road group's centre line and its right and left curbs (the outer edges of its driving
+/// lanes) in its forward direction, over all its OpenDRIVE roads and lane sections.
+fn group_lines(m: &Model, geo: &[Vec<SecGeo>], g: &Group) -> (Polyline, Polyline, Polyline) {
+    let mut center = Vec::new();
+    let mut right_curb = Vec::new();
+    let mut left_curb = Vec::new();
+    for (&ri, &plus) in g.seq.iter().zip(&g.plus) {
+        let mut c = Vec::new();
+        let mut lo = Vec::new();
+        let mut hi = Vec::new();
+        for (k, sg) in geo[ri].iter().enumerate() {
+            let sec = &m.roads[ri].sections[k];
+            let driving: Vec<i32> = sec
+                .left
+                .iter()
+                .chain(sec.right.iter())
+                .filter(|l| l.usage == LaneUse::Driving)
+                .map(|l| l.id)
+                .collect();
+            c.extend(sg.line(&sg.offset));
+            let n = sg.poses.len();
+            let ext = |f: fn(f64, f64) -> f64, init: f64| -> Vec<f64> {
+                (0..n)
+                    .map(|i| {
+                        driving.iter().fold(init, |acc, id| {
+                            let (a, b) = &sg.bounds[id];
+                            f(f(acc, a[i]), b[i])
                         })
-                        .collect()
-                };
-                if !driving.is_empty() {
-                    lo.extend(sg.line(&ext(f64::min, f64::INFINITY)));
-                    hi.extend(sg.line(&ext(f64::max, f64::NEG_INFINITY)));
-                }
+                    })
+                    .collect()
+            };
+            if !driving.is_empty() {
+                lo.extend(sg.line(&ext(f64::min, f64::INFINITY)));
+                hi.extend(sg.line(&ext(f64::max, f64::NEG_INFINITY)));
             }
-            let (mut r_side, mut l_side) = if plus { (lo, hi) } else { (hi, lo) };
-            if !plus {
-                c.reverse();
-                r_side.reverse();
-                l_side.reverse();
-            }
-            center.extend(c);
-            right_curb.extend(r_side);
-            left_curb.extend(l_side);
         }
-        let center = Polyline::new(center);
-        let right_curb = Polyline::new(right_curb);
-        let left_curb = Polyline::new(left_curb);
-        push_line(&mut road_edges, right_curb.points());
-        push_line(&mut road_edges, left_curb.points());
+        let (mut r_side, mut l_side) = if plus { (lo, hi) } else { (hi, lo) };
+        if !plus {
+            c.reverse();
+            r_side.reverse();
+            l_side.reverse();
+        }
+        center.extend(c);
+        right_curb.extend(r_side);
+        left_curb.extend(l_side);
+    }
+    (
+        Polyline::new(center),
+        Polyline::new(right_curb),
+        Polyline::new(left_curb),
+    )
+}
+
+/// The junction a road end leads to, directly or through a connecting road; none is an
+/// error, since every ocirl road runs junction to junction.
+fn end_junction(
+    ctx: &mut Ctx<'_>,
+    m: &Model,
+    ids: &Ids<'_>,
+    road: &super::model::Road,
+    link: &Option<super::model::Link>,
+    which: &str,
+) -> Option<usize> {
+    let j = link.as_ref().and_then(|l| match &l.target {
+        Target::Junction(j) => ids.junction.get(j.as_str()).copied(),
+        Target::Road { id, .. } => ids
+            .road
+            .get(id.as_str())
+            .and_then(|&r| m.roads[r].junction.as_ref())
+            .and_then(|j| ids.junction.get(j.as_str()).copied()),
+    });
+    if j.is_none() {
+        ctx.err(
+            road.pos,
+            format!(
+                "road `{}`: its {which} leads to no junction (a dead end, or a road link without lane links); every road must end in a junction",
+                road.id
+            ),
+        );
+    }
+    j
+}
+
+/// The ocirl roads: each group's centre line, curbs (drawn as road edges), end junctions and
+/// lane widths, and the arms (road ends) of each junction for its outline.
+fn lay_roads(
+    ctx: &mut Ctx<'_>,
+    net: &Graph<'_>,
+    geo: &[Vec<SecGeo>],
+    ch: &Chains,
+    groups: &[Group],
+    numbers: &LaneNumbers,
+    drawn: &mut Drawn,
+) -> Option<(Vec<Road>, Vec<Vec<Arm>>)> {
+    let (m, pieces, chains) = (net.m, &net.pieces, &ch.chains);
+    let lane_of_chain = &numbers.of_chain;
+    let mut roads: Vec<Road> = Vec::new();
+    let mut arms: Vec<Vec<Arm>> = vec![Vec::new(); m.junctions.len()];
+    for (gi, g) in groups.iter().enumerate() {
+        let (center, right_curb, left_curb) = group_lines(m, geo, g);
+        push_line(&mut drawn.road_edges, right_curb.points());
+        push_line(&mut drawn.road_edges, left_curb.points());
         // Junctions at the two ends.
         let first = &m.roads[g.seq[0]];
         let last = &m.roads[*g.seq.last().unwrap_or(&g.seq[0])];
@@ -442,35 +631,14 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         } else {
             &last.pred
         };
-        let mut end_junction = |road: &super::model::Road,
-                                link: &Option<super::model::Link>,
-                                which: &str| {
-            let j = link.as_ref().and_then(|l| match &l.target {
-                Target::Junction(j) => junction_idx.get(j.as_str()).copied(),
-                Target::Road { id, .. } => road_idx
-                    .get(id.as_str())
-                    .and_then(|&r| m.roads[r].junction.as_ref())
-                    .and_then(|j| junction_idx.get(j.as_str()).copied()),
-            });
-            if j.is_none() {
-                ctx.err(
-                    road.pos,
-                    format!(
-                        "road `{}`: its {which} leads to no junction (a dead end, or a road link without lane links); every road must end in a junction",
-                        road.id
-                    ),
-                );
-            }
-            j
-        };
         let from_side = if g.plus[0] { "start" } else { "end" };
         let to_side = if *g.plus.last().unwrap_or(&true) {
             "end"
         } else {
             "start"
         };
-        let jf = end_junction(first, start_link, from_side);
-        let jt = end_junction(last, end_link, to_side);
+        let jf = end_junction(ctx, m, &net.ids, first, start_link, from_side);
+        let jt = end_junction(ctx, m, &net.ids, last, end_link, to_side);
         let (Some(jf), Some(jt)) = (jf, jt) else {
             continue;
         };
@@ -498,15 +666,14 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
             ra: lc[lc.len() - 1],
             la: rc[rc.len() - 1],
         });
-        ends.push((jf, jt));
         let lanes_per_direction = g.forward.len().max(g.backward.len()).min(255) as u8;
         let all: Vec<usize> = g.forward.iter().chain(g.backward.iter()).copied().collect();
         let lane_width = all
             .iter()
-            .map(|&c| chain_width(&pieces, &chains[c]))
+            .map(|&c| chain_width(pieces, &chains[c]))
             .sum::<f64>()
             / all.len().max(1) as f64;
-        let sidewalk_width = sidewalk_mean(m, &geo, &g.seq);
+        let sidewalk_width = sidewalk_mean(m, geo, &g.seq);
         roads.push(Road {
             id: RoadId(roads.len() as u32),
             name: g
@@ -534,13 +701,23 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
                 .collect(),
         });
     }
-    if !ctx.ok() {
-        return None;
-    }
+    ctx.ok().then_some((roads, arms))
+}
 
-    // Lanes.
-    let mut lanes: Vec<Lane> = Vec::with_capacity(next_id as usize);
-    for (ri, (g, road)) in groups.iter().zip(&roads).enumerate() {
+/// The lanes: every road lane, then every junction connection joined to the road lanes it
+/// comes from and goes to, with what the junction outline needs of each connection. A
+/// connection that is not fed by exactly one lane and feeds exactly one is an error.
+fn make_lanes(
+    ctx: &mut Ctx<'_>,
+    net: &Graph<'_>,
+    ch: &Chains,
+    groups: &[Group],
+    numbers: &LaneNumbers,
+) -> Option<(Vec<Lane>, Vec<ConnInfo>)> {
+    let (m, pieces, chains) = (net.m, &net.pieces, &ch.chains);
+    let lane_of_chain = &numbers.of_chain;
+    let mut lanes: Vec<Lane> = Vec::with_capacity(numbers.count as usize);
+    for (ri, g) in groups.iter().enumerate() {
         for (forward, list) in [(true, &g.forward), (false, &g.backward)] {
             for (index, &c) in list.iter().enumerate() {
                 lanes.push(Lane {
@@ -550,14 +727,13 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
                         forward,
                         index: index.min(255) as u8,
                     },
-                    width: chain_width(&pieces, &chains[c]),
-                    centerline: chain_line(&pieces, &chains[c], |p| &p.center),
+                    width: chain_width(pieces, &chains[c]),
+                    centerline: chain_line(pieces, &chains[c], |p| &p.center),
                     successors: Vec::new(),
                     predecessors: Vec::new(),
                 });
             }
         }
-        let _ = road;
     }
     // Which arm a road lane arrives at / leaves from: (group, at_start).
     let mut road_lane_arm: HashMap<u32, (usize, bool, bool)> = HashMap::new();
@@ -571,39 +747,43 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         }
     }
     let mut conn_info: Vec<ConnInfo> = Vec::new();
-    for &c in &conn_chains {
-        let ch = &chains[c];
-        let first = ch.pieces[0];
-        let last = *ch.pieces.last().unwrap_or(&first);
-        let j = junction_of(first).unwrap_or(0);
+    for &c in &numbers.conn_chains {
+        let chn = &chains[c];
+        let first = chn.pieces[0];
+        let last = *chn.pieces.last().unwrap_or(&first);
+        let j = net.junction_of(first).unwrap_or(0);
         let road = &m.roads[pieces[first].road];
-        let inc: Vec<usize> = pred[first]
+        let inc: Vec<usize> = net.pred[first]
             .iter()
             .copied()
-            .filter(|&q| !in_junction(q))
+            .filter(|&q| !net.in_junction(q))
             .collect();
-        let out: Vec<usize> = succ[last]
+        let out: Vec<usize> = net.succ[last]
             .iter()
             .copied()
-            .filter(|&q| !in_junction(q))
+            .filter(|&q| !net.in_junction(q))
             .collect();
-        if inc.len() != 1 || out.len() != 1 || pred[first].len() != 1 || succ[last].len() != 1 {
+        if inc.len() != 1
+            || out.len() != 1
+            || net.pred[first].len() != 1
+            || net.succ[last].len() != 1
+        {
             ctx.err(
                 road.pos,
                 format!(
                     "connecting road `{}` lane {}: needs exactly one incoming and one outgoing lane outside the junction (found {} and {})",
                     road.id,
                     pieces[first].id,
-                    pred[first].len(),
-                    succ[last].len()
+                    net.pred[first].len(),
+                    net.succ[last].len()
                 ),
             );
             continue;
         }
-        let lin = lane_of_chain[chain_of[inc[0]]];
-        let lout = lane_of_chain[chain_of[out[0]]];
+        let lin = lane_of_chain[ch.chain_of[inc[0]]];
+        let lout = lane_of_chain[ch.chain_of[out[0]]];
         let id = lane_of_chain[c];
-        let centerline = chain_line(&pieces, ch, |p| &p.center);
+        let centerline = chain_line(pieces, chn, |p| &p.center);
         let cin = &lanes[lin as usize].centerline;
         let h_in = cin.heading_at(cin.length());
         let h_out = lanes[lout as usize].centerline.heading_at(0.0);
@@ -614,7 +794,7 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
                 junction: JunctionId(j as u32),
                 turn,
             },
-            width: chain_width(&pieces, ch),
+            width: chain_width(pieces, chn),
             centerline,
             successors: vec![LaneId(lout)],
             predecessors: vec![LaneId(lin)],
@@ -630,15 +810,23 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
             j,
             arm_in,
             arm_out,
-            chain_line(&pieces, ch, |p| &p.right).points().to_vec(),
+            chain_line(pieces, chn, |p| &p.right).points().to_vec(),
         ));
     }
-    if !ctx.ok() {
-        return None;
-    }
+    ctx.ok().then_some((lanes, conn_info))
+}
 
-    // Junctions: centre, arms counter-clockwise, outline with curb corners.
-    let mut junctions: Vec<Junction> = Vec::with_capacity(nj);
+/// The junctions: centre, arms counter-clockwise, and an outline that runs along each arm's
+/// mouth and from arm to arm along the outermost connection between them (or a smooth curve
+/// where none turns there), its corners drawn as road edges and the outline an area cell.
+fn outline_junctions(
+    m: &Model,
+    arms: &[Vec<Arm>],
+    lanes: &[Lane],
+    conn_info: &[ConnInfo],
+    drawn: &mut Drawn,
+) -> Vec<Junction> {
+    let mut junctions: Vec<Junction> = Vec::with_capacity(m.junctions.len());
     for (j, jd) in m.junctions.iter().enumerate() {
         let ja = &arms[j];
         let connections: Vec<LaneId> = lanes
@@ -671,37 +859,15 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
                 let b = sorted[(i + 1) % k];
                 boundary.push(a.ra);
                 boundary.push(a.la);
-                let best = conn_info
-                    .iter()
-                    .filter(|ci| {
-                        ci.0 == j && ci.1 == (a.group, a.at_start) && ci.2 == (b.group, b.at_start)
-                    })
-                    .max_by(|x, y| {
-                        let fx = dist(x.3[x.3.len() / 2], center);
-                        let fy = dist(y.3[y.3.len() / 2], center);
-                        fx.total_cmp(&fy)
-                    });
-                let corner: Vec<Vec2> = match best {
-                    Some(ci) if ci.3.len() >= 2 => {
-                        let mut v = vec![a.la];
-                        v.extend_from_slice(&ci.3[1..ci.3.len() - 1]);
-                        v.push(b.ra);
-                        v
-                    }
-                    _ => geom::smooth_transition(
-                        a.la,
-                        heading_of(geom::scale(a.u, -1.0)),
-                        b.ra,
-                        heading_of(b.u),
-                        0.5,
-                    ),
-                };
-                push_line(&mut road_edges, &corner);
+                let corner = junction_corner(j, center, a, b, conn_info);
+                push_line(&mut drawn.road_edges, &corner);
                 if corner.len() > 2 {
                     boundary.extend_from_slice(&corner[1..corner.len() - 1]);
                 }
             }
-            cells.push(Cell::new(CellTag::Junction(j as u32), boundary.clone()));
+            drawn
+                .cells
+                .push(Cell::new(CellTag::Junction(j as u32), boundary.clone()));
         }
         let radius = ja.iter().map(|a| dist(a.mouth, center)).fold(0.0, f64::max);
         junctions.push(Junction {
@@ -714,11 +880,44 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
             radius,
         });
     }
+    junctions
+}
 
-    // Area cells, painted lines, sidewalks.
-    for (p, pc) in pieces.iter().enumerate() {
-        let tag_lane = lane_of_chain[chain_of[p]];
-        let junction = junction_of(p);
+/// The curb corner of junction `j` from arm `a` to the next arm `b` counter-clockwise: the
+/// right edge of the connection from `a` to `b` that swings widest from the centre, or a
+/// smooth curve where no connection turns there.
+fn junction_corner(j: usize, center: Vec2, a: Arm, b: Arm, conn_info: &[ConnInfo]) -> Vec<Vec2> {
+    let best = conn_info
+        .iter()
+        .filter(|ci| ci.0 == j && ci.1 == (a.group, a.at_start) && ci.2 == (b.group, b.at_start))
+        .max_by(|x, y| {
+            let fx = dist(x.3[x.3.len() / 2], center);
+            let fy = dist(y.3[y.3.len() / 2], center);
+            fx.total_cmp(&fy)
+        });
+    match best {
+        Some(ci) if ci.3.len() >= 2 => {
+            let mut v = vec![a.la];
+            v.extend_from_slice(&ci.3[1..ci.3.len() - 1]);
+            v.push(b.ra);
+            v
+        }
+        _ => geom::smooth_transition(
+            a.la,
+            heading_of(geom::scale(a.u, -1.0)),
+            b.ra,
+            heading_of(b.u),
+            0.5,
+        ),
+    }
+}
+
+/// One area cell per sample step of every driving piece: tagged with its junction inside
+/// one, else with its lane and driving heading (what [`Town::area`] answers).
+fn tag_lane_cells(net: &Graph<'_>, ch: &Chains, numbers: &LaneNumbers, cells: &mut Vec<Cell>) {
+    for (p, pc) in net.pieces.iter().enumerate() {
+        let tag_lane = numbers.of_chain[ch.chain_of[p]];
+        let junction = net.junction_of(p);
         let n = pc.inner.len();
         for i in 0..n.saturating_sub(1) {
             let quad = vec![pc.inner[i], pc.inner[i + 1], pc.outer[i + 1], pc.outer[i]];
@@ -738,6 +937,11 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
             cells.push(Cell::new(tag, quad));
         }
     }
+}
+
+/// Sidewalks (outer edges and area cells) and the painted lines between driving lanes of
+/// ordinary roads: between lanes of one side and along the centre where both sides drive.
+fn draw_sidewalks_and_lines(m: &Model, geo: &[Vec<SecGeo>], drawn: &mut Drawn) {
     for (ri, r) in m.roads.iter().enumerate() {
         for (k, sec) in r.sections.iter().enumerate() {
             let sg = &geo[ri][k];
@@ -748,9 +952,9 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
                         LaneUse::Sidewalk => {
                             let inner = sg.line(ti);
                             let outer = sg.line(to);
-                            push_line(&mut sidewalk_edges, &outer);
+                            push_line(&mut drawn.sidewalk_edges, &outer);
                             for q in 0..inner.len().saturating_sub(1) {
-                                cells.push(Cell::new(
+                                drawn.cells.push(Cell::new(
                                     CellTag::Sidewalk,
                                     vec![inner[q], inner[q + 1], outer[q + 1], outer[q]],
                                 ));
@@ -761,7 +965,7 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
                             if r.junction.is_none()
                                 && side.get(i + 1).is_some_and(|o| o.usage == LaneUse::Driving) =>
                         {
-                            push_line(&mut lane_boundaries, &sg.line(to));
+                            push_line(&mut drawn.lane_boundaries, &sg.line(to));
                         }
                         _ => {}
                     }
@@ -770,13 +974,23 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
             let both = sec.lane(1).is_some_and(|l| l.usage == LaneUse::Driving)
                 && sec.lane(-1).is_some_and(|l| l.usage == LaneUse::Driving);
             if both && r.junction.is_none() {
-                push_line(&mut lane_boundaries, &sg.line(&sg.offset));
+                push_line(&mut drawn.lane_boundaries, &sg.line(&sg.offset));
             }
         }
     }
+}
 
-    // Checks: strongly connected.
-    let outside = crate::build::largest_scc_outside(&lanes);
+/// The network must be strongly connected (every lane reachable from every lane), as routes
+/// and episodes assume; else an error names a lane outside the largest component.
+fn check_connected(
+    ctx: &mut Ctx<'_>,
+    m: &Model,
+    groups: &[Group],
+    roads: &[Road],
+    lanes: &[Lane],
+    junctions: &[Junction],
+) -> Option<()> {
+    let outside = crate::build::largest_scc_outside(lanes);
     if let Some(&ex) = outside.first() {
         let road = match lanes[ex].kind {
             LaneKind::Road { road, .. } => roads[road.0 as usize].name.clone(),
@@ -798,8 +1012,13 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         );
         return None;
     }
+    Some(())
+}
 
-    let drivable_length: f64 = roads
+/// Every road's length plus the reach from its ends to its junctions' centres: the town's
+/// drivable length, measured as for a layout (junction centre to junction centre).
+fn drivable_length(roads: &[Road], junctions: &[Junction]) -> f64 {
+    roads
         .iter()
         .map(|r| {
             let pts = r.centerline.points();
@@ -810,26 +1029,7 @@ pub(super) fn build(ctx: &mut Ctx<'_>, m: &Model) -> Option<Town> {
         })
         .collect::<Vec<f64>>()
         .iter()
-        .sum();
-    let _ = ends;
-    // OpenDRIVE objects are not read: the scenery is placed as for a layout with a default
-    // `[scenery]` table (seed 0), so that imported towns have buildings, poles and a wall.
-    let town = crate::build::assemble(Parts {
-        name: m.name.clone(),
-        layout: None,
-        junctions,
-        roads,
-        lanes,
-        road_edges,
-        lane_boundaries,
-        sidewalk_edges,
-        cells,
-        drivable_length,
-    });
-    Some(crate::build::with_scenery(
-        town,
-        &crate::layout::Scenery::default(),
-    ))
+        .sum()
 }
 
 /// The next (`ahead`) or previous piece in driving direction, through lane sections and
@@ -838,7 +1038,7 @@ fn neighbour(
     ctx: &mut Ctx<'_>,
     m: &Model,
     road_idx: &HashMap<&str, usize>,
-    piece_of: &HashMap<(usize, usize, i32), usize>,
+    piece_of: &PieceIndex,
     p: &Piece,
     ahead: bool,
 ) -> Option<usize> {
