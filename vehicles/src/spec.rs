@@ -326,7 +326,7 @@ fn validate_extension(ext: &Extension, file: &str, problems: &mut Problems) {
 }
 
 /// Records `e` and gives up on building the vehicle (a problem later checks depend on).
-fn fail(problems: &mut Problems, e: VehicleError) -> Option<VehicleSpec> {
+fn fail<T>(problems: &mut Problems, e: VehicleError) -> Option<T> {
     problems.push(e);
     None
 }
@@ -387,49 +387,105 @@ fn finite3(v: [f64; 3]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
+/// Builds the [`VehicleError`]s of one URDF file: a link's, a joint's or the robot's.
+#[derive(Clone, Copy)]
+struct Errs<'a> {
+    file: &'a str,
+}
+
+impl Errs<'_> {
+    fn link(self, link: &str, what: String) -> VehicleError {
+        VehicleError::Link {
+            file: self.file.to_owned(),
+            link: link.to_owned(),
+            what,
+        }
+    }
+    fn joint(self, joint: &str, what: String) -> VehicleError {
+        VehicleError::Joint {
+            file: self.file.to_owned(),
+            joint: joint.to_owned(),
+            what,
+        }
+    }
+    fn robot(self, what: String) -> VehicleError {
+        VehicleError::Robot {
+            file: self.file.to_owned(),
+            what,
+        }
+    }
+}
+
+/// A steering joint's name and `<limit lower upper velocity>`.
+type SteerLimit = (String, f64, f64, f64);
+
+/// Builds the vehicle a URDF robot describes, stage by stage: the joint tree, the origins,
+/// the chassis (the one root link), the wheels below it and their layout, the steering
+/// limits. Every problem found is recorded in `problems`, in that order; a stage whose
+/// problem later stages depend on stops the build there (`None`).
 fn from_robot(
     robot: &urdf_rs::Robot,
     file: &str,
     ext: Extension,
     problems: &mut Problems,
 ) -> Option<VehicleSpec> {
-    let link_err = |link: &str, what: String| VehicleError::Link {
-        file: file.to_owned(),
-        link: link.to_owned(),
-        what,
-    };
-    let joint_err = |joint: &str, what: String| VehicleError::Joint {
-        file: file.to_owned(),
-        joint: joint.to_owned(),
-        what,
-    };
-    let robot_err = |what: String| VehicleError::Robot {
-        file: file.to_owned(),
-        what,
-    };
-
+    let errs = Errs { file };
     let links: HashMap<&str, &urdf_rs::Link> =
         robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
-    // The joint whose child each link is.
+    let parent_joint = joint_tree(robot, &links, errs, problems)?;
+    check_origins(robot, errs, problems);
+    let chassis_name = find_chassis(robot, &parent_joint, errs, problems)?;
+    let chassis = chassis_spec(links[chassis_name], errs, problems)?;
+    let (wheels, steer_limits) = find_wheels(robot, &parent_joint, chassis_name, errs, problems)?;
+    check_wheel_layout(&wheels, errs, problems)?;
+    let (max_steer, steer_rate) = steering_limits(&steer_limits, errs, problems)?;
+    if !problems.is_empty() {
+        return None;
+    }
+    Some(VehicleSpec {
+        name: robot.name.clone(),
+        chassis,
+        wheels,
+        max_steer,
+        steer_rate,
+        suspension: ext.suspension,
+        tire: ext.tire,
+        drive: ext.drive,
+        resistance: ext.resistance,
+    })
+}
+
+/// The joint whose child each link is. A joint naming a link that does not exist, or a link
+/// that is the child of two joints, is not a tree, and nothing else can be checked.
+fn joint_tree<'r>(
+    robot: &'r urdf_rs::Robot,
+    links: &HashMap<&str, &urdf_rs::Link>,
+    errs: Errs<'_>,
+    problems: &mut Problems,
+) -> Option<HashMap<&'r str, &'r urdf_rs::Joint>> {
     let mut parent_joint: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
     for j in &robot.joints {
         for end in [&j.parent.link, &j.child.link] {
             if !links.contains_key(end.as_str()) {
                 return fail(
                     problems,
-                    joint_err(&j.name, format!("names link `{end}`, which does not exist")),
+                    errs.joint(&j.name, format!("names link `{end}`, which does not exist")),
                 );
             }
         }
         if parent_joint.insert(j.child.link.as_str(), j).is_some() {
             return fail(
                 problems,
-                link_err(&j.child.link, "is the child of two joints".into()),
+                errs.link(&j.child.link, "is the child of two joints".into()),
             );
         }
     }
-    // Every origin finite and within a car's reach of its parent frame (a NaN one loaded
-    // before and blew the simulation up at the first step).
+    Some(parent_joint)
+}
+
+/// Every origin finite and within a car's reach of its parent frame (a NaN one loaded
+/// before and blew the simulation up at the first step): joints first, then each link's.
+fn check_origins(robot: &urdf_rs::Robot, errs: Errs<'_>, problems: &mut Problems) {
     let sane = |p: &urdf_rs::Pose| {
         finite3(p.xyz.0) && finite3(p.rpy.0) && p.xyz.0.iter().all(|v| v.abs() <= MAX_OFFSET_M)
     };
@@ -442,7 +498,7 @@ fn from_robot(
     };
     for j in &robot.joints {
         if !sane(&j.origin) {
-            problems.push(joint_err(&j.name, bad_origin(&j.origin)));
+            problems.push(errs.joint(&j.name, bad_origin(&j.origin)));
         }
     }
     for l in &robot.links {
@@ -451,44 +507,56 @@ fn from_robot(
             .chain(l.visual.iter().map(|v| ("<visual>", &v.origin)));
         for (element, p) in origins {
             if !sane(p) {
-                problems.push(link_err(&l.name, format!("{element} {}", bad_origin(p))));
+                problems.push(errs.link(&l.name, format!("{element} {}", bad_origin(p))));
             }
         }
     }
+}
+
+/// The chassis: the one link that is no joint's child, with every wheel below it.
+fn find_chassis<'r>(
+    robot: &'r urdf_rs::Robot,
+    parent_joint: &HashMap<&str, &urdf_rs::Joint>,
+    errs: Errs<'_>,
+    problems: &mut Problems,
+) -> Option<&'r str> {
     let roots: Vec<&str> = robot
         .links
         .iter()
         .map(|l| l.name.as_str())
         .filter(|n| !parent_joint.contains_key(n))
         .collect();
-    let chassis_name = match roots.as_slice() {
-        [one] => *one,
-        [] => {
-            return fail(
-                problems,
-                robot_err(
-                    "no root link (the joints form a cycle); the chassis must be the root".into(),
-                ),
-            );
-        }
-        many => {
-            return fail(
-                problems,
-                robot_err(format!(
-                    "{} root links ({}); expected one chassis link with every wheel below it",
-                    many.len(),
-                    many.join(", ")
-                )),
-            );
-        }
-    };
-    let chassis_link = links[chassis_name];
+    match roots.as_slice() {
+        [one] => Some(*one),
+        [] => fail(
+            problems,
+            errs.robot(
+                "no root link (the joints form a cycle); the chassis must be the root".into(),
+            ),
+        ),
+        many => fail(
+            problems,
+            errs.robot(format!(
+                "{} root links ({}); expected one chassis link with every wheel below it",
+                many.len(),
+                many.join(", ")
+            )),
+        ),
+    }
+}
 
-    // Chassis: box collision, mass, inertia.
+/// The chassis body: its mass and principal inertia (in the chassis axes) and its one
+/// collision box, which the ray-cast vehicle needs as they are.
+fn chassis_spec(
+    chassis_link: &urdf_rs::Link,
+    errs: Errs<'_>,
+    problems: &mut Problems,
+) -> Option<ChassisSpec> {
+    let chassis_name = chassis_link.name.as_str();
     let inertial = &chassis_link.inertial;
     let mass = inertial.mass.value;
     if !(mass.is_finite() && mass > 0.0) {
-        problems.push(link_err(
+        problems.push(errs.link(
             chassis_name,
             format!(
                 "the chassis needs <inertial><mass value=\"...\"/> > 0 kg (got {mass}; missing <inertial>?)"
@@ -498,7 +566,7 @@ fn from_robot(
     let i = &inertial.inertia;
     let inertia = [i.ixx, i.iyy, i.izz];
     if !(finite3(inertia) && inertia.iter().all(|&v| v > 0.0)) {
-        problems.push(link_err(
+        problems.push(errs.link(
             chassis_name,
             format!(
                 "the chassis needs <inertia> with ixx, iyy, izz > 0 kg m^2 (got {inertia:?}; missing <inertia>?)"
@@ -506,13 +574,13 @@ fn from_robot(
         ));
     }
     if i.ixy != 0.0 || i.ixz != 0.0 || i.iyz != 0.0 {
-        problems.push(link_err(
+        problems.push(errs.link(
             chassis_name,
             "products of inertia (ixy, ixz, iyz) must be 0: give principal moments in the chassis axes".into(),
         ));
     }
     if inertial.origin.rpy.0 != [0.0; 3] {
-        problems.push(link_err(
+        problems.push(errs.link(
             chassis_name,
             "<inertial><origin rpy> must be 0 0 0 (principal axes along the chassis axes)".into(),
         ));
@@ -528,7 +596,7 @@ fn from_robot(
     let (collision, size) = match boxes.as_slice() {
         [one] => *one,
         [] => {
-            return fail(problems, link_err(
+            return fail(problems, errs.link(
                 chassis_name,
                 "the chassis needs one <collision> with <box size=\"x y z\"/> geometry (found none)".into(),
             ));
@@ -536,7 +604,7 @@ fn from_robot(
         _ => {
             return fail(
                 problems,
-                link_err(
+                errs.link(
                     chassis_name,
                     "the chassis has more than one <collision> box; give exactly one".into(),
                 ),
@@ -544,30 +612,38 @@ fn from_robot(
         }
     };
     if !(finite3(size) && size.iter().all(|&v| v > 0.0)) {
-        problems.push(link_err(
+        problems.push(errs.link(
             chassis_name,
             format!("chassis box size must be > 0 in x, y, z (got {size:?})"),
         ));
     }
     if collision.origin.rpy.0 != [0.0; 3] {
-        problems.push(link_err(
+        problems.push(errs.link(
             chassis_name,
             "the chassis <collision><origin rpy> must be 0 0 0".into(),
         ));
     }
-    let chassis = ChassisSpec {
+    Some(ChassisSpec {
         link: chassis_name.to_owned(),
         half_extents: size.map(|v| v / 2.0),
         box_center: collision.origin.xyz.0,
         mass,
         center_of_mass: inertial.origin.xyz.0,
         inertia,
-    };
+    })
+}
 
-    // Wheels: links with a cylinder collision below a continuous joint.
+/// The wheels: links with a cylinder collision below a continuous joint, in link order, and
+/// the limits of every steering joint met on the way up to the chassis.
+fn find_wheels(
+    robot: &urdf_rs::Robot,
+    parent_joint: &HashMap<&str, &urdf_rs::Joint>,
+    chassis_name: &str,
+    errs: Errs<'_>,
+    problems: &mut Problems,
+) -> Option<(Vec<WheelSpec>, Vec<SteerLimit>)> {
     let mut wheels = Vec::new();
-    // (joint, lower, upper, rate) of each steering joint.
-    let mut steer_limits: Vec<(String, f64, f64, f64)> = Vec::new();
+    let mut steer_limits: Vec<SteerLimit> = Vec::new();
     for link in &robot.links {
         let Some(joint) = parent_joint.get(link.name.as_str()) else {
             continue;
@@ -582,7 +658,7 @@ fn from_robot(
         let Some((radius, width)) = cylinder else {
             return fail(
                 problems,
-                link_err(
+                errs.link(
                     &link.name,
                     format!(
                         "is the child of continuous joint `{}`, so it is a wheel, but has no <collision> <cylinder radius length/>",
@@ -592,14 +668,14 @@ fn from_robot(
             );
         };
         if !(radius.is_finite() && radius > 0.0 && width.is_finite() && width > 0.0) {
-            problems.push(link_err(
+            problems.push(errs.link(
                 &link.name,
                 format!("wheel cylinder radius and length must be > 0 (got {radius}, {width})"),
             ));
         }
         let axis = joint.axis.xyz.0;
         if axis != [0.0, 1.0, 0.0] && axis != [0.0, -1.0, 0.0] {
-            problems.push(joint_err(
+            problems.push(errs.joint(
                 &joint.name,
                 format!(
                     "a wheel's spin axis must be <axis xyz=\"0 1 0\"/> (got {axis:?}; missing <axis>?)"
@@ -608,70 +684,22 @@ fn from_robot(
         }
         let drive_torque = joint.limit.effort;
         if !(drive_torque.is_finite() && drive_torque >= 0.0) {
-            problems.push(joint_err(
+            problems.push(errs.joint(
                 &joint.name,
                 format!(
                     "<limit effort> (peak drive torque, N m) must be >= 0 (got {drive_torque})"
                 ),
             ));
         }
-        // Walk up to the chassis, composing joint origins.
-        let mut frame = Frame::from_urdf(&joint.origin);
-        let mut steered = false;
-        let mut up = joint.parent.link.as_str();
-        while up != chassis_name {
-            let j = parent_joint[up];
-            match &j.joint_type {
-                urdf_rs::JointType::Fixed => {}
-                urdf_rs::JointType::Revolute => {
-                    if j.axis.xyz.0 != [0.0, 0.0, 1.0] {
-                        problems.push(joint_err(
-                            &j.name,
-                            format!(
-                                "a steering joint's axis must be <axis xyz=\"0 0 1\"/> (got {:?}; missing <axis>?)",
-                                j.axis.xyz.0
-                            ),
-                        ));
-                    }
-                    if steered {
-                        return fail(
-                            problems,
-                            joint_err(&j.name, "a wheel has two steering joints".into()),
-                        );
-                    }
-                    steered = true;
-                    if !(j.limit.velocity.is_finite() && j.limit.velocity > 0.0) {
-                        problems.push(joint_err(
-                            &j.name,
-                            format!(
-                                "steering <limit velocity> (steering rate, rad/s) must be > 0 (got {})",
-                                j.limit.velocity
-                            ),
-                        ));
-                    }
-                    steer_limits.push((
-                        j.name.clone(),
-                        j.limit.lower,
-                        j.limit.upper,
-                        j.limit.velocity,
-                    ));
-                }
-                other => {
-                    return fail(
-                        problems,
-                        joint_err(
-                            &j.name,
-                            format!(
-                                "type {other:?} between the chassis and wheel `{}`; only fixed and revolute (steering) joints may lie there",
-                                link.name
-                            ),
-                        ),
-                    );
-                }
-            }
-            frame = Frame::from_urdf(&j.origin).then(frame);
-            up = j.parent.link.as_str();
-        }
+        let (frame, steered) = wheel_frame(
+            link,
+            joint,
+            parent_joint,
+            chassis_name,
+            errs,
+            problems,
+            &mut steer_limits,
+        )?;
         let p = frame.t;
         wheels.push(WheelSpec {
             link: link.name.clone(),
@@ -682,19 +710,96 @@ fn from_robot(
             drive_torque,
         });
     }
+    Some((wheels, steer_limits))
+}
+
+/// Walks up from a wheel's joint to the chassis, composing joint origins: the wheel's frame
+/// in the chassis frame, and whether a (single) revolute steering joint lies on the way,
+/// whose limits go to `steer_limits`. Only fixed and steering joints may lie there.
+fn wheel_frame(
+    link: &urdf_rs::Link,
+    joint: &urdf_rs::Joint,
+    parent_joint: &HashMap<&str, &urdf_rs::Joint>,
+    chassis_name: &str,
+    errs: Errs<'_>,
+    problems: &mut Problems,
+    steer_limits: &mut Vec<SteerLimit>,
+) -> Option<(Frame, bool)> {
+    let mut frame = Frame::from_urdf(&joint.origin);
+    let mut steered = false;
+    let mut up = joint.parent.link.as_str();
+    while up != chassis_name {
+        let j = parent_joint[up];
+        match &j.joint_type {
+            urdf_rs::JointType::Fixed => {}
+            urdf_rs::JointType::Revolute => {
+                if j.axis.xyz.0 != [0.0, 0.0, 1.0] {
+                    problems.push(errs.joint(
+                        &j.name,
+                        format!(
+                            "a steering joint's axis must be <axis xyz=\"0 0 1\"/> (got {:?}; missing <axis>?)",
+                            j.axis.xyz.0
+                        ),
+                    ));
+                }
+                if steered {
+                    return fail(
+                        problems,
+                        errs.joint(&j.name, "a wheel has two steering joints".into()),
+                    );
+                }
+                steered = true;
+                if !(j.limit.velocity.is_finite() && j.limit.velocity > 0.0) {
+                    problems.push(errs.joint(
+                        &j.name,
+                        format!(
+                            "steering <limit velocity> (steering rate, rad/s) must be > 0 (got {})",
+                            j.limit.velocity
+                        ),
+                    ));
+                }
+                steer_limits.push((
+                    j.name.clone(),
+                    j.limit.lower,
+                    j.limit.upper,
+                    j.limit.velocity,
+                ));
+            }
+            other => {
+                return fail(
+                    problems,
+                    errs.joint(
+                        &j.name,
+                        format!(
+                            "type {other:?} between the chassis and wheel `{}`; only fixed and revolute (steering) joints may lie there",
+                            link.name
+                        ),
+                    ),
+                );
+            }
+        }
+        frame = Frame::from_urdf(&j.origin).then(frame);
+        up = j.parent.link.as_str();
+    }
+    Some((frame, steered))
+}
+
+/// Exactly four wheels, off the centre line, the steered ones ahead of the others, at least
+/// one driven: what a missing `<origin>` or `<limit>` would silently break.
+fn check_wheel_layout(wheels: &[WheelSpec], errs: Errs<'_>, problems: &mut Problems) -> Option<()> {
     if wheels.len() != 4 {
         return fail(
             problems,
-            robot_err(format!(
+            errs.robot(format!(
                 "found {} wheels (links below continuous joints); a vehicle has exactly 4",
                 wheels.len()
             )),
         );
     }
     // Geometry a missing <origin> would silently break: wheels at the chassis origin.
-    for w in &wheels {
+    for w in wheels {
         if w.position[1].abs() < 0.1 {
-            problems.push(link_err(
+            problems.push(errs.link(
                 &w.link,
                 format!(
                     "the wheel sits at y = {} m, on the centre line: give its joints' <origin xyz> (missing <origin>?)",
@@ -714,30 +819,40 @@ fn from_robot(
         .map(|w| w.position[0])
         .fold(f64::MIN, f64::max);
     if wheels.iter().any(|w| !w.steered) && steered_min_x - fixed_max_x < 0.5 {
-        problems.push(robot_err(format!(
+        problems.push(errs.robot(format!(
             "the steered wheels must be at least 0.5 m ahead (x) of the others (steered from x = {steered_min_x} m, unsteered up to x = {fixed_max_x} m; missing <origin>?)"
         )));
     }
     if !wheels.iter().any(|w| w.drive_torque > 0.0) {
-        problems.push(robot_err(
+        problems.push(errs.robot(
             "no driven wheel: give at least one wheel's continuous joint <limit effort=\"...\"/> > 0 (N m)".into(),
         ));
     }
+    Some(())
+}
+
+/// The vehicle's steering limit and rate (the smallest over its steering joints): each
+/// joint's limits symmetric and below pi/2, and all joints agreeing on the limit.
+fn steering_limits(
+    steer_limits: &[SteerLimit],
+    errs: Errs<'_>,
+    problems: &mut Problems,
+) -> Option<(f64, f64)> {
     if steer_limits.is_empty() {
-        return fail(problems, robot_err(
+        return fail(problems, errs.robot(
             "no steered wheel: front wheels need a revolute steering joint (axis 0 0 1) between the chassis and the wheel".into(),
         ));
     }
     let mut max_steer = f64::INFINITY;
     let mut steer_rate = f64::INFINITY;
     let before_limits = problems.0.len();
-    for (name, lower, upper, rate) in &steer_limits {
+    for (name, lower, upper, rate) in steer_limits {
         if !(upper.is_finite()
             && lower.is_finite()
             && *upper > 0.0
             && (*lower + *upper).abs() < 1e-9)
         {
-            problems.push(joint_err(
+            problems.push(errs.joint(
                 name,
                 format!(
                     "steering <limit lower upper> must be symmetric and non-zero, e.g. lower=\"-0.6\" upper=\"0.6\" (got {lower}, {upper}; missing <limit>?)"
@@ -745,7 +860,7 @@ fn from_robot(
             ));
         }
         if *upper >= std::f64::consts::FRAC_PI_2 {
-            problems.push(joint_err(
+            problems.push(errs.joint(
                 name,
                 format!("steering limit {upper} rad must be below pi/2"),
             ));
@@ -756,23 +871,9 @@ fn from_robot(
     let steer_max_all = steer_limits.iter().map(|s| s.2).fold(f64::MIN, f64::max);
     // Compared only when each limit is fine on its own (else this repeats those problems).
     if problems.0.len() == before_limits && (steer_max_all - max_steer).abs() > 1e-9 {
-        problems.push(robot_err(format!(
+        problems.push(errs.robot(format!(
             "steering joints disagree on the limit ({max_steer} vs {steer_max_all} rad); give all the same"
         )));
     }
-
-    if !problems.is_empty() {
-        return None;
-    }
-    Some(VehicleSpec {
-        name: robot.name.clone(),
-        chassis,
-        wheels,
-        max_steer,
-        steer_rate,
-        suspension: ext.suspension,
-        tire: ext.tire,
-        drive: ext.drive,
-        resistance: ext.resistance,
-    })
+    Some((max_steer, steer_rate))
 }
