@@ -342,7 +342,8 @@ impl Layout {
     }
 
     /// Checks that need no geometry: ids, references, ranges, road-end counts. Every
-    /// problem found is reported.
+    /// problem found is reported, in this order: the format, the defaults, the junctions, the
+    /// track (or that there are roads), each road, the road ends at each junction, the props.
     pub fn check(&self) -> Result<(), LayoutError> {
         let mut diags = Vec::new();
         if self.format != FORMAT {
@@ -354,6 +355,39 @@ impl Layout {
                 },
             ));
         }
+        self.check_defaults(&mut diags);
+        let junction_index = self.check_junctions(&mut diags);
+        let mut ends = vec![0usize; self.junctions.len()];
+        let mut road_ids: HashMap<&str, usize> = HashMap::new();
+        if let Some(t) = &self.track {
+            self.check_track(t, &mut diags);
+        } else if self.roads.is_empty() {
+            diags.push(self.diag(None, ErrorKind::Empty));
+        }
+        for (i, r) in self.roads.iter().enumerate() {
+            if road_ids.insert(r.id.as_str(), i).is_some() {
+                let loc = self.locs.roads.get(i).map(|l| l.whole);
+                diags.push(self.diag(
+                    loc,
+                    ErrorKind::DuplicateId {
+                        what: "road",
+                        id: r.id.clone(),
+                    },
+                ));
+            }
+            self.check_road(i, &junction_index, &mut ends, &mut diags);
+        }
+        self.check_road_ends(&ends, &mut diags);
+        self.check_props(&mut diags);
+        if diags.is_empty() {
+            Ok(())
+        } else {
+            Err(LayoutError { diagnostics: diags })
+        }
+    }
+
+    /// The `[defaults]` table's ranges, each reported at its own field where it has one.
+    fn check_defaults(&self, diags: &mut Vec<Diagnostic>) {
         let d = &self.defaults;
         let dl = |field: &str| {
             self.locs
@@ -363,16 +397,20 @@ impl Layout {
                 .map(|(_, l)| *l)
                 .or(self.locs.defaults)
         };
-        self.check_lane_width("defaults", d.lane_width, dl("lane_width"), &mut diags);
-        self.check_lanes("defaults", d.lanes, dl("lanes"), &mut diags);
+        self.check_lane_width("defaults", d.lane_width, dl("lane_width"), diags);
+        self.check_lanes("defaults", d.lanes, dl("lanes"), diags);
         for (field, v, lo, hi) in [
             ("sidewalk_width", d.sidewalk_width, 0.0, 10.0),
             ("curve_radius", d.curve_radius, 1.0, 10_000.0),
             ("corner_radius", d.corner_radius, 0.5, 50.0),
         ] {
-            self.check_range("defaults", field, v, lo, hi, dl(field), &mut diags);
+            self.check_range("defaults", field, v, lo, hi, dl(field), diags);
         }
+    }
 
+    /// Unique junction ids and the junctions' ranges; the index of each junction by id, for
+    /// the roads' ends.
+    fn check_junctions(&self, diags: &mut Vec<Diagnostic>) -> HashMap<&str, usize> {
         let mut junction_index: HashMap<&str, usize> = HashMap::new();
         for (i, j) in self.junctions.iter().enumerate() {
             let loc = self.junction_loc(i);
@@ -387,105 +425,114 @@ impl Layout {
             }
             let what = format!("junction `{}`", j.id);
             for v in j.pos {
-                self.check_range(&what, "pos", v, -COORD_MAX, COORD_MAX, loc, &mut diags);
+                self.check_range(&what, "pos", v, -COORD_MAX, COORD_MAX, loc, diags);
             }
             if let Some(c) = j.corner_radius {
-                self.check_range(&what, "corner_radius", c, 0.5, 50.0, loc, &mut diags);
+                self.check_range(&what, "corner_radius", c, 0.5, 50.0, loc, diags);
             }
         }
-        let mut ends = vec![0usize; self.junctions.len()];
-        let mut road_ids: HashMap<&str, usize> = HashMap::new();
-        if let Some(t) = &self.track {
-            self.check_track(t, &mut diags);
-        } else if self.roads.is_empty() {
-            diags.push(self.diag(None, ErrorKind::Empty));
-        }
-        for (i, r) in self.roads.iter().enumerate() {
-            let rl = self.locs.roads.get(i).copied();
-            let loc = rl.map(|l| l.whole);
-            if road_ids.insert(r.id.as_str(), i).is_some() {
-                diags.push(self.diag(
-                    loc,
-                    ErrorKind::DuplicateId {
-                        what: "road",
-                        id: r.id.clone(),
-                    },
-                ));
-            }
-            let what = format!("road `{}`", r.id);
-            let mut pts = Vec::new();
-            for (end, id, eloc) in [
-                ("from", &r.from, rl.map(|l| l.from)),
-                ("to", &r.to, rl.map(|l| l.to)),
-            ] {
-                match junction_index.get(id.as_str()) {
-                    Some(&j) => {
-                        ends[j] += 1;
-                        pts.push(Some(self.junctions[j].pos));
-                    }
-                    None => {
-                        let _ = end;
-                        pts.push(None);
-                        diags.push(self.diag(
-                            eloc,
-                            ErrorKind::UnknownJunction {
-                                road: r.id.clone(),
-                                junction: id.clone(),
-                            },
-                        ));
-                    }
+        junction_index
+    }
+
+    /// Road `i`: junctions that exist at both ends (counted in `ends`), its own ranges, and
+    /// a length above zero.
+    fn check_road(
+        &self,
+        i: usize,
+        junction_index: &HashMap<&str, usize>,
+        ends: &mut [usize],
+        diags: &mut Vec<Diagnostic>,
+    ) {
+        let r = &self.roads[i];
+        let rl = self.locs.roads.get(i).copied();
+        let loc = rl.map(|l| l.whole);
+        let what = format!("road `{}`", r.id);
+        let mut pts = Vec::new();
+        for (end, id, eloc) in [
+            ("from", &r.from, rl.map(|l| l.from)),
+            ("to", &r.to, rl.map(|l| l.to)),
+        ] {
+            match junction_index.get(id.as_str()) {
+                Some(&j) => {
+                    ends[j] += 1;
+                    pts.push(Some(self.junctions[j].pos));
                 }
-            }
-            if let Some(w) = r.lane_width {
-                let wl = rl.and_then(|l| l.lane_width).or(loc);
-                self.check_lane_width(&what, w, wl, &mut diags);
-            }
-            if let Some(n) = r.lanes {
-                self.check_lanes(&what, n, loc, &mut diags);
-            }
-            if let Some(w) = r.sidewalk_width {
-                self.check_range(&what, "sidewalk_width", w, 0.0, 10.0, loc, &mut diags);
-            }
-            if let Some(c) = r.curve_radius {
-                self.check_range(&what, "curve_radius", c, 1.0, 10_000.0, loc, &mut diags);
-            }
-            if let Some(v) = r
-                .via
-                .iter()
-                .flatten()
-                .find(|v| v.is_nan() || v.abs() > COORD_MAX)
-            {
-                self.check_range(&what, "via", *v, -COORD_MAX, COORD_MAX, loc, &mut diags);
-            }
-            // Zero length: consecutive shape points that coincide.
-            if let (Some(a), Some(b)) = (pts[0], pts[1]) {
-                let mut chain = vec![a];
-                chain.extend(r.via.iter().copied());
-                chain.push(b);
-                let detail = if chain.len() == 2 && crate::geom::dist(a, b) < 0.01 {
-                    Some(if r.from == r.to {
-                        " (it starts and ends at the same junction without `via` points)"
-                            .to_string()
-                    } else {
-                        " (its junctions are at the same place)".to_string()
-                    })
-                } else {
-                    chain.windows(2).enumerate().find_map(|(k, w)| {
-                        (crate::geom::dist(w[0], w[1]) < 0.01)
-                            .then(|| format!(" (shape points {k} and {} coincide)", k + 1))
-                    })
-                };
-                if let Some(detail) = detail {
+                None => {
+                    let _ = end;
+                    pts.push(None);
                     diags.push(self.diag(
-                        loc,
-                        ErrorKind::ZeroLengthRoad {
+                        eloc,
+                        ErrorKind::UnknownJunction {
                             road: r.id.clone(),
-                            detail,
+                            junction: id.clone(),
                         },
                     ));
                 }
             }
         }
+        if let Some(w) = r.lane_width {
+            let wl = rl.and_then(|l| l.lane_width).or(loc);
+            self.check_lane_width(&what, w, wl, diags);
+        }
+        if let Some(n) = r.lanes {
+            self.check_lanes(&what, n, loc, diags);
+        }
+        if let Some(w) = r.sidewalk_width {
+            self.check_range(&what, "sidewalk_width", w, 0.0, 10.0, loc, diags);
+        }
+        if let Some(c) = r.curve_radius {
+            self.check_range(&what, "curve_radius", c, 1.0, 10_000.0, loc, diags);
+        }
+        if let Some(v) = r
+            .via
+            .iter()
+            .flatten()
+            .find(|v| v.is_nan() || v.abs() > COORD_MAX)
+        {
+            self.check_range(&what, "via", *v, -COORD_MAX, COORD_MAX, loc, diags);
+        }
+        self.check_road_length(r, loc, &pts, diags);
+    }
+
+    /// Zero length: consecutive shape points that coincide (checked where both ends' junctions
+    /// exist: `pts` are their positions).
+    fn check_road_length(
+        &self,
+        r: &RoadDef,
+        loc: Option<Loc>,
+        pts: &[Option<Vec2>],
+        diags: &mut Vec<Diagnostic>,
+    ) {
+        if let (Some(a), Some(b)) = (pts[0], pts[1]) {
+            let mut chain = vec![a];
+            chain.extend(r.via.iter().copied());
+            chain.push(b);
+            let detail = if chain.len() == 2 && crate::geom::dist(a, b) < 0.01 {
+                Some(if r.from == r.to {
+                    " (it starts and ends at the same junction without `via` points)".to_string()
+                } else {
+                    " (its junctions are at the same place)".to_string()
+                })
+            } else {
+                chain.windows(2).enumerate().find_map(|(k, w)| {
+                    (crate::geom::dist(w[0], w[1]) < 0.01)
+                        .then(|| format!(" (shape points {k} and {} coincide)", k + 1))
+                })
+            };
+            if let Some(detail) = detail {
+                diags.push(self.diag(
+                    loc,
+                    ErrorKind::ZeroLengthRoad {
+                        road: r.id.clone(),
+                        detail,
+                    },
+                ));
+            }
+        }
+    }
+
+    /// Every junction has at least two road ends and at most `MAX_ARMS`.
+    fn check_road_ends(&self, ends: &[usize], diags: &mut Vec<Diagnostic>) {
         for (j, &n) in ends.iter().enumerate() {
             if n < 2 {
                 diags.push(self.diag(
@@ -506,24 +553,21 @@ impl Layout {
                 ));
             }
         }
+    }
+
+    /// The props' ranges.
+    fn check_props(&self, diags: &mut Vec<Diagnostic>) {
         for (i, p) in self.props.iter().enumerate() {
             let what = format!("prop #{i}");
             let loc = self.prop_loc(i);
             for v in p.center {
-                self.check_range(&what, "center", v, -COORD_MAX, COORD_MAX, loc, &mut diags);
+                self.check_range(&what, "center", v, -COORD_MAX, COORD_MAX, loc, diags);
             }
-            self.check_range(
-                &what, "yaw_deg", p.yaw_deg, -3600.0, 3600.0, loc, &mut diags,
-            );
+            self.check_range(&what, "yaw_deg", p.yaw_deg, -3600.0, 3600.0, loc, diags);
             for v in p.size {
-                self.check_range(&what, "size", v, 0.05, 1000.0, loc, &mut diags);
+                self.check_range(&what, "size", v, 0.05, 1000.0, loc, diags);
             }
-            self.check_range(&what, "height", p.height, 0.05, 500.0, loc, &mut diags);
-        }
-        if diags.is_empty() {
-            Ok(())
-        } else {
-            Err(LayoutError { diagnostics: diags })
+            self.check_range(&what, "height", p.height, 0.05, 500.0, loc, diags);
         }
     }
 
