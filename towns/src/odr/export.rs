@@ -17,11 +17,11 @@ use crate::geom::{dist, heading_of, sub, wrap_angle};
 use crate::town::{LaneKind, Town};
 use crate::{LaneId, Vec2};
 
-/// The OpenDRIVE 1.4 text of a town.
+/// The OpenDRIVE 1.4 text of a town: the header, one road per ocirl road, then the
+/// connecting roads and the junctions.
 pub fn to_xodr(town: &Town) -> String {
     let mut out = String::new();
     let (lo, hi) = town.bounds();
-    let nr = town.roads().len();
     out.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<OpenDRIVE>\n");
     let _ = writeln!(
         out,
@@ -32,81 +32,98 @@ pub fn to_xodr(town: &Town) -> String {
         hi[0],
         lo[0]
     );
-    // OpenDRIVE lane id of a road lane: forward lane i is -(i+1), backward lane i is i+1.
-    let odr_lane = |id: LaneId| -> (usize, i32, bool) {
-        match town.lane(id).kind {
-            LaneKind::Road {
-                road,
-                forward,
-                index,
-            } => {
-                let k = index as i32 + 1;
-                (road.0 as usize, if forward { -k } else { k }, forward)
-            }
-            LaneKind::Connection { .. } => (0, 0, true),
-        }
-    };
     for r in town.roads() {
-        let mut lanes = String::new();
-        let sw = r.sidewalk_width;
-        lanes.push_str("                <left>\n");
-        let nb = r.backward_lanes.len();
-        if sw > 0.0 {
-            lane_xml(&mut lanes, nb as i32 + 1, "sidewalk", sw, None, None);
+        write_road(&mut out, town, r);
+    }
+    let junctions = write_connections(&mut out, town);
+    out.push_str(&junctions);
+    out.push_str("</OpenDRIVE>\n");
+    out
+}
+
+/// OpenDRIVE road, lane id and direction of a road lane: forward lane i is -(i+1) (a right
+/// lane), backward lane i is i+1.
+fn odr_lane(town: &Town, id: LaneId) -> (usize, i32, bool) {
+    match town.lane(id).kind {
+        LaneKind::Road {
+            road,
+            forward,
+            index,
+        } => {
+            let k = index as i32 + 1;
+            (road.0 as usize, if forward { -k } else { k }, forward)
         }
-        for (i, &l) in r.backward_lanes.iter().enumerate().rev() {
-            lane_xml(
-                &mut lanes,
-                i as i32 + 1,
-                "driving",
-                town.lane(l).width,
-                None,
-                None,
-            );
-        }
-        lanes.push_str("                </left>\n");
-        lanes.push_str(CENTER);
-        lanes.push_str("                <right>\n");
-        for (i, &l) in r.forward_lanes.iter().enumerate() {
-            lane_xml(
-                &mut lanes,
-                -(i as i32 + 1),
-                "driving",
-                town.lane(l).width,
-                None,
-                None,
-            );
-        }
-        if sw > 0.0 {
-            let k = r.forward_lanes.len() as i32 + 1;
-            lane_xml(&mut lanes, -k, "sidewalk", sw, None, None);
-        }
-        lanes.push_str("                </right>\n");
-        let link = |j: Option<crate::JunctionId>, contact: &str| match j {
-            Some(j) => format!("elementType=\"junction\" elementId=\"{}\"", j.0),
-            // A race track's circuit continues into itself.
-            None => format!(
-                "elementType=\"road\" elementId=\"{}\" contactPoint=\"{contact}\"",
-                r.id.0
-            ),
-        };
-        let links = format!(
-            "            <predecessor {}/>\n            <successor {}/>\n",
-            link(r.from, "end"),
-            link(r.to, "start")
-        );
-        road_xml(
-            &mut out,
-            r.id.0 as usize,
-            &r.name,
-            -1,
-            r.centerline.points(),
-            0.0,
-            &links,
-            &lanes,
+        LaneKind::Connection { .. } => (0, 0, true),
+    }
+}
+
+/// One ocirl road as an OpenDRIVE road outside junctions: backward lanes left, forward lanes
+/// right, a sidewalk outside each, linked to its junctions (or to itself on a circuit).
+fn write_road(out: &mut String, town: &Town, r: &crate::Road) {
+    let mut lanes = String::new();
+    let sw = r.sidewalk_width;
+    lanes.push_str("                <left>\n");
+    let nb = r.backward_lanes.len();
+    if sw > 0.0 {
+        lane_xml(&mut lanes, nb as i32 + 1, "sidewalk", sw, None, None);
+    }
+    for (i, &l) in r.backward_lanes.iter().enumerate().rev() {
+        lane_xml(
+            &mut lanes,
+            i as i32 + 1,
+            "driving",
+            town.lane(l).width,
+            None,
+            None,
         );
     }
-    // Connecting roads, numbered after the roads, junction by junction.
+    lanes.push_str("                </left>\n");
+    lanes.push_str(CENTER);
+    lanes.push_str("                <right>\n");
+    for (i, &l) in r.forward_lanes.iter().enumerate() {
+        lane_xml(
+            &mut lanes,
+            -(i as i32 + 1),
+            "driving",
+            town.lane(l).width,
+            None,
+            None,
+        );
+    }
+    if sw > 0.0 {
+        let k = r.forward_lanes.len() as i32 + 1;
+        lane_xml(&mut lanes, -k, "sidewalk", sw, None, None);
+    }
+    lanes.push_str("                </right>\n");
+    let link = |j: Option<crate::JunctionId>, contact: &str| match j {
+        Some(j) => format!("elementType=\"junction\" elementId=\"{}\"", j.0),
+        // A race track's circuit continues into itself.
+        None => format!(
+            "elementType=\"road\" elementId=\"{}\" contactPoint=\"{contact}\"",
+            r.id.0
+        ),
+    };
+    let links = format!(
+        "            <predecessor {}/>\n            <successor {}/>\n",
+        link(r.from, "end"),
+        link(r.to, "start")
+    );
+    road_xml(
+        out,
+        r.id.0 as usize,
+        &r.name,
+        -1,
+        r.centerline.points(),
+        0.0,
+        &links,
+        &lanes,
+    );
+}
+
+/// The connecting road of every junction connection, numbered after the roads, junction by
+/// junction (written to `out`); returns the `<junction>` records that name them.
+fn write_connections(out: &mut String, town: &Town) -> String {
+    let nr = town.roads().len();
     let mut junctions = String::new();
     let mut next = nr;
     for j in town.junctions() {
@@ -122,8 +139,8 @@ pub fn to_xodr(town: &Town) -> String {
             else {
                 continue;
             };
-            let (rin, id_in, fwd_in) = odr_lane(lin);
-            let (rout, id_out, fwd_out) = odr_lane(lout);
+            let (rin, id_in, fwd_in) = odr_lane(town, lin);
+            let (rout, id_out, fwd_out) = odr_lane(town, lout);
             // A forward lane arrives at its road's end and leaves from its start.
             let links = format!(
                 "            <predecessor elementType=\"road\" elementId=\"{rin}\" contactPoint=\"{}\"/>\n            <successor elementType=\"road\" elementId=\"{rout}\" contactPoint=\"{}\"/>\n",
@@ -143,7 +160,7 @@ pub fn to_xodr(town: &Town) -> String {
             );
             lanes.push_str("                </right>\n");
             road_xml(
-                &mut out,
+                out,
                 next,
                 &format!("{} connection {k}", j.name),
                 j.id.0 as i64,
@@ -160,9 +177,7 @@ pub fn to_xodr(town: &Town) -> String {
         }
         junctions.push_str("    </junction>\n");
     }
-    out.push_str(&junctions);
-    out.push_str("</OpenDRIVE>\n");
-    out
+    junctions
 }
 
 const CENTER: &str = "                <center>\n                    <lane id=\"0\" type=\"none\" level=\"false\"/>\n                </center>\n";
