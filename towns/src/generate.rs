@@ -444,10 +444,6 @@ fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
     }
     let mut used_h = vec![vec![false; hh]; nx];
     let mut used_v = vec![vec![false; ny]; nx + 1];
-    let other = |e: Edge, (i, j): (usize, usize)| {
-        let [a, b] = Plan::ends(e);
-        if a == (i, j) { b } else { a }
-    };
     for i in 0..=nx {
         for j in 0..=ny {
             if !is_j(i, j) {
@@ -461,37 +457,8 @@ fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
                 if !plan.has(e0) || used_e(e0, &used_h, &used_v) {
                     continue;
                 }
-                // Walk the chain.
-                let mut via = Vec::new();
-                let mut e = e0;
-                let mut at = (i, j);
-                let end;
-                loop {
-                    match e {
-                        Edge::H(a, b) => used_h[a][b] = true,
-                        Edge::V(a, b) => used_v[a][b] = true,
-                    }
-                    let next = other(e, at);
-                    if is_j(next.0, next.1) {
-                        end = next;
-                        break;
-                    }
-                    // Degree-2 node: continue on its other edge; a corner becomes a via point.
-                    let e2 = plan
-                        .incident(next.0, next.1)
-                        .into_iter()
-                        .find(|&x| x != e && plan.has(x))
-                        .unwrap_or(e);
-                    let straight = matches!(
-                        (e, e2),
-                        (Edge::H(..), Edge::H(..)) | (Edge::V(..), Edge::V(..))
-                    );
-                    if !straight {
-                        via.push(pos(next.0, next.1));
-                    }
-                    at = next;
-                    e = e2;
-                }
+                let (end, via) =
+                    walk_chain(plan, (i, j), e0, &is_j, &pos, &mut used_h, &mut used_v);
                 let k = layout.roads.len();
                 layout.roads.push(RoadDef {
                     id: format!("r{k}"),
@@ -513,6 +480,55 @@ fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
         });
     }
     layout
+}
+
+/// Walks the chain of streets from junction `start` along its edge `e0` to the next junction,
+/// marking each edge used: that junction and the chain's corners (where it turns between
+/// horizontal and vertical edges) as `via` points.
+fn walk_chain(
+    plan: &Plan,
+    start: (usize, usize),
+    e0: Edge,
+    is_j: &impl Fn(usize, usize) -> bool,
+    pos: &impl Fn(usize, usize) -> Vec2,
+    used_h: &mut [Vec<bool>],
+    used_v: &mut [Vec<bool>],
+) -> ((usize, usize), Vec<Vec2>) {
+    let other = |e: Edge, (i, j): (usize, usize)| {
+        let [a, b] = Plan::ends(e);
+        if a == (i, j) { b } else { a }
+    };
+    let mut via = Vec::new();
+    let mut e = e0;
+    let mut at = start;
+    let end;
+    loop {
+        match e {
+            Edge::H(a, b) => used_h[a][b] = true,
+            Edge::V(a, b) => used_v[a][b] = true,
+        }
+        let next = other(e, at);
+        if is_j(next.0, next.1) {
+            end = next;
+            break;
+        }
+        // Degree-2 node: continue on its other edge; a corner becomes a via point.
+        let e2 = plan
+            .incident(next.0, next.1)
+            .into_iter()
+            .find(|&x| x != e && plan.has(x))
+            .unwrap_or(e);
+        let straight = matches!(
+            (e, e2),
+            (Edge::H(..), Edge::H(..)) | (Edge::V(..), Edge::V(..))
+        );
+        if !straight {
+            via.push(pos(next.0, next.1));
+        }
+        at = next;
+        e = e2;
+    }
+    (end, via)
 }
 
 /// The layout of a generated town: deterministic in `(params, seed)`.
