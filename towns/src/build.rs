@@ -307,83 +307,17 @@ impl<'a> Plan<'a> {
         let c = &self.chains[i];
         let n = c.len();
         let radius = layout.road_curve_radius(i);
-        let loc = layout.road_loc(i);
-        let outer = self.half[i] + layout.road_sidewalk_width(i);
         let legs: Vec<(Vec2, f64)> = c
             .windows(2)
             .map(|w| (normalize(sub(w[1], w[0])), dist(w[0], w[1])))
             .collect();
-        // Bend at each via point: signed turning angle and tangent length.
-        let mut bend = vec![(0.0, 0.0); n];
-        let mut ok = true;
-        for k in 1..n - 1 {
-            let phi = wrap_angle(heading_of(legs[k].0) - heading_of(legs[k - 1].0));
-            if phi.abs().to_degrees() > MAX_BEND_DEG {
-                diags.push(layout.diag(
-                    loc,
-                    ErrorKind::DoesNotFit {
-                        road: r.id.clone(),
-                        detail: format!(
-                            "bends by {:.0} degrees at via point {} (at most {MAX_BEND_DEG})",
-                            phi.abs().to_degrees(),
-                            k - 1
-                        ),
-                    },
-                ));
-                ok = false;
-                continue;
-            }
-            if phi.abs() > 1e-9 && radius <= outer + 0.5 {
-                diags.push(layout.diag(
-                    loc,
-                    ErrorKind::DoesNotFit {
-                        road: r.id.clone(),
-                        detail: format!(
-                            "curve_radius {radius} m is too small for a road this wide (more than {:.1} m needed)",
-                            outer + 0.5
-                        ),
-                    },
-                ));
-                ok = false;
-            }
-            bend[k] = (phi, radius * (phi.abs() / 2.0).tan());
+        let (bend, bends_fit) = self.bends(i, &legs, diags);
+        let straights_fit = self.check_straights(i, &legs, &bend, trim, diags);
+        if !(bends_fit && straights_fit) {
+            return None;
         }
         let ja = self.jidx[r.from.as_str()];
         let jb = self.jidx[r.to.as_str()];
-        for k in 0..n - 1 {
-            let mut used = bend[k].1 + bend[k + 1].1;
-            let mut what = Vec::new();
-            if k == 0 {
-                used += trim[ja];
-                what.push(format!("junction `{}`", r.from));
-            }
-            if k == n - 2 {
-                used += trim[jb];
-                what.push(format!("junction `{}`", r.to));
-            }
-            if k > 0 || k + 1 < n - 1 {
-                what.push("its bends".to_string());
-            }
-            let min_straight = if n == 2 { 1.0 } else { 0.0 };
-            if used + min_straight > legs[k].1 + 1e-6 {
-                diags.push(layout.diag(
-                    loc,
-                    ErrorKind::DoesNotFit {
-                        road: r.id.clone(),
-                        detail: format!(
-                            "straight {k} is {:.1} m long but {} need {:.1} m (move the points apart, or lower curve_radius / corner_radius)",
-                            legs[k].1,
-                            what.join(" and "),
-                            used + min_straight
-                        ),
-                    },
-                ));
-                ok = false;
-            }
-        }
-        if !ok {
-            return None;
-        }
         // Pieces: lines between tangent points, arcs at the bends.
         let mut pieces = Vec::new();
         let mut cursor = add(c[0], scale(legs[0].0, trim[ja]));
@@ -428,6 +362,109 @@ impl<'a> Plan<'a> {
             geom: RoadGeom { pieces, samples },
             full_length: total,
         })
+    }
+
+    /// The bend at each via point of road `i` (`legs`: the unit direction and length of each
+    /// straight between its shape points): signed turning angle and tangent length, and
+    /// whether every bend fits (not too sharp, a curve radius wider than the road).
+    fn bends(
+        &self,
+        i: usize,
+        legs: &[(Vec2, f64)],
+        diags: &mut Vec<Diagnostic>,
+    ) -> (Vec<(f64, f64)>, bool) {
+        let layout = self.layout;
+        let r = &layout.roads[i];
+        let n = self.chains[i].len();
+        let radius = layout.road_curve_radius(i);
+        let loc = layout.road_loc(i);
+        let outer = self.half[i] + layout.road_sidewalk_width(i);
+        let mut bend = vec![(0.0, 0.0); n];
+        let mut ok = true;
+        for k in 1..n - 1 {
+            let phi = wrap_angle(heading_of(legs[k].0) - heading_of(legs[k - 1].0));
+            if phi.abs().to_degrees() > MAX_BEND_DEG {
+                diags.push(layout.diag(
+                    loc,
+                    ErrorKind::DoesNotFit {
+                        road: r.id.clone(),
+                        detail: format!(
+                            "bends by {:.0} degrees at via point {} (at most {MAX_BEND_DEG})",
+                            phi.abs().to_degrees(),
+                            k - 1
+                        ),
+                    },
+                ));
+                ok = false;
+                continue;
+            }
+            if phi.abs() > 1e-9 && radius <= outer + 0.5 {
+                diags.push(layout.diag(
+                    loc,
+                    ErrorKind::DoesNotFit {
+                        road: r.id.clone(),
+                        detail: format!(
+                            "curve_radius {radius} m is too small for a road this wide (more than {:.1} m needed)",
+                            outer + 0.5
+                        ),
+                    },
+                ));
+                ok = false;
+            }
+            bend[k] = (phi, radius * (phi.abs() / 2.0).tan());
+        }
+        (bend, ok)
+    }
+
+    /// Whether every straight of road `i` is long enough for what its bends' tangents and the
+    /// junctions at its ends cut from it.
+    fn check_straights(
+        &self,
+        i: usize,
+        legs: &[(Vec2, f64)],
+        bend: &[(f64, f64)],
+        trim: &[f64],
+        diags: &mut Vec<Diagnostic>,
+    ) -> bool {
+        let layout = self.layout;
+        let r = &layout.roads[i];
+        let n = self.chains[i].len();
+        let loc = layout.road_loc(i);
+        let mut ok = true;
+        let ja = self.jidx[r.from.as_str()];
+        let jb = self.jidx[r.to.as_str()];
+        for k in 0..n - 1 {
+            let mut used = bend[k].1 + bend[k + 1].1;
+            let mut what = Vec::new();
+            if k == 0 {
+                used += trim[ja];
+                what.push(format!("junction `{}`", r.from));
+            }
+            if k == n - 2 {
+                used += trim[jb];
+                what.push(format!("junction `{}`", r.to));
+            }
+            if k > 0 || k + 1 < n - 1 {
+                what.push("its bends".to_string());
+            }
+            let min_straight = if n == 2 { 1.0 } else { 0.0 };
+            if used + min_straight > legs[k].1 + 1e-6 {
+                diags.push(layout.diag(
+                    loc,
+                    ErrorKind::DoesNotFit {
+                        road: r.id.clone(),
+                        detail: format!(
+                            "straight {k} is {:.1} m long but {} need {:.1} m (move the points apart, or lower curve_radius / corner_radius)",
+                            legs[k].1,
+                            what.join(" and "),
+                            used + min_straight
+                        ),
+                    },
+                ));
+                ok = false;
+            }
+        }
+        ok
     }
 }
 
