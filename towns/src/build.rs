@@ -114,7 +114,7 @@ fn diags_err(d: Vec<Diagnostic>) -> Result<(), LayoutError> {
     }
 }
 
-/// Builds and validates a town, phase by phase: the plan (shape points, road ends at each
+/// Builds and validates a town, phase by phase: the skeleton (shape points, road ends at each
 /// junction), the junction radii, the road reference lines, the roads (lanes, lines, curbs,
 /// sidewalks, area cells), the junctions (outlines, curb and sidewalk corners), the lane
 /// connections, the network checks, the spatial indexes and the props. A phase that finds
@@ -124,20 +124,20 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
     if let Some(def) = &layout.track {
         return crate::track::build(layout, def);
     }
-    let plan = Plan::new(layout);
-    let trim = plan.junction_radii()?;
-    let lines = plan.reference_lines(&trim)?;
+    let skeleton = Skeleton::new(layout);
+    let trim = skeleton.junction_radii()?;
+    let lines = skeleton.reference_lines(&trim)?;
     let mut net = Network::default();
     for (i, line) in lines.iter().enumerate() {
-        net.add_road(&plan, i, line);
+        net.add_road(&skeleton, i, line);
     }
     for (j, &radius) in trim.iter().enumerate() {
-        net.add_junction(&plan, j, radius);
+        net.add_junction(&skeleton, j, radius);
     }
     for j in 0..layout.junctions.len() {
-        net.connect_lanes(&plan, j);
+        net.connect_lanes(&skeleton, j);
     }
-    net.validate(&plan, &trim)?;
+    net.validate(&skeleton, &trim)?;
     let drivable_length: f64 = lines.iter().map(|l| l.full_length).sum();
     let town = net.into_town(layout, drivable_length);
     place_props(layout, town)
@@ -145,7 +145,7 @@ pub(crate) fn build(layout: &Layout) -> Result<Town, LayoutError> {
 
 /// What a layout says before any geometry: each road's shape points and half width, and the
 /// road ends at each junction.
-struct Plan<'a> {
+struct Skeleton<'a> {
     layout: &'a Layout,
     /// Junction index by id.
     jidx: HashMap<&'a str, usize>,
@@ -164,7 +164,7 @@ struct ReferenceLine {
     full_length: f64,
 }
 
-impl<'a> Plan<'a> {
+impl<'a> Skeleton<'a> {
     fn new(layout: &'a Layout) -> Self {
         let jidx: HashMap<&str, usize> = layout
             .junctions
@@ -214,7 +214,7 @@ impl<'a> Plan<'a> {
         for a in arms.iter_mut() {
             a.sort_by(|x, y| heading_of(x.u).total_cmp(&heading_of(y.u)));
         }
-        Plan {
+        Skeleton {
             layout,
             jidx,
             chains,
@@ -505,8 +505,8 @@ pub(crate) fn quads(
 impl Network {
     /// Road `i` on its reference line: its lanes, lane boundaries, curbs, sidewalks and area
     /// cells.
-    fn add_road(&mut self, plan: &Plan<'_>, i: usize, line: &ReferenceLine) {
-        let layout = plan.layout;
+    fn add_road(&mut self, skeleton: &Skeleton<'_>, i: usize, line: &ReferenceLine) {
+        let layout = skeleton.layout;
         let r = &layout.roads[i];
         let g = &line.geom;
         let nl = layout.road_lanes(i);
@@ -587,7 +587,7 @@ impl Network {
         push_line(&mut self.road_edges, right_edge);
         push_line(&mut self.road_edges, left_edge);
         if sw > 0.0 {
-            let half = plan.half[i];
+            let half = skeleton.half[i];
             let right_out = g.offset(-(half + sw));
             let left_out = g.offset(half + sw);
             push_line(&mut self.sidewalk_edges, &right_out);
@@ -602,8 +602,8 @@ impl Network {
         self.roads.push(Road {
             id: RoadId(i as u32),
             name: r.id.clone(),
-            from: Some(JunctionId(plan.jidx[r.from.as_str()] as u32)),
-            to: Some(JunctionId(plan.jidx[r.to.as_str()] as u32)),
+            from: Some(JunctionId(skeleton.jidx[r.from.as_str()] as u32)),
+            to: Some(JunctionId(skeleton.jidx[r.to.as_str()] as u32)),
             lanes_per_direction: nl,
             lane_width: w,
             sidewalk_width: sw,
@@ -616,9 +616,9 @@ impl Network {
 
     /// Junction `j` of radius `trim`: its outline, curb corners and sidewalk corners (its
     /// lane connections come from [`Network::connect_lanes`]).
-    fn add_junction(&mut self, plan: &Plan<'_>, j: usize, trim: f64) {
-        let ja = &plan.arms[j];
-        let jd = &plan.layout.junctions[j];
+    fn add_junction(&mut self, skeleton: &Skeleton<'_>, j: usize, trim: f64) {
+        let ja = &skeleton.arms[j];
+        let jd = &skeleton.layout.junctions[j];
         let m = ja.len();
         let c = jd.pos;
         let mouth = |a: &Arm| add(c, scale(a.u, trim));
@@ -671,8 +671,8 @@ impl Network {
 
     /// The connection lanes of junction `j`: from every lane arriving at an arm to the lanes
     /// leaving by every other arm (no U-turns).
-    fn connect_lanes(&mut self, plan: &Plan<'_>, j: usize) {
-        let ja = &plan.arms[j];
+    fn connect_lanes(&mut self, skeleton: &Skeleton<'_>, j: usize) {
+        let ja = &skeleton.arms[j];
         for a in ja {
             let rin = &self.roads[a.road];
             // Lanes arriving at this arm: forward lanes end at `to`, backward ones at `from`.
@@ -747,12 +747,12 @@ impl Network {
 
     /// The network checks: roads crossing or overlapping outside junctions, roads through
     /// junctions, and strong connectivity of the lane graph.
-    fn validate(&self, plan: &Plan<'_>, trim: &[f64]) -> Result<(), LayoutError> {
-        let layout = plan.layout;
+    fn validate(&self, skeleton: &Skeleton<'_>, trim: &[f64]) -> Result<(), LayoutError> {
+        let layout = skeleton.layout;
         let (lanes, roads, junctions) = (&self.lanes, &self.roads, &self.junctions);
         let mut diags = Vec::new();
         // Roads crossing or overlapping outside junctions, roads through junctions.
-        check_crossings(layout, roads, &plan.half, &mut diags);
+        check_crossings(layout, roads, &skeleton.half, &mut diags);
         for (j, jn) in junctions.iter().enumerate() {
             for (i, r) in roads.iter().enumerate() {
                 let here = Some(JunctionId(j as u32));
@@ -760,7 +760,7 @@ impl Network {
                     continue;
                 }
                 let (_, _, _, d) = r.centerline.project(jn.center);
-                if d < trim[j] + plan.half[i] - 0.5 {
+                if d < trim[j] + skeleton.half[i] - 0.5 {
                     diags.push(layout.diag(
                         layout.road_loc(i),
                         ErrorKind::RoadThroughJunction {
