@@ -22,7 +22,7 @@ pub struct CheckReport {
     pub obs_dim: usize,
 }
 
-fn fail(msg: String) -> Result<CheckReport, SimError> {
+fn fail<T>(msg: String) -> Result<T, SimError> {
     Err(SimError::Check(msg))
 }
 
@@ -87,6 +87,21 @@ fn same_obs(a: &Obs, b: &Obs) -> bool {
 /// - a NaN action is an error and changes nothing; stepping an ended episode is an error;
 /// - another seed gives another trajectory.
 pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckReport, SimError> {
+    let (mut a, mut b, oa) = check_reset_determinism(config, seed)?;
+    let (episodes, ends, first_rewards) = check_step_determinism(&mut a, &mut b, seed, steps)?;
+    check_other_seed(&a, seed, &oa, &first_rewards)?;
+    Ok(CheckReport {
+        steps,
+        episodes,
+        ends,
+        obs_dim: a.obs_dim(),
+    })
+}
+
+/// `check_reset_seed_determinism`: two envs (and a third built afresh) reset with the same
+/// seed give bit-identical observations, in the space, also after a step; stepping before
+/// reset is an error. Returns the twin envs, reset with `seed`, and their first observation.
+fn check_reset_determinism(config: &EnvConfig, seed: u64) -> Result<(Env, Env, Obs), SimError> {
     let mut a = Env::new(config.clone())?;
     let mut b = Env::with_assets(a.assets().clone())?;
     let mut fresh = Env::new(config.clone())?;
@@ -119,8 +134,19 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
     if !matches!(unreset.step(Action::default()), Err(SimError::NotReset)) {
         return fail("step before reset did not fail with NotReset".into());
     }
+    Ok((a, b, oa))
+}
 
-    // check_step_determinism, with the space and reward checks on the way.
+/// `check_step_determinism`, with the space and reward checks on the way: the twin envs fed
+/// the same seeded actions stay bit-identical across resets, every step's observation,
+/// reward and end flags are as Gymnasium requires. Returns the episodes that ended, how, and
+/// the rewards of the first episode.
+fn check_step_determinism(
+    a: &mut Env,
+    b: &mut Env,
+    seed: u64,
+    steps: usize,
+) -> Result<(usize, Vec<EndReason>, Vec<f64>), SimError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut steer, mut throttle) = (0.0f32, 0.5f32);
     let mut episodes = 0;
@@ -148,7 +174,7 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
                 "{at}: two envs with the same seed and actions diverged"
             ));
         }
-        if let Err(e) = check_obs(&a, &sa.obs, &at) {
+        if let Err(e) = check_obs(a, &sa.obs, &at) {
             return fail(e);
         }
         if !sa.reward.is_finite() || sa.reward != sa.info.terms.total {
@@ -198,16 +224,20 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
             }
         }
     }
+    Ok((episodes, ends, first_rewards))
+}
 
-    // Another seed gives another trajectory.
+/// Another seed gives another trajectory: an env reset with a seed far from `seed` and
+/// its resets, fed the same actions, differs from the first episode (`oa`, `first_rewards`).
+fn check_other_seed(a: &Env, seed: u64, oa: &Obs, first_rewards: &[f64]) -> Result<(), SimError> {
     // The top half of the golden gamma (0x9E37_79B9): far from `seed` and its resets.
     let other = seed.wrapping_add(GOLDEN_GAMMA >> 32);
     let mut c = Env::with_assets(a.assets().clone())?;
     let oc = c.try_reset(other)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut steer, mut throttle) = (0.0f32, 0.5f32);
-    let mut differs = !same_obs(&oc, &oa);
-    for r in &first_rewards {
+    let mut differs = !same_obs(&oc, oa);
+    for r in first_rewards {
         steer = (steer + rng.random_range(-0.3f32..0.3)).clamp(-1.2, 1.2);
         throttle = (throttle + rng.random_range(-0.3f32..0.3)).clamp(-1.2, 1.2);
         match c.step(Action::new(steer, throttle)) {
@@ -225,10 +255,5 @@ pub fn check_env(config: &EnvConfig, seed: u64, steps: usize) -> Result<CheckRep
     if !differs {
         return fail(format!("seeds {seed} and {other} gave the same trajectory"));
     }
-    Ok(CheckReport {
-        steps,
-        episodes,
-        ends,
-        obs_dim: a.obs_dim(),
-    })
+    Ok(())
 }
