@@ -1,7 +1,7 @@
 //! Cross-crate: a hand-written layout file (towns) driven by the van (vehicles) in the
 //! simulator (sim), through the facade's re-exports.
 
-use ocirl::sim::bench::bench_driver;
+use ocirl::sim::harness::bench::bench_driver;
 use ocirl::sim::{EndReason, Env, EnvConfig, RasterConfig, check_env};
 use ocirl::towns::Town;
 

@@ -5,7 +5,7 @@
 //!
 //! `cargo run -p ocirl-sim --example sim_speed [--features enhanced-determinism]`
 
-use ocirl_sim::bench::{BenchConfig, run_bench, trajectory_fingerprint};
+use ocirl_sim::harness::bench::{BenchConfig, run_bench, trajectory_fingerprint};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let config = BenchConfig {

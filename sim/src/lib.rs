@@ -8,26 +8,26 @@
 //! - [`reward()`]: the paper's eq. (10) and eq. (9) as one pure function.
 //! - [`check_env`]: a port of Gymnasium's env checker.
 //! - [`Autopilot`]: the rule-based expert that drives an episode's route from privileged state.
+//! - [`harness`]: test and measurement harnesses beside the simulator (the benchmark, the
+//!   soak, the vehicle probe), built on the public API above.
 //!
 //! Conventions: ROS REP 103 (x forward, y left, z up; metres, seconds, radians).
 #![warn(missing_docs)]
 
 mod action;
 pub mod autopilot;
-pub mod bench;
 mod check;
 mod config;
 mod env;
 mod error;
+pub mod harness;
 mod measure;
 mod obs;
-pub mod probe;
 pub mod raster;
 pub mod render;
 pub mod reward;
 pub mod seed;
 pub mod sensors;
-pub mod soak;
 mod vec_env;
 pub mod world;
 
@@ -37,7 +37,7 @@ pub use check::{CheckReport, check_env};
 
 pub use config::{EnvConfig, EpisodeConfig, EpisodeKind, SensorConfig};
 pub use env::{
-    CostProfile, EndReason, Env, EnvAssets, Info, Obs, START_YAW_TILT, Step, StepOutcome,
+    EndReason, Env, EnvAssets, Info, Obs, START_YAW_TILT, Step, StepOutcome, CostProfile,
     static_scene,
 };
 pub use error::SimError;

@@ -1,4 +1,4 @@
-//! `ocirl bench sim [--json]`: simulator speed (see `ocirl_sim::bench` for what is measured
+//! `ocirl bench sim [--json]`: simulator speed (see `ocirl_sim::harness::bench` for what is measured
 //! and how); `ocirl bench train [--algo ...] [--json]`: each learner's training speed and
 //! where its time goes (see `ocirl_agents::bench`).
 
@@ -7,7 +7,7 @@ use clap::{Args, ValueEnum};
 use ocirl_agents::bench::{TrainBench, TrainBenchConfig, run_train_bench};
 use ocirl_agents::train::Algo;
 use ocirl_sim::EnvConfig;
-use ocirl_sim::bench::{BenchConfig, run_bench};
+use ocirl_sim::harness::bench::{BenchConfig, run_bench};
 
 /// What to benchmark.
 #[derive(Clone, Copy, Debug, ValueEnum)]

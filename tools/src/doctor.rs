@@ -19,7 +19,7 @@ struct Report {
     probe_steps: u32,
     probe_loss_first: f64,
     probe_loss_last: f64,
-    /// `ocirl_sim::bench::trajectory_fingerprint` of 2,000 steps: equal on two machines =
+    /// `ocirl_sim::harness::bench::trajectory_fingerprint` of 2,000 steps: equal on two machines =
     /// their simulators step bit-identically.
     sim_fingerprint: String,
     /// The probe network's final loss, bit for bit (hex): equal on two machines = their
@@ -59,7 +59,7 @@ pub fn run(args: &DoctorArgs) -> anyhow::Result<()> {
         probe_steps: args.steps,
         probe_loss_first: losses[0],
         probe_loss_last: *losses.last().expect("at least one loss"),
-        sim_fingerprint: ocirl_sim::bench::trajectory_fingerprint(FINGERPRINT_STEPS)
+        sim_fingerprint: ocirl_sim::harness::bench::trajectory_fingerprint(FINGERPRINT_STEPS)
             .context("the simulator's fingerprint run failed")?,
         torch_fingerprint: format!(
             "{:016x}",

@@ -1,10 +1,10 @@
 //! `ocirl soak`: a long, hostile drive across generated towns and vehicles that counts what
-//! must never happen (see `ocirl_sim::soak`). Exits non-zero when anything was found.
+//! must never happen (see `ocirl_sim::harness::soak`). Exits non-zero when anything was found.
 
 use anyhow::{Context, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use ocirl_sim::soak::{SoakConfig, SoakReport, soak};
+use ocirl_sim::harness::soak::{SoakConfig, SoakReport, soak};
 
 /// Flags of `ocirl soak`.
 #[derive(Debug, Args)]

@@ -6,7 +6,7 @@
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use ocirl_sim::WorldConfig;
-use ocirl_sim::probe::{DriveFigures, drive_figures};
+use ocirl_sim::harness::probe::{DriveFigures, drive_figures};
 use ocirl_vehicles::VehicleSpec;
 use serde::Serialize;
 
