@@ -267,9 +267,9 @@ pub fn static_scene(town: &Town) -> StaticScene {
     }
 }
 
-/// Time spent in each part of `step`, summed (see [`Env::set_profiling`]).
+/// Time spent in each part of `step`, summed (see [`Env::set_step_timing`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct CostProfile {
+pub struct StepTimes {
     /// Steps measured.
     pub steps: u64,
     /// Physics: the vehicle controller and the Rapier sub-steps.
@@ -315,7 +315,7 @@ pub struct Env {
     pub(crate) info: Info,
     obs: Vec<f32>,
     raster: Vec<f32>,
-    profile: Option<CostProfile>,
+    step_times: Option<StepTimes>,
 }
 
 impl std::fmt::Debug for Env {
@@ -387,7 +387,7 @@ impl Env {
             impulses: VecDeque::with_capacity(window_len),
             window_len,
             info: Info::default(),
-            profile: None,
+            step_times: None,
             assets,
         })
     }
@@ -538,22 +538,22 @@ impl Env {
         if self.diverged {
             return Err(SimError::EpisodeOver("the simulation diverged".to_owned()));
         }
-        let t0 = self.profile.map(|_| Instant::now());
+        let t0 = self.step_times.map(|_| Instant::now());
         let contact = self
             .world
             .step(f64::from(a.steer), f64::from(a.throttle_brake));
-        let t1 = self.profile.map(|_| Instant::now());
+        let t1 = self.step_times.map(|_| Instant::now());
         let dt = self.config.world.control_dt;
         self.info.steps += 1;
         self.check_diverged()?;
         self.info.time = f64::from(self.info.steps) * dt;
         self.measure(contact, a, dt);
-        let t2 = self.profile.map(|_| Instant::now());
+        let t2 = self.step_times.map(|_| Instant::now());
         self.info.terms = reward(&self.info.measurements, &self.config.reward);
-        let t3 = self.profile.map(|_| Instant::now());
+        let t3 = self.step_times.map(|_| Instant::now());
         let (rays, raster) = self.write_obs();
         if let (Some(p), Some(t0), Some(t1), Some(t2), Some(t3)) =
-            (self.profile.as_mut(), t0, t1, t2, t3)
+            (self.step_times.as_mut(), t0, t1, t2, t3)
         {
             p.steps += 1;
             p.physics += t1 - t0;
@@ -571,9 +571,9 @@ impl Env {
     }
 
     /// Fills the observation vector and raster; returns the time spent on rays and raster
-    /// when profiling.
+    /// when step timing is on.
     fn write_obs(&mut self) -> (Duration, Duration) {
-        let t0 = self.profile.map(|_| Instant::now());
+        let t0 = self.step_times.map(|_| Instant::now());
         let pose = self.world.pose();
         let origin = [pose.x, pose.y];
         let sensors = &self.config.sensors;
@@ -595,14 +595,14 @@ impl Env {
             &self.obstacle_angles,
             &mut self.obs[nl..nl + no],
         );
-        let t1 = self.profile.map(|_| Instant::now());
+        let t1 = self.step_times.map(|_| Instant::now());
         let steer_angle = self.world.vehicle().steering_angle() / self.assets.vehicle.max_steer;
         write_scalars(
             &self.info.measurements,
             steer_angle,
             &mut self.obs[nl + no..nl + no + SCALARS],
         );
-        let t2 = self.profile.map(|_| Instant::now());
+        let t2 = self.step_times.map(|_| Instant::now());
         let map = &self.assets.towns[self.town_index].map;
         if let (Some(renderer), Some(map)) = (&self.renderer, map) {
             let r = sensors
@@ -620,7 +620,7 @@ impl Env {
                 &mut self.raster,
             );
         }
-        let t3 = self.profile.map(|_| Instant::now());
+        let t3 = self.step_times.map(|_| Instant::now());
         match (t0, t1, t2, t3) {
             (Some(t0), Some(t1), Some(t2), Some(t3)) => (t1 - t0, t3 - t2),
             _ => (Duration::ZERO, Duration::ZERO),
@@ -764,13 +764,13 @@ impl Env {
 
     /// Turns per-part timing of `step` on or off (off by default; on costs a few clock reads
     /// per step). Turning it on resets the totals.
-    pub fn set_profiling(&mut self, on: bool) {
-        self.profile = on.then(CostProfile::default);
+    pub fn set_step_timing(&mut self, on: bool) {
+        self.step_times = on.then(StepTimes::default);
     }
 
-    /// The timing totals since profiling was turned on.
-    pub fn profile(&self) -> Option<CostProfile> {
-        self.profile
+    /// The timing totals since step timing was turned on.
+    pub fn step_times(&self) -> Option<StepTimes> {
+        self.step_times
     }
 
     /// The vehicle (read only).

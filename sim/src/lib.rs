@@ -37,7 +37,7 @@ pub use check::{CheckReport, check_env};
 
 pub use config::{EnvConfig, EpisodeConfig, EpisodeKind, SensorConfig};
 pub use env::{
-    EndReason, Env, EnvAssets, Info, Obs, START_YAW_TILT, Step, StepOutcome, CostProfile,
+    EndReason, Env, EnvAssets, Info, Obs, START_YAW_TILT, Step, StepOutcome, StepTimes,
     static_scene,
 };
 pub use error::SimError;

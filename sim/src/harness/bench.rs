@@ -196,9 +196,9 @@ pub fn run_bench(c: &BenchConfig) -> Result<BenchReport, SimError> {
     let mut env = Env::new(base.clone())?;
     run_env(&mut env, steps / 10, &mut seed)?;
     let rays = best_of_3(|| run_env(&mut env, steps / 3, &mut seed))?;
-    env.set_profiling(true);
+    env.set_step_timing(true);
     run_env(&mut env, steps / 4, &mut seed)?;
-    let p = env.profile().expect("profiling is on");
+    let p = env.step_times().expect("step timing is on");
     let per = |d: Duration, n: u64| d.as_secs_f64() * 1e6 / n.max(1) as f64;
 
     let mut raster_cfg = base.clone();
@@ -206,9 +206,9 @@ pub fn run_bench(c: &BenchConfig) -> Result<BenchReport, SimError> {
     let mut renv = Env::new(raster_cfg)?;
     run_env(&mut renv, steps / 50, &mut seed)?;
     let raster = best_of_3(|| run_env(&mut renv, steps / 15, &mut seed))?;
-    renv.set_profiling(true);
+    renv.set_step_timing(true);
     run_env(&mut renv, steps / 20, &mut seed)?;
-    let rp = renv.profile().expect("profiling is on");
+    let rp = renv.step_times().expect("step timing is on");
 
     let mut substep_tradeoff = Vec::new();
     for &substeps in &c.substeps {
