@@ -2,7 +2,7 @@
 //! [`crate::Env`]s and [`crate::VecEnv`]s from outside, through the same public API a learner
 //! uses, and nothing in the simulator depends on them.
 //!
-//! - [`bench`]: the simulator benchmark behind `ocirl bench sim` (env steps per second, the
+//! - [`mod@bench`]: the simulator benchmark behind `ocirl bench sim` (env steps per second, the
 //!   cost split of a step) and the trajectory fingerprint `ocirl doctor` compares.
 //! - [`soak`]: a long, hostile drive across many towns and vehicles that counts what must
 //!   never happen (`ocirl soak`).
