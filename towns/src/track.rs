@@ -5,7 +5,7 @@
 //! `ocirl town` all work on it), with one road, one lane and no junctions:
 //!
 //! - **Generation** ([`generate_layout`], `track:N`) follows CarRacing's `_create_track`:
-//!   [`TrackParams::checkpoints`] checkpoints at jittered angles around a centre, at radii
+//!   `TrackParams::checkpoints` checkpoints at jittered angles around a centre, at radii
 //!   drawn between a third of [`TrackParams::radius`] and all of it, the first and the last at
 //!   1.5 times it (CarRacing's long start straight). CarRacing then steers a point towards
 //!   the checkpoints with a limited turn rate; here the checkpoints are joined by a closed
@@ -14,7 +14,7 @@
 //!   [`TrackParams::min_curve_radius`] or comes too close to itself is redrawn (from a seed
 //!   derived from the track's), as CarRacing redraws a track that does not close.
 //! - **The layout** of a generated track is a `[track]` table with the checkpoints as
-//!   `points`; a hand-written `[track]` is built the same way ([`build`]), so a generated
+//!   `points`; a hand-written `[track]` is built the same way (`build`), so a generated
 //!   track written out with [`crate::Layout::to_toml`] reads back as the same town.
 //! - **Geometry**: the centreline is resampled every [`STEP`] m; the edges are its offsets at
 //!   half the width; the drivable surface is the band between them, tagged as the lane, and
