@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it (.ci/run calls this script): set-up, formatting, lints,
-# every test of the workspace (unit, integration, doc tests), then the Python package built into
-# .venv and its tests (pytest: Gymnasium's checker, the Rust VecEnv bit for bit, SB3, RLlib).
+# the API docs (rustdoc warnings denied: a broken intra-doc link fails), every test of the
+# workspace (unit, integration, doc tests), then the Python package built into .venv and its
+# tests (pytest: Gymnasium's checker, the Rust VecEnv bit for bit, SB3, RLlib).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -13,6 +14,8 @@ step "cargo fmt --all --check"
 cargo fmt --all --check
 step "cargo clippy --workspace --all-targets --locked -- -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
+step "cargo doc --workspace --no-deps --locked (warnings denied)"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
 step "cargo test --workspace --locked"
 cargo test --workspace --locked
 step "python package (tools/python/setup.sh)"
