@@ -385,7 +385,7 @@ pub fn nll_imitation(
 }
 
 /// The Expert gradient clipping threshold of eq. (2): `eps_clip = alpha / beta_Expert`, the
-/// bound of each gradient component (value clipping, `Optimizer::backward_step_clip`), tighter
+/// bound of each gradient component (value clipping, `Optimizer::clip_grad_value`), tighter
 /// for a wider trust margin.
 pub fn expert_gradient_clip(alpha: f64, beta_expert: f64) -> f64 {
     alpha / beta_expert

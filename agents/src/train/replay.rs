@@ -29,7 +29,7 @@
 //! steering noise it is the expert's correction in the perturbed state, and imitating the
 //! applied action would imitate the noise. Without noise the two are the same rows.
 //!
-//! Every forward pass is in evaluation mode, as acting is (`a2c::onpolicy_terms`): the TD
+//! Every forward pass is in evaluation mode, as acting is (`agent::onpolicy_terms`): the TD
 //! target and the value it regresses must be one function (with batch norm in training mode
 //! `V(s)` used the mini-batch's statistics, `V(s')` the running ones, and A2CfD pre-training
 //! diverged), and the policy gradient needs the acting policy's log-probability.

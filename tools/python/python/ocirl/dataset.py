@@ -1,7 +1,7 @@
 """Demonstration datasets written by ``ocirl collect``, read as numpy arrays.
 
 A dataset is a directory with ``manifest.json`` and ``data.safetensors`` (format versions 1 to
-3; see ``agents/src/expert/dataset/mod.rs``). This reader checks what the Rust reader checks
+3; see ``agents/src/dataset/mod.rs``). This reader checks what the Rust reader checks
 that matters for using the arrays: the manifest's format, the data file's size and SHA-256, every
 tensor's dtype and shape. Arrays are read-only views of one memory map of the file (nothing is
 copied until you do).
@@ -109,7 +109,7 @@ def load_dataset(directory: str | os.PathLike, verify: bool = True) -> Dataset:
 
 
 def _check_values(data: Path, ds: Dataset) -> None:
-    """What the Rust reader checks of the values (agents/src/expert/dataset/io.rs)."""
+    """What the Rust reader checks of the values (agents/src/dataset/io.rs)."""
     for name in ("obs", "next_obs", "rewards", "actions", "applied_actions"):
         if not np.isfinite(getattr(ds, name)).all():
             _fail(data, f"tensor `{name}` holds a NaN or infinite value")
