@@ -147,8 +147,8 @@ pub(crate) fn noise(config: &TrainConfig, rng: &mut ChaCha8Rng) -> Option<Vec<f3
 /// actions were sampled in ([`Rollouts::play`]), so `log pi(a|s)` is the log-probability
 /// under the policy that acted, as the policy gradient requires, and `V(s)` is the function
 /// that bootstrapped the returns (in training mode, batch norm's statistics of the segment
-/// and a fresh dropout mask moved the mean far enough for A2C not to learn: see the README).
-/// Dropout and batch norm stay active in BC only.
+/// and a fresh dropout mask moved the mean far enough for A2C not to learn: see
+/// `agents/README.md`). Dropout and batch norm stay active in BC only.
 pub(crate) fn onpolicy_terms(
     net: &Net,
     seg: &Segment,
