@@ -5,11 +5,12 @@
 //!    the A2C loss on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with
 //!    RMSprop at `fd.pretrain_lr` (by default falling linearly to 0 over the k updates:
 //!    `fd.pretrain_lr_schedule`) and the gradient-norm clip.
-//! 2. **Training while interacting**: A2C's update ([`crate::train::a2c`]), where every update
+//! 2. **Training while interacting** (`A2cfd::update`): A2C's acting and on-policy loss
+//!    ([`crate::train::a2c`], through the shared `agent.rs`), where every update
 //!    also stores the segment's transitions in the replay (replacing the oldest, or the
 //!    lowest-priority, self-generated ones; demonstrations stay) and adds the loss of a
 //!    replayed mini-batch of demonstrations and self-generated transitions (`lambda_E` only on
-//!    demonstrations) to `fd.onpolicy_coef` times the on-policy loss.
+//!    demonstrations) to `fd.onpolicy_coef` times the on-policy loss (`loss`).
 //!
 //! With `fd.pretrained` a run starts where another run's pre-training ended (`pretrained`).
 
