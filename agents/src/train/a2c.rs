@@ -12,13 +12,13 @@
 //! ([`crate::train::a2cfd`]).
 
 use crate::dataset::Dataset;
-use crate::train::agent::{self, Agent, onpolicy_terms, stage_lr};
+use crate::train::agent::{self, Agent, onpolicy_terms};
 use crate::train::checkpoint::{Loader, Saver};
 use crate::train::driver::{
     Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite,
 };
 use crate::train::metrics::MetricsRow;
-use crate::train::{Phase, TrainConfig, TrainError};
+use crate::train::{TrainConfig, TrainError};
 
 /// A2C's learner: one [`Agent`].
 pub(crate) struct A2c<'a> {
@@ -55,14 +55,9 @@ impl Learner for A2c<'_> {
         Ok(())
     }
 
-    /// `a2c.lr` ([`stage_lr`]).
-    fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
-        self.agent.opt.set_lr(stage_lr(self.config, phase));
-        Ok(())
-    }
-
-    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
-        self.agent.envs.reset(env_seed)
+    /// The driver sets `a2c.lr` ([`agent::stage_lr`]) and resets the envs of each segment.
+    fn agent(&mut self) -> Option<(&mut Agent, &TrainConfig)> {
+        Some((&mut self.agent, self.config))
     }
 
     /// Act, the on-policy loss, a norm-clipped step.

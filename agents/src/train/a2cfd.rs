@@ -20,7 +20,7 @@ use tch::Tensor;
 
 use crate::dataset::Dataset;
 use crate::losses::A2cTerms;
-use crate::train::agent::{self, Agent, onpolicy_terms, pretrain_lr, stage_lr};
+use crate::train::agent::{self, Agent, onpolicy_terms, pretrain_lr};
 use crate::train::checkpoint::{CHECKPOINT_DIR, CONFIG_FILE, Loader, Saver, State, read_state};
 use crate::train::driver::{
     Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite,
@@ -84,14 +84,10 @@ impl Learner for A2cfd<'_> {
         ck.replay(&self.replay)
     }
 
-    /// `fd.pretrain_lr`, then `a2c.lr` ([`stage_lr`]).
-    fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
-        self.agent.opt.set_lr(stage_lr(self.config, phase));
-        Ok(())
-    }
-
-    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
-        self.agent.envs.reset(env_seed)
+    /// The driver sets `fd.pretrain_lr`, then `a2c.lr` ([`agent::stage_lr`]), and resets the envs of
+    /// each segment.
+    fn agent(&mut self) -> Option<(&mut Agent, &TrainConfig)> {
+        Some((&mut self.agent, self.config))
     }
 
     fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {

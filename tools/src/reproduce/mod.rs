@@ -43,10 +43,11 @@ pub struct ReproduceArgs {
     /// with one variant per candidate cause of their failures, 2 seeds, on a development
     /// evaluation seed). The CarRacing study has `quick` and `full` (3 seeds, the paper's
     /// 200,000 env steps), also named `carracing-quick` and `carracing-full`.
-    // Parsed into a `ProfileKind` when the profile is resolved, not by clap: an unknown name
-    // stays this program's error, with its message and exit status.
+    // Parsed by `ProfileKind`'s `FromStr`, whose message (the names) clap prints for an
+    // unknown one; a name that the study has not (`--study carracing --profile ablate`) is
+    // refused when the profile is resolved.
     #[arg(long, default_value = "quick")]
-    pub profile: String,
+    pub profile: ProfileKind,
     /// A TOML file whose keys override the profile's (any subset of `DIR/profile.toml`).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -126,8 +127,7 @@ impl StudyChoice {
 
 /// The profile these flags make for `study`.
 pub fn resolve_profile(args: &ReproduceArgs, study: Study) -> Result<Profile> {
-    let kind: ProfileKind = args.profile.parse()?;
-    let mut p = Profile::of_study(study, kind)?;
+    let mut p = Profile::of_study(study, args.profile)?;
     if let Some(file) = &args.config {
         let text = std::fs::read_to_string(file)
             .with_context(|| format!("reading the profile file {}", file.display()))?;
