@@ -261,7 +261,7 @@ pub struct AutopilotOutput {
 
 /// The plan of one episode: the route and its speed profile.
 #[derive(Clone, Debug)]
-struct Plan {
+struct EpisodePlan {
     /// The route the plan was made for (to notice an auto-reset to another route).
     route: Route,
     /// Target speed at route s = `i · profile_step_m`, m/s.
@@ -285,7 +285,7 @@ struct Plan {
 #[derive(Clone, Debug)]
 pub struct Autopilot {
     config: AutopilotConfig,
-    plan: Option<Plan>,
+    plan: Option<EpisodePlan>,
 }
 
 impl Autopilot {
@@ -320,7 +320,7 @@ impl Autopilot {
             // One stream per noise seed, one seed per episode.
             ChaCha8Rng::seed_from_u64(keyed(n.seed, env.info().seed))
         });
-        self.plan = Some(Plan {
+        self.plan = Some(EpisodePlan {
             route,
             profile,
             line,

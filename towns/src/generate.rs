@@ -132,7 +132,7 @@ impl GenParams {
 }
 
 /// Street plan on a grid of `(nx + 1) x (ny + 1)` nodes.
-struct Plan {
+struct StreetGrid {
     xs: Vec<f64>,
     ys: Vec<f64>,
     /// Horizontal edge (i, j)-(i+1, j) present.
@@ -147,7 +147,7 @@ enum Edge {
     V(usize, usize),
 }
 
-impl Plan {
+impl StreetGrid {
     fn nx(&self) -> usize {
         self.xs.len() - 1
     }
@@ -253,7 +253,7 @@ impl Plan {
                 if !self.has(e) {
                     continue;
                 }
-                for (a, b) in Plan::ends(e) {
+                for (a, b) in StreetGrid::ends(e) {
                     if !seen[a * hh + b] {
                         seen[a * hh + b] = true;
                         stack.push((a, b));
@@ -287,7 +287,7 @@ impl Plan {
             return false;
         }
         self.set(e, false);
-        let ok = Plan::ends(e).iter().all(|&(i, j)| {
+        let ok = StreetGrid::ends(e).iter().all(|&(i, j)| {
             self.degree(i, j) != 1 && (allow_corner || self.on_ring(i, j) || !self.is_corner(i, j))
         }) && self.connected();
         if !ok {
@@ -308,7 +308,7 @@ fn sizes(rng: &mut ChaCha8Rng, n: usize, lo: f64, hi: f64) -> Vec<f64> {
 }
 
 /// One attempt at a plan; `None` when it has too few junctions.
-fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<Plan> {
+fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<StreetGrid> {
     let target = p.target_km * 1000.0;
     let b = (p.min_block + p.max_block) / 2.0;
     let aspect: f64 = rng.random_range(0.75..1.35);
@@ -334,7 +334,7 @@ fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<Plan> {
     let (_, nx, ny) = best;
     let xs = sizes(rng, nx, p.min_block, p.max_block);
     let ys = sizes(rng, ny, p.min_block, p.max_block);
-    let mut plan = Plan {
+    let mut plan = StreetGrid {
         h: vec![vec![true; ny + 1]; nx],
         v: vec![vec![true; ny]; nx + 1],
         xs,
@@ -388,7 +388,7 @@ fn plan(p: &GenParams, rng: &mut ChaCha8Rng) -> Option<Plan> {
 
 /// Turns a plan into a layout: junctions where 3+ streets meet, one road per chain between
 /// them with its corners as `via` points.
-fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
+fn to_layout(plan: &StreetGrid, p: &GenParams, seed: u64) -> Layout {
     let (nx, ny) = (plan.nx(), plan.ny());
     let hh = ny + 1;
     let is_j = |i: usize, j: usize| plan.degree(i, j) >= 3;
@@ -486,7 +486,7 @@ fn to_layout(plan: &Plan, p: &GenParams, seed: u64) -> Layout {
 /// marking each edge used: that junction and the chain's corners (where it turns between
 /// horizontal and vertical edges) as `via` points.
 fn walk_chain(
-    plan: &Plan,
+    plan: &StreetGrid,
     start: (usize, usize),
     e0: Edge,
     is_j: &impl Fn(usize, usize) -> bool,
@@ -495,7 +495,7 @@ fn walk_chain(
     used_v: &mut [Vec<bool>],
 ) -> ((usize, usize), Vec<Vec2>) {
     let other = |e: Edge, (i, j): (usize, usize)| {
-        let [a, b] = Plan::ends(e);
+        let [a, b] = StreetGrid::ends(e);
         if a == (i, j) { b } else { a }
     };
     let mut via = Vec::new();
@@ -547,7 +547,7 @@ pub(crate) fn generate(params: &GenParams, seed: u64) -> Result<Town, TownError>
     let target = params.target_km * 1000.0;
     // Draw plans from seeds derived from `seed`; take the first within 15 % of the target
     // length, or the closest of the first few.
-    let mut candidates: Vec<(f64, Plan)> = Vec::new();
+    let mut candidates: Vec<(f64, StreetGrid)> = Vec::new();
     for attempt in 0..32u64 {
         let sub = seed.wrapping_add(attempt.wrapping_mul(0x9E37_79B9_7F4A_7C15));
         let mut rng = ChaCha8Rng::seed_from_u64(sub);

@@ -485,68 +485,106 @@ impl EnvSpec {
         Ok(())
     }
 
-    /// Every difference between `self` (called `ours`) and `other` (called `theirs`), as
-    /// sentences like "dataset recorded with observation layout v2, this environment has v3".
-    fn mismatches(&self, other: &EnvSpec, ours: &str, theirs: &str) -> Vec<String> {
+    /// Every field in which `self` and `other` differ, in the order they are checked: the
+    /// one list of what makes two recordings (or a recording and an env) incompatible, which
+    /// datasets ([`mismatches`](Self::mismatches)) and policies (which ignore the reward)
+    /// word each in their own terms.
+    pub(crate) fn diffs<'a>(&'a self, other: &'a EnvSpec) -> Vec<SpecDiff<'a>> {
         let mut out = Vec::new();
         let (a, b) = (&self.obs_layout, &other.obs_layout);
         if a.version != b.version {
-            out.push(format!(
-                "{ours} recorded with observation layout v{}, {theirs} has v{}",
-                a.version, b.version
-            ));
+            out.push(SpecDiff::ObsVersion(a, b));
         } else if a.fields != b.fields {
-            let fmt = |l: &ObsLayout| {
-                l.fields
-                    .iter()
-                    .map(|f| format!("{}[{}..{}]", f.name, f.offset, f.offset + f.len))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            };
-            out.push(format!(
-                "observation layout v{} fields differ: {ours} has {}, {theirs} has {}",
-                a.version,
-                fmt(a),
-                fmt(b)
-            ));
+            out.push(SpecDiff::ObsFields(a, b));
         }
         if self.reward.kind != other.reward.kind {
-            out.push(format!(
-                "{ours} recorded with reward `{}`, {theirs} has `{}`",
-                self.reward.kind, other.reward.kind
-            ));
+            out.push(SpecDiff::RewardKind(&self.reward.kind, &other.reward.kind));
         }
         if self.reward.terms != other.reward.terms {
-            out.push(format!(
-                "{ours} has reward terms [{}], {theirs} has [{}]",
-                self.reward.terms.join(", "),
-                other.reward.terms.join(", ")
+            out.push(SpecDiff::RewardTerms(
+                &self.reward.terms,
+                &other.reward.terms,
             ));
         }
         if self.raster != other.raster {
-            let fmt = |r: Option<RasterShape>| {
-                r.map_or("no raster".to_string(), |r| format!("raster {r}"))
-            };
-            out.push(format!(
-                "{ours} recorded with {}, {theirs} has {}",
-                fmt(self.raster),
-                fmt(other.raster)
-            ));
+            out.push(SpecDiff::Raster(self.raster, other.raster));
         }
         if self.vehicle != other.vehicle {
-            out.push(format!(
-                "{ours} recorded with vehicle `{}`, {theirs} uses `{}`",
-                self.vehicle, other.vehicle
-            ));
+            out.push(SpecDiff::Vehicle(&self.vehicle, &other.vehicle));
         }
         if self.control_dt != other.control_dt {
-            out.push(format!(
-                "{ours} recorded at a control period of {} s, {theirs} steps {} s (world.control_dt)",
-                self.control_dt, other.control_dt
-            ));
+            out.push(SpecDiff::ControlDt(self.control_dt, other.control_dt));
         }
         out
     }
+
+    /// Every difference between `self` (called `ours`) and `other` (called `theirs`), as
+    /// sentences like "dataset recorded with observation layout v2, this environment has v3".
+    fn mismatches(&self, other: &EnvSpec, ours: &str, theirs: &str) -> Vec<String> {
+        let fields = |l: &ObsLayout| {
+            l.fields
+                .iter()
+                .map(|f| format!("{}[{}..{}]", f.name, f.offset, f.offset + f.len))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let raster =
+            |r: Option<RasterShape>| r.map_or("no raster".to_string(), |r| format!("raster {r}"));
+        let sentence = |d: SpecDiff<'_>| match d {
+            SpecDiff::ObsVersion(a, b) => format!(
+                "{ours} recorded with observation layout v{}, {theirs} has v{}",
+                a.version, b.version
+            ),
+            SpecDiff::ObsFields(a, b) => format!(
+                "observation layout v{} fields differ: {ours} has {}, {theirs} has {}",
+                a.version,
+                fields(a),
+                fields(b)
+            ),
+            SpecDiff::RewardKind(a, b) => {
+                format!("{ours} recorded with reward `{a}`, {theirs} has `{b}`")
+            }
+            SpecDiff::RewardTerms(a, b) => format!(
+                "{ours} has reward terms [{}], {theirs} has [{}]",
+                a.join(", "),
+                b.join(", ")
+            ),
+            SpecDiff::Raster(a, b) => {
+                format!(
+                    "{ours} recorded with {}, {theirs} has {}",
+                    raster(a),
+                    raster(b)
+                )
+            }
+            SpecDiff::Vehicle(a, b) => {
+                format!("{ours} recorded with vehicle `{a}`, {theirs} uses `{b}`")
+            }
+            SpecDiff::ControlDt(a, b) => format!(
+                "{ours} recorded at a control period of {a} s, {theirs} steps {b} s (world.control_dt)"
+            ),
+        };
+        self.diffs(other).into_iter().map(sentence).collect()
+    }
+}
+
+/// One field in which two [`EnvSpec`]s differ ([`EnvSpec::diffs`]): each side's value, ours
+/// first.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum SpecDiff<'a> {
+    /// Another observation layout version.
+    ObsVersion(&'a ObsLayout, &'a ObsLayout),
+    /// The same version with other fields.
+    ObsFields(&'a ObsLayout, &'a ObsLayout),
+    /// Another reward kind.
+    RewardKind(&'a str, &'a str),
+    /// Other reward term names.
+    RewardTerms(&'a [String], &'a [String]),
+    /// Another raster shape (or none).
+    Raster(Option<RasterShape>, Option<RasterShape>),
+    /// Another vehicle.
+    Vehicle(&'a str, &'a str),
+    /// Another control period, s.
+    ControlDt(f64, f64),
 }
 
 /// Where a dataset's transitions came from: one collection run. A merged dataset lists one per

@@ -15,7 +15,7 @@ use crate::dataset::Dataset;
 use crate::train::agent::{self, Agent, onpolicy_terms};
 use crate::train::checkpoint::{Loader, Saver};
 use crate::train::driver::{
-    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite,
+    Counters, Eval, Learner, Losses, Net, Schedule, Step, Terms, Update, finite,
 };
 use crate::train::metrics::MetricsRow;
 use crate::train::{TrainConfig, TrainError};
@@ -37,8 +37,8 @@ impl<'a> A2c<'a> {
 }
 
 impl Learner for A2c<'_> {
-    fn plan(&self) -> Plan {
-        agent::plan(self.config, None)
+    fn schedule(&self) -> Schedule {
+        agent::schedule(self.config, None)
     }
 
     fn env(&self) -> &ocirl_sim::Env {

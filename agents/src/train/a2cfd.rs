@@ -23,7 +23,7 @@ use crate::losses::A2cTerms;
 use crate::train::agent::{self, Agent, onpolicy_terms, pretrain_lr};
 use crate::train::checkpoint::{CHECKPOINT_DIR, CONFIG_FILE, Loader, Saver, State, read_state};
 use crate::train::driver::{
-    Counters, Eval, Learner, Losses, Net, Plan, Step, Terms, Update, finite,
+    Counters, Eval, Learner, Losses, Net, Schedule, Step, Terms, Update, finite,
 };
 use crate::train::metrics::MetricsRow;
 use crate::train::replay::{Replay, ReplayedLoss, replayed_loss};
@@ -52,8 +52,8 @@ impl<'a> A2cfd<'a> {
 }
 
 impl Learner for A2cfd<'_> {
-    fn plan(&self) -> Plan {
-        agent::plan(self.config, Some(self.config.fd.pretrain_updates))
+    fn schedule(&self) -> Schedule {
+        agent::schedule(self.config, Some(self.config.fd.pretrain_updates))
     }
 
     fn env(&self) -> &ocirl_sim::Env {

@@ -56,7 +56,7 @@ use crate::train::a2cfd;
 use crate::train::agent::{self, Agent, interaction_lr, onpolicy_terms, stage_lr};
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
 use crate::train::driver::{
-    Counters, Eval, Labelled, Learner, Losses, Net, Plan, Step, Update, row, run_eval_config,
+    Counters, Eval, Labelled, Learner, Losses, Net, Schedule, Step, Update, row, run_eval_config,
 };
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
 use crate::train::optim::backward;
@@ -135,8 +135,8 @@ impl<'a> A2cfdoc<'a> {
 
 impl Learner for A2cfdoc<'_> {
     /// Line 2: `k` pre-training updates; line 8: the interaction updates of the budget.
-    fn plan(&self) -> Plan {
-        agent::plan(self.config, Some(self.config.fd.pretrain_updates))
+    fn schedule(&self) -> Schedule {
+        agent::schedule(self.config, Some(self.config.fd.pretrain_updates))
     }
 
     /// A2CfD's learning rates; line 8: both agents start the interaction from the pre-trained

@@ -1,6 +1,6 @@
 //! What A2C, A2CfD and A2CfDoC's Explorer have in common: an `Agent` (its envs, network,
 //! optimiser and episode window), and the pure pieces of their updates: the run's stages
-//! (`plan`), the learning rates (`stage_lr`, `interaction_lr`, `pretrain_lr`), the action
+//! (`schedule`), the learning rates (`stage_lr`, `interaction_lr`, `pretrain_lr`), the action
 //! noise (`noise`) and the on-policy loss terms (`onpolicy_terms`, eq. 4-5).
 //!
 //! Each learner holds its own parts and calls these; none reaches into another learner.
@@ -12,7 +12,7 @@ use crate::dataset::Dataset;
 use crate::losses::{A2cTerms, a2c_loss};
 use crate::returns::gae;
 use crate::train::checkpoint::{Loader, NET_FILE, Saver};
-use crate::train::driver::{Counters, Losses, Net, Plan, Terms, row};
+use crate::train::driver::{Counters, Losses, Net, Schedule, Terms, row};
 use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::obs_shape;
@@ -99,10 +99,10 @@ pub(crate) fn rmsprop(net: &Net, config: &TrainConfig) -> Optimizer {
 
 /// The run of A2C, A2CfD and A2CfDoC: `pretrain_updates` of pre-training (none for A2C), then
 /// the interaction updates of the env-step budget.
-pub(crate) fn plan(config: &TrainConfig, pretrain_updates: Option<u64>) -> Plan {
+pub(crate) fn schedule(config: &TrainConfig, pretrain_updates: Option<u64>) -> Schedule {
     let per = (config.a2c.num_envs * config.a2c.n_steps) as u64;
     let interaction = (Phase::Train, config.env_steps.div_ceil(per));
-    Plan {
+    Schedule {
         stages: match pretrain_updates {
             None => vec![interaction],
             Some(k) => vec![(Phase::Pretrain, k), interaction],

@@ -18,7 +18,9 @@ use crate::dataset::Dataset;
 use crate::nets::ActorCritic;
 use crate::train::checkpoint::{Loader, NET_FILE, Saver};
 use crate::train::config::BcLoss;
-use crate::train::driver::{Counters, Eval, Learner, Losses, Net, Plan, Step, Update, finite, row};
+use crate::train::driver::{
+    Counters, Eval, Learner, Losses, Net, Schedule, Step, Update, finite, row,
+};
 use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::{env_spec, obs_shape};
@@ -148,8 +150,8 @@ impl<'a> Bc<'a> {
 }
 
 impl Learner for Bc<'_> {
-    fn plan(&self) -> Plan {
-        Plan {
+    fn schedule(&self) -> Schedule {
+        Schedule {
             stages: vec![(Phase::Train, self.config.bc.updates)],
             env_steps: 0,
         }

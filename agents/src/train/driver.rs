@@ -5,7 +5,7 @@
 //!
 //! # The loop
 //!
-//! A run is a list of stages (`Plan`): A2CfD's and A2CfDoC's pre-training
+//! A run is a list of stages (`Schedule`): A2CfD's and A2CfDoC's pre-training
 //! ([`Phase::Pretrain`], `fd.pretrain_updates` updates), then training ([`Phase::Train`]: the
 //! interaction updates of the env-step budget, or BC's `bc.updates`). A stage runs in segments
 //! of `log.checkpoint_every_updates` updates counted from its start (its last one may be
@@ -104,7 +104,7 @@ pub(crate) struct Counters {
 
 /// A learner's run: its stages (phase and number of updates) in order, and the env-step
 /// budget reported with progress (0 for BC).
-pub(crate) struct Plan {
+pub(crate) struct Schedule {
     pub stages: Vec<(Phase, u64)>,
     pub env_steps: u64,
 }
@@ -162,7 +162,7 @@ impl Step {
 /// One algorithm, as the driver runs it (see the [module documentation](self)).
 pub(crate) trait Learner {
     /// The run's stages.
-    fn plan(&self) -> Plan;
+    fn schedule(&self) -> Schedule;
 
     /// The training env (for the run's env spec and observation shape).
     fn env(&self) -> &ocirl_sim::Env;
@@ -266,16 +266,19 @@ pub(crate) fn run(
     learner: &mut impl Learner,
 ) -> Result<TrainSummary, TrainError> {
     let config = ctx.config;
-    let plan = learner.plan();
+    let schedule = learner.schedule();
     let mut driver = Driver {
         spec: env_spec(learner.env()),
         shape: obs_shape(learner.env()),
         c: Counters {
-            phase: plan.stages[0].0,
+            phase: schedule.stages[0].0,
             ..Counters::default()
         },
         rng: ChaCha8Rng::seed_from_u64(seed::derive(config.seed, Purpose::RunRng, 0)),
-        totals: (plan.env_steps, plan.stages.iter().map(|s| s.1).sum()),
+        totals: (
+            schedule.env_steps,
+            schedule.stages.iter().map(|s| s.1).sum(),
+        ),
         ctx,
         learner,
     };
@@ -288,9 +291,9 @@ pub(crate) fn run(
         driver.ctx.run.metrics = MetricsFiles::create(&driver.ctx.run.path, st.rows)?;
     }
     let mut start = 0;
-    for (i, &(phase, updates)) in plan.stages.iter().enumerate() {
+    for (i, &(phase, updates)) in schedule.stages.iter().enumerate() {
         let end = start + updates;
-        if (driver.c.updates < end || i + 1 == plan.stages.len())
+        if (driver.c.updates < end || i + 1 == schedule.stages.len())
             && driver.stage(phase, start, end)?
         {
             return Ok(driver.summary(false));

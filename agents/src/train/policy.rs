@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use tch::nn::VarStore;
 use tch::{Device, Tensor};
 
-use crate::dataset::EnvSpec;
+use crate::dataset::{EnvSpec, SpecDiff};
 use crate::eval::{Policy, PolicyError};
 use crate::nets::{ActorCritic, NetConfig, ObsShape, load_weights};
 use crate::train::{Algo, TrainError};
@@ -178,34 +178,27 @@ impl NetPolicy {
 /// says so).
 pub(crate) fn check_spec(trained: &EnvSpec, env: &Env) -> Result<(), PolicyError> {
     let here = env_spec(env);
-    let mut diffs = Vec::new();
-    if trained.obs_layout != here.obs_layout {
-        diffs.push(format!(
+    let sentence = |d: SpecDiff<'_>| match d {
+        SpecDiff::ObsVersion(..) | SpecDiff::ObsFields(..) => Some(format!(
             "observation layout: trained on v{} with {} values, this env has v{} with {}",
             trained.obs_layout.version,
             trained.obs_layout.dim(),
             here.obs_layout.version,
             here.obs_layout.dim()
-        ));
-    }
-    if trained.raster != here.raster {
-        diffs.push(format!(
-            "raster: trained on {:?}, this env has {:?}",
-            trained.raster, here.raster
-        ));
-    }
-    if trained.vehicle != here.vehicle {
-        diffs.push(format!(
-            "vehicle: trained on `{}`, this env uses `{}`",
-            trained.vehicle, here.vehicle
-        ));
-    }
-    if trained.control_dt != here.control_dt {
-        diffs.push(format!(
-            "control period: trained acting every {} s, this env steps {} s (set world.control_dt = {})",
-            trained.control_dt, here.control_dt, trained.control_dt
-        ));
-    }
+        )),
+        // How the policy acts does not depend on the reward.
+        SpecDiff::RewardKind(..) | SpecDiff::RewardTerms(..) => None,
+        SpecDiff::Raster(a, b) => Some(format!("raster: trained on {a:?}, this env has {b:?}")),
+        SpecDiff::Vehicle(a, b) => Some(format!("vehicle: trained on `{a}`, this env uses `{b}`")),
+        SpecDiff::ControlDt(a, b) => Some(format!(
+            "control period: trained acting every {a} s, this env steps {b} s (set world.control_dt = {a})"
+        )),
+    };
+    let diffs: Vec<String> = trained
+        .diffs(&here)
+        .into_iter()
+        .filter_map(sentence)
+        .collect();
     if diffs.is_empty() {
         return Ok(());
     }
