@@ -218,12 +218,16 @@ impl ConvLayer {
 
 /// The shapes `(channels, height, width)` a stack of convolutions goes through from a raster
 /// of shape `input`: `input` first, then each layer's output (the last one is what the fully
-/// connected layers flatten). It stops before a layer with a non-positive stride, which
-/// [`Trunk::new`] refuses.
+/// connected layers flatten). It stops before a layer whose output size is not defined (a
+/// non-positive stride or kernel, or a kernel larger than its input), which [`Trunk::new`]
+/// refuses: so no size is computed from a kernel that could overflow it.
 pub fn conv_shapes(layers: &[ConvLayer], input: (i64, i64, i64)) -> Vec<(i64, i64, i64)> {
     let mut shapes = vec![input];
     let (_, mut h, mut w) = input;
-    for layer in layers.iter().take_while(|l| l.stride > 0) {
+    for layer in layers {
+        if layer.stride <= 0 || !(1..=h.min(w)).contains(&layer.kernel) {
+            break;
+        }
         (h, w) = layer.output_size(h, w);
         shapes.push((layer.out_channels, h, w));
     }
@@ -1172,6 +1176,38 @@ mod tests {
             ..NetConfig::mlp(8)
         };
         assert!(ActorCritic::new(&root, ObsShape::Vector { dim: 4 }, &bad).is_err());
+    }
+
+    /// A kernel whose output size would overflow `i64` (`h - kernel`) is refused by the layer
+    /// checks, not a panic in the shape arithmetic that runs before them.
+    #[test]
+    fn extreme_kernels_are_reported_not_overflows() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let raster = ObsShape::Raster {
+            channels: 1,
+            height: 32,
+            width: 32,
+            extra: 0,
+        };
+        for (i, kernel) in [i64::MAX, i64::MIN, 0, -1, 33].into_iter().enumerate() {
+            let conv = |kernel| ConvLayer {
+                out_channels: 4,
+                kernel,
+                stride: 1,
+            };
+            let config = NetConfig {
+                trunk: TrunkConfig::Cnn {
+                    convs: vec![conv(3), conv(kernel)],
+                    hidden: vec![8],
+                },
+                ..NetConfig::mlp(8)
+            };
+            let err = ActorCritic::new(&(vs.root() / i), raster, &config).unwrap_err();
+            assert!(
+                err.to_string().contains("conv layer 1"),
+                "kernel {kernel}: {err}"
+            );
+        }
     }
 
     #[test]

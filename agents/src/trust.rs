@@ -84,9 +84,7 @@ pub enum TrustError {
     },
     /// `alpha / beta`, the gradient clip of eq. (2), is not a finite positive number (each
     /// being finite and positive, their ratio can still overflow or underflow).
-    #[error(
-        "trust.alpha / trust.beta = {eps}: the gradient clip of eq. (2) must be finite and > 0"
-    )]
+    #[error("trust.alpha / beta = {eps}: the gradient clip of eq. (2) must be finite and > 0")]
     ClipValue {
         /// The rejected value.
         eps: f64,

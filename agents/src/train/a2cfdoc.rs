@@ -139,6 +139,19 @@ impl Learner for A2cfdoc<'_> {
         agent::schedule(self.config, Some(self.config.fd.pretrain_updates))
     }
 
+    /// Line 1: the demonstrations go into the replay (or the run starts from `fd.pretrained`).
+    fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
+        let config = self.config;
+        let Some((st, dir)) = a2cfd::pretrained(config)? else {
+            self.replay.push_demos(self.demos, config.a2c.gamma)?;
+            write_checks(&self.run_dir, &self.checks)?;
+            return Ok(None);
+        };
+        self.load(&Loader::new(&dir, &st))?;
+        a2cfd::check_pretrained_demos(config, &self.replay, self.demos)?;
+        Ok(Some((st, dir)))
+    }
+
     /// A2CfD's learning rates; line 8: both agents start the interaction from the pre-trained
     /// network.
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
@@ -244,19 +257,6 @@ impl Learner for A2cfdoc<'_> {
 
     fn env(&self) -> &ocirl_sim::Env {
         self.explorer.envs.env()
-    }
-
-    /// Line 1: the demonstrations go into the replay (or the run starts from `fd.pretrained`).
-    fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
-        let config = self.config;
-        let Some((st, dir)) = a2cfd::pretrained(config)? else {
-            self.replay.push_demos(self.demos, config.a2c.gamma)?;
-            write_checks(&self.run_dir, &self.checks)?;
-            return Ok(None);
-        };
-        self.load(&Loader::new(&dir, &st))?;
-        a2cfd::check_pretrained_demos(config, &self.replay, self.demos)?;
-        Ok(Some((st, dir)))
     }
 
     /// Takes over a checkpoint of this run, or of A2CfD's pre-training (`fd.pretrained`: no
