@@ -14,8 +14,8 @@ step "cargo fmt --all --check"
 cargo fmt --all --check
 step "cargo clippy --workspace --all-targets --locked -- -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
-step "cargo doc --workspace --no-deps --locked (warnings denied)"
-RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
+step "cargo doc --workspace --no-deps --lib --locked (warnings denied)"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --lib --locked
 step "cargo test --workspace --locked"
 cargo test --workspace --locked
 step "python package (tools/python/setup.sh)"

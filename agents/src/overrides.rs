@@ -36,6 +36,18 @@ pub enum SetError {
     Serialize(String),
 }
 
+/// The dotted key and the raw value of a `key=value` override, both trimmed: its form, which
+/// [`set_dotted`] checks before it reads the value (and a caller that stores overrides checks
+/// when it takes one).
+pub fn split_override(key_eq_value: &str) -> Result<(&str, &str), SetError> {
+    let (key, raw) = key_eq_value.split_once('=').ok_or(SetError::NoEquals)?;
+    let (key, raw) = (key.trim(), raw.trim());
+    if key.is_empty() || key.split('.').any(str::is_empty) {
+        return Err(SetError::NotDotted(key.to_owned()));
+    }
+    Ok((key, raw))
+}
+
 /// `value` with one `key=value` override (`a2c.lr=3e-4`, `net.trunk.hidden=[64,64]`,
 /// `eval.episodes=50`) applied; `value` itself is not changed. See the module docs for how
 /// the key and the value are read. The result is not validated beyond its serde rules.
@@ -43,11 +55,7 @@ pub fn set_dotted<T: Serialize + DeserializeOwned>(
     value: &T,
     key_eq_value: &str,
 ) -> Result<T, SetError> {
-    let (key, raw) = key_eq_value.split_once('=').ok_or(SetError::NoEquals)?;
-    let (key, raw) = (key.trim(), raw.trim());
-    if key.is_empty() || key.split('.').any(str::is_empty) {
-        return Err(SetError::NotDotted(key.to_owned()));
-    }
+    let (key, raw) = split_override(key_eq_value)?;
     let new = parse_value(raw);
     let mut root = toml::Value::try_from(value).map_err(|e| SetError::Serialize(e.to_string()))?;
     let parts: Vec<&str> = key.split('.').collect();

@@ -50,9 +50,7 @@ impl Learner for A2c<'_> {
     }
 
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        self.agent.save_net_and_optim(ck)?;
-        ck.window("policy", &self.agent.window);
-        Ok(())
+        self.agent.save(ck, "policy")
     }
 
     /// The driver sets `a2c.lr` ([`agent::stage_lr`]) and resets the envs of each segment.

@@ -79,13 +79,12 @@ impl Learner for A2cfd<'_> {
 
     /// A2C's files and the replay.
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        self.agent.save_net_and_optim(ck)?;
-        ck.window("policy", &self.agent.window);
+        self.agent.save(ck, "policy")?;
         ck.replay(&self.replay)
     }
 
-    /// The driver sets `fd.pretrain_lr`, then `a2c.lr` ([`agent::stage_lr`]), and resets the envs of
-    /// each segment.
+    /// The driver sets `fd.pretrain_lr`, then `a2c.lr` ([`agent::stage_lr`]), and resets the
+    /// envs of each segment.
     fn agent(&mut self) -> Option<(&mut Agent, &TrainConfig)> {
         Some((&mut self.agent, self.config))
     }

@@ -77,10 +77,13 @@ impl Agent {
         Ok(())
     }
 
-    /// Saves the network and the optimiser into `ck`.
-    pub fn save_net_and_optim(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
+    /// Saves the network, the optimiser and the episode window (as `series`) into `ck`: what
+    /// [`Agent::load`] takes over.
+    pub fn save(&self, ck: &mut Saver<'_>, series: &str) -> Result<(), TrainError> {
         ck.net(NET_FILE, &self.net)?;
-        ck.optim(&self.opt)
+        ck.optim(&self.opt)?;
+        ck.window(series, &self.window);
+        Ok(())
     }
 }
 

@@ -35,8 +35,9 @@
 //! diverged), and the policy gradient needs the acting policy's log-probability.
 //!
 //! New priorities `|y - V(s)|` are written after the optimiser step
-//! ([`Replay::set_priorities`] with [`ReplayedLoss::td`]). The importance-sampling exponent `beta` anneals with the
-//! interaction's env steps ([`crate::per::PerConfig::beta_at`]; `beta0` through pre-training).
+//! ([`Replay::set_priorities`] with [`ReplayedLoss::td`]). The importance-sampling exponent
+//! `beta` anneals with the interaction's env steps ([`crate::per::PerConfig::beta_at`];
+//! `beta0` through pre-training).
 
 use std::collections::BTreeMap;
 use std::path::Path;

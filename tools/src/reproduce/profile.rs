@@ -170,15 +170,12 @@ impl std::fmt::Display for Override {
 impl std::str::FromStr for Override {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> Result<Self> {
-        let Some((key, _)) = s.split_once('=') else {
-            bail!("override `{s}` is not `key=value`");
-        };
-        let key = key.trim();
-        ensure!(
-            !key.is_empty() && !key.split('.').any(str::is_empty),
-            "override `{s}`: `{key}` is not a dotted key"
-        );
-        Ok(Override(s.to_owned()))
+        use ocirl_agents::overrides::{SetError, split_override};
+        match split_override(s) {
+            Ok(_) => Ok(Override(s.to_owned())),
+            Err(SetError::NoEquals) => bail!("override `{s}` is not `key=value`"),
+            Err(e) => bail!("override `{s}`: {e}"),
+        }
     }
 }
 
