@@ -26,8 +26,8 @@
 //!
 //! Deterministic: the same config gives the same transitions, so the same dataset bytes.
 
-use ocirl_sim::{Env, EnvConfig, RewardKind, RewardTerms, SimError};
-use ocirl_towns::{RouteKind, TownError};
+use ocirl_sim::{Env, EnvConfig, RewardKind, RewardTerms};
+use ocirl_towns::RouteKind;
 use serde::{Deserialize, Serialize};
 
 use crate::autopilot::{Autopilot, AutopilotConfig, SteerNoise};
@@ -46,15 +46,10 @@ pub enum CollectError {
     /// Seeds that reach the evaluation half of the seed space.
     #[error("collection seeds: {0}")]
     Seed(String),
-    /// The env failed (config, town, vehicle, a step).
+    /// Driving failed as an evaluation's drive can: the env (config, town, vehicle, a step),
+    /// the town's loading, or the autopilot (an invalid config, a non-finite action).
     #[error(transparent)]
-    Sim(#[from] SimError),
-    /// The town failed to load.
-    #[error(transparent)]
-    Town(#[from] TownError),
-    /// The autopilot's config is invalid, or it computed a non-finite action.
-    #[error(transparent)]
-    Policy(#[from] PolicyError),
+    Drive(#[from] EvalError),
     /// The env's spec makes no valid dataset (boxed: a `DatasetError` is large).
     #[error("dataset spec: {0}")]
     Spec(Box<DatasetError>),
@@ -112,12 +107,8 @@ pub fn default_tasks() -> Vec<RouteKind> {
 impl CollectConfig {
     /// The default collection of `episodes` episodes on `town` from seed `seed`.
     pub fn new(town: &str, episodes: usize, seed: u64) -> Self {
-        let mut c = Self {
-            episodes,
-            seed,
-            ..Self::default()
-        };
-        c.env.town = town.to_owned();
+        let mut c = Self::default();
+        (c.env.town, c.episodes, c.seed) = (town.to_owned(), episodes, seed);
         c
     }
 
@@ -141,7 +132,7 @@ impl CollectConfig {
                 other => CollectError::Seed(other.to_string()),
             },
         )?;
-        self.env.validate()?;
+        self.env.validate().map_err(EvalError::from)?;
         Ok(())
     }
 
@@ -260,6 +251,11 @@ pub fn env_spec(env: &Env) -> EnvSpec {
     }
 }
 
+/// The autopilot's failure as a drive's ([`CollectError::Drive`]).
+fn drive_error(e: ocirl_sim::AutopilotError) -> EvalError {
+    EvalError::Policy(PolicyError::from(e))
+}
+
 /// Drives `config.episodes` autopilot episodes and records them (module docs). Calls
 /// `on_episode` with the number of episodes done after each one, and shows every episode to
 /// `observer`. Seeds and settings are checked before anything is driven.
@@ -269,9 +265,9 @@ pub fn collect_demos(
     mut observer: Option<&mut dyn EpisodeObserver>,
 ) -> Result<Dataset, CollectError> {
     config.validate()?;
-    let mut pilot = Autopilot::new(config.expert()).map_err(PolicyError::from)?;
-    let towns = crate::eval::load_towns(&config.env.town)?;
-    let mut envs = TaskEnvs::new(&config.env, &config.tasks, &towns)?;
+    let mut pilot = Autopilot::new(config.expert()).map_err(drive_error)?;
+    let towns = crate::eval::load_towns(&config.env.town).map_err(EvalError::from)?;
+    let mut envs = TaskEnvs::new(&config.env, &config.tasks, &towns).map_err(EvalError::from)?;
     let spec = env_spec(envs.get(config.tasks[0]));
     let seeds: Vec<u64> = (0..config.episodes)
         .map(|i| collect_episode_seed(config.seed, i))
@@ -286,15 +282,15 @@ pub fn collect_demos(
     for (episode, &seed) in seeds.iter().enumerate() {
         let kind = config.tasks[episode % config.tasks.len()];
         let env = envs.get(kind);
-        let mut obs = env.try_reset(seed)?;
+        let mut obs = env.try_reset(seed).map_err(EvalError::from)?;
         pilot.reset(env);
         if let Some(o) = observer.as_deref_mut() {
             o.begin_episode(&collect_episode_label(episode, kind), env);
         }
         let mut tracker = EpisodeTracker::new(env, episode, seed, kind);
         loop {
-            let out = pilot.checked_control(env).map_err(PolicyError::from)?;
-            let step = env.step(out.applied)?;
+            let out = pilot.checked_control(env).map_err(drive_error)?;
+            let step = env.step(out.applied).map_err(EvalError::from)?;
             if let Some(o) = observer.as_deref_mut() {
                 o.step(env, &out.applied, &step);
             }

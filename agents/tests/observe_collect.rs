@@ -5,7 +5,7 @@
 
 use ocirl_agents::autopilot::{Autopilot, AutopilotConfig};
 use ocirl_agents::eval::{
-    EVAL_SEED_BIT, EpisodeObserver, EpisodeRow, EvalConfig, evaluate, evaluate_observed,
+    EVAL_SEED_BIT, EpisodeObserver, EpisodeRow, EvalConfig, EvalError, evaluate, evaluate_observed,
 };
 use ocirl_sim::{Action, Env, Step};
 
@@ -219,7 +219,10 @@ fn collection_refuses_evaluation_seeds_and_bad_settings_before_driving() {
     let mut c = short_collect(2, EVAL_SEED_BIT - 2);
     c.env.town = "no_such_town".into();
     let err = collect_demos(&c, |_| {}, None).unwrap_err();
-    assert!(matches!(err, CollectError::Town(_)), "{err:?}");
+    assert!(
+        matches!(err, CollectError::Drive(EvalError::Town(_))),
+        "{err:?}"
+    );
 
     let mut c = short_collect(1, 0);
     c.tasks.clear();

@@ -12,15 +12,11 @@
 //! ([`crate::train::a2cfd`]).
 
 use crate::dataset::Dataset;
-use crate::train::agent::{self, Agent, onpolicy_terms};
-use crate::train::checkpoint::{Loader, Saver};
-use crate::train::driver::{
-    Counters, Eval, Learner, Losses, Net, Schedule, Step, Terms, Update, finite,
-};
-use crate::train::metrics::MetricsRow;
+use crate::train::agent::{self, Agent, OneAgent, onpolicy_terms};
+use crate::train::driver::{Step, Terms, Update, finite};
 use crate::train::{TrainConfig, TrainError};
 
-/// A2C's learner: one [`Agent`].
+/// A2C's learner: one [`Agent`] ([`OneAgent`] gives it the rest of a `Learner`).
 pub(crate) struct A2c<'a> {
     pub config: &'a TrainConfig,
     pub agent: Agent,
@@ -36,30 +32,9 @@ impl<'a> A2c<'a> {
     }
 }
 
-impl Learner for A2c<'_> {
-    fn schedule(&self) -> Schedule {
-        agent::schedule(self.config, None)
-    }
-
-    fn env(&self) -> &ocirl_sim::Env {
-        self.agent.envs.env()
-    }
-
-    fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
-        self.agent.load(ck, "policy")
-    }
-
-    fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        self.agent.save(ck, "policy")
-    }
-
-    /// The driver sets `a2c.lr` ([`agent::stage_lr`]) and resets the envs of each segment.
-    fn agent(&mut self) -> Option<(&mut Agent, &TrainConfig)> {
-        Some((&mut self.agent, self.config))
-    }
-
+impl OneAgent for A2c<'_> {
     /// Act, the on-policy loss, a norm-clipped step.
-    fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
+    fn learn(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
         let (config, agent) = (self.config, &mut self.agent);
         let noise = agent::noise(config, u.rng);
         let seg = agent.play(noise.as_deref(), config)?;
@@ -72,11 +47,11 @@ impl Learner for A2c<'_> {
         Ok(Step::played(&seg, terms))
     }
 
-    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
-        Ok(vec![self.agent.policy_row(c, losses)])
+    fn parts(&self) -> (&Agent, &TrainConfig) {
+        (&self.agent, self.config)
     }
 
-    fn evaluated(&self) -> &Net {
-        &self.agent.net
+    fn parts_mut(&mut self) -> (&mut Agent, &TrainConfig) {
+        (&mut self.agent, self.config)
     }
 }

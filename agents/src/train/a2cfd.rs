@@ -1,11 +1,11 @@
 //! A2CfD: A2C from demonstrations (§5.1, eq. 6-8).
 //!
-//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, `pretrain_update`): the replay
+//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, [`Agent::pretrain`]): the replay
 //!    holds only the demonstrations; each update samples a prioritized mini-batch and minimises
 //!    the A2C loss on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with
 //!    RMSprop at `fd.pretrain_lr` (by default falling linearly to 0 over the k updates:
 //!    `fd.pretrain_lr_schedule`) and the gradient-norm clip.
-//! 2. **Training while interacting** (`A2cfd::update`): A2C's acting and on-policy loss
+//! 2. **Training while interacting** (`A2cfd::learn`): A2C's acting and on-policy loss
 //!    ([`crate::train::a2c`], through the shared `agent.rs`), where every update
 //!    also stores the segment's transitions in the replay (replacing the oldest, or the
 //!    lowest-priority, self-generated ones; demonstrations stay) and adds the loss of a
@@ -20,16 +20,14 @@ use tch::Tensor;
 
 use crate::dataset::Dataset;
 use crate::losses::A2cTerms;
-use crate::train::agent::{self, Agent, onpolicy_terms, pretrain_lr};
+use crate::train::agent::{self, Agent, OneAgent, onpolicy_terms};
 use crate::train::checkpoint::{CHECKPOINT_DIR, CONFIG_FILE, Loader, Saver, State, read_state};
-use crate::train::driver::{
-    Counters, Eval, Learner, Losses, Net, Schedule, Step, Terms, Update, finite,
-};
-use crate::train::metrics::MetricsRow;
+use crate::train::driver::{Learner, Step, Terms, Update, finite};
 use crate::train::replay::{Replay, ReplayedLoss, replayed_loss};
 use crate::train::{Algo, Phase, TrainConfig, TrainError};
 
-/// A2CfD's learner: one [`Agent`] and the replay `D^PER`.
+/// A2CfD's learner: one [`Agent`] and the replay `D^PER` ([`OneAgent`] gives it the rest of
+/// a `Learner`).
 pub(crate) struct A2cfd<'a> {
     pub config: &'a TrainConfig,
     pub agent: Agent,
@@ -51,17 +49,22 @@ impl<'a> A2cfd<'a> {
     }
 }
 
-impl Learner for A2cfd<'_> {
-    fn schedule(&self) -> Schedule {
-        agent::schedule(self.config, Some(self.config.fd.pretrain_updates))
+impl OneAgent for A2cfd<'_> {
+    fn parts(&self) -> (&Agent, &TrainConfig) {
+        (&self.agent, self.config)
     }
 
-    fn env(&self) -> &ocirl_sim::Env {
-        self.agent.envs.env()
+    fn parts_mut(&mut self) -> (&mut Agent, &TrainConfig) {
+        (&mut self.agent, self.config)
+    }
+
+    /// Pre-training, then the interaction; the driver sets `fd.pretrain_lr`, then `a2c.lr`.
+    fn pretrain_updates(&self) -> Option<u64> {
+        Some(self.config.fd.pretrain_updates)
     }
 
     /// The demonstrations go into the replay, or the run starts from `fd.pretrained`.
-    fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
+    fn start_run(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
         let Some((st, dir)) = pretrained(self.config)? else {
             self.replay.push_demos(self.demos, self.config.a2c.gamma)?;
             return Ok(None);
@@ -71,28 +74,20 @@ impl Learner for A2cfd<'_> {
         Ok(Some((st, dir)))
     }
 
-    fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
-        self.agent.load(ck, "policy")?;
+    /// The replay, its demonstrations labelled.
+    fn load_more(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
         self.replay = ck.replay(self.config, self.agent.envs.dim())?;
         self.replay.label_demos(self.demos)
     }
 
-    /// A2C's files and the replay.
-    fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
-        self.agent.save(ck, "policy")?;
+    fn save_more(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
         ck.replay(&self.replay)
     }
 
-    /// The driver sets `fd.pretrain_lr`, then `a2c.lr` ([`agent::stage_lr`]), and resets the
-    /// envs of each segment.
-    fn agent(&mut self) -> Option<(&mut Agent, &TrainConfig)> {
-        Some((&mut self.agent, self.config))
-    }
-
-    fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
+    fn learn(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
         let (config, agent, replay) = (self.config, &mut self.agent, &mut self.replay);
         if u.phase == Phase::Pretrain {
-            return pretrain_update(agent, replay, config, u);
+            return agent.pretrain(replay, config, u);
         }
         // Act; store the segment; the on-policy loss plus a replayed mini-batch's; a
         // norm-clipped step; the mini-batch's new priorities.
@@ -108,38 +103,6 @@ impl Learner for A2cfd<'_> {
         terms.push(("grad_norm".into(), norm));
         Ok(Step::played(&seg, terms))
     }
-
-    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
-        Ok(vec![self.agent.policy_row(c, losses)])
-    }
-
-    fn evaluated(&self) -> &Net {
-        &self.agent.net
-    }
-}
-
-/// A pre-training update (A2CfD's and A2CfDoC's lines 2-7): the loss of a replayed mini-batch
-/// (demonstrations only), a norm-clipped gradient step at `fd.pretrain_lr`'s schedule, the
-/// mini-batch's new priorities.
-pub(crate) fn pretrain_update(
-    agent: &mut Agent,
-    replay: &mut Replay,
-    config: &TrainConfig,
-    u: Update<'_>,
-) -> Result<Step, TrainError> {
-    let sampled = replay.sample(&agent.net.net, config, u.rng, u.env_steps)?;
-    let ReplayedLoss {
-        total: loss,
-        mut terms,
-        td,
-    } = replayed_loss(&agent.net.net, &sampled, config)?;
-    let total = finite(u.number, "the pre-training loss", &loss)?;
-    agent.opt.set_lr(pretrain_lr(config, u.number));
-    let norm = agent.opt.descend(&loss, config.a2c.max_grad_norm);
-    replay.set_priorities(&sampled.slots, &td)?;
-    terms.push(("total".into(), total));
-    terms.push(("grad_norm".into(), norm));
-    Ok(Step::offline(terms))
 }
 
 /// The loss of an interaction update (eq. 6-8): `fd.onpolicy_coef` times the on-policy loss

@@ -8,7 +8,7 @@
 //!   demonstrations; the Explorer is an agent (envs, network, optimiser, episode window) with
 //!   the replay, the Expert a network in its own envs with its own episode window and no
 //!   optimiser, built from the same generator state (so equal).
-//! - **Lines 2-7, pre-training**: exactly A2CfD's (`a2cfd::pretrain_update`) on the
+//! - **Lines 2-7, pre-training**: exactly A2CfD's ([`Agent::pretrain`]) on the
 //!   Explorer's network and optimiser. The Expert equals the trained network throughout
 //!   (line 6: each pre-training checkpoint stores it under both names) and takes its weights
 //!   when the interaction starts (§5.4: "both explorer and expert critic networks are
@@ -173,7 +173,7 @@ impl Learner for A2cfdoc<'_> {
         let config = self.config;
         if u.phase == Phase::Pretrain {
             // Lines 2-7: A2CfD's pre-training update of the Explorer.
-            return a2cfd::pretrain_update(&mut self.explorer, &mut self.replay, config, u);
+            return self.explorer.pretrain(&mut self.replay, config, u);
         }
         // Lines 9-12: the Explorer and the Expert act, each in its own envs.
         let (seg, expert_seg) = self.act(&mut u)?;

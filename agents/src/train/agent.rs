@@ -3,7 +3,12 @@
 //! (`schedule`), the learning rates (`stage_lr`, `interaction_lr`, `pretrain_lr`), the action
 //! noise (`noise`) and the on-policy loss terms (`onpolicy_terms`, eq. 4-5).
 //!
-//! Each learner holds its own parts and calls these; none reaches into another learner.
+//! Each learner holds its own parts and calls these; none reaches into another learner. A2C
+//! and A2CfD act and learn through exactly one agent: they are [`OneAgent`]s, whose
+//! [`Learner`] plumbing (the env, the stage's learning rate, the segment resets, the metrics
+//! row, the evaluated network) is written once, here.
+
+use std::path::PathBuf;
 
 use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
@@ -11,11 +16,14 @@ use tch::Tensor;
 use crate::dataset::Dataset;
 use crate::losses::{A2cTerms, a2c_loss};
 use crate::returns::gae;
-use crate::train::checkpoint::{Loader, NET_FILE, Saver};
-use crate::train::driver::{Counters, Losses, Net, Schedule, Terms, row};
+use crate::train::checkpoint::{Loader, NET_FILE, Saver, State};
+use crate::train::driver::{
+    Counters, Eval, Learner, Losses, Net, Schedule, Step, Terms, Update, finite, row,
+};
 use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::obs_shape;
+use crate::train::replay::{Replay, ReplayedLoss, replayed_loss};
 use crate::train::rollout::{Rollouts, Segment, draw_noise};
 use crate::train::timing::{Part, span};
 use crate::train::{Phase, TrainConfig, TrainError};
@@ -64,6 +72,31 @@ impl Agent {
         self.opt.descend(loss, config.a2c.max_grad_norm)
     }
 
+    /// A pre-training update on `replay` (Algorithm 1's lines 2-7, A2CfD's and the
+    /// A2CfDoC Explorer's alike): the loss of a prioritized mini-batch of demonstrations
+    /// ([`replayed_loss`], DQfD's eq. 6-8), a norm-clipped gradient step at
+    /// `fd.pretrain_lr`'s schedule ([`pretrain_lr`]), the mini-batch's new priorities.
+    pub fn pretrain(
+        &mut self,
+        replay: &mut Replay,
+        config: &TrainConfig,
+        u: Update<'_>,
+    ) -> Result<Step, TrainError> {
+        let sampled = replay.sample(&self.net.net, config, u.rng, u.env_steps)?;
+        let ReplayedLoss {
+            total: loss,
+            mut terms,
+            td,
+        } = replayed_loss(&self.net.net, &sampled, config)?;
+        let total = finite(u.number, "the pre-training loss", &loss)?;
+        self.opt.set_lr(pretrain_lr(config, u.number));
+        let norm = self.opt.descend(&loss, config.a2c.max_grad_norm);
+        replay.set_priorities(&sampled.slots, &td)?;
+        terms.push(("total".into(), total));
+        terms.push(("grad_norm".into(), norm));
+        Ok(Step::offline(terms))
+    }
+
     /// The agent's metrics row at `c` as a run's one series, `policy`, with `losses`.
     pub fn policy_row(&self, c: &Counters, losses: Losses) -> MetricsRow {
         row(c, "policy", &self.window, &self.net, losses)
@@ -84,6 +117,91 @@ impl Agent {
         ck.optim(&self.opt)?;
         ck.window(series, &self.window);
         Ok(())
+    }
+}
+
+/// A learner that acts and learns through exactly one [`Agent`] (A2C, A2CfD). It brings what
+/// is its own: its parts, its pre-training length, its start, the checkpoint files beyond the
+/// agent's, and its update; the rest of [`Learner`] is the impl below, over its agent.
+pub(crate) trait OneAgent {
+    /// The agent and the run's config.
+    fn parts(&self) -> (&Agent, &TrainConfig);
+
+    /// The agent, mutably, and the run's config.
+    fn parts_mut(&mut self) -> (&mut Agent, &TrainConfig);
+
+    /// The pre-training updates before the interaction (none by default).
+    fn pretrain_updates(&self) -> Option<u64> {
+        None
+    }
+
+    /// [`Learner::start`] (by default a fresh run, prepared from scratch).
+    fn start_run(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
+        Ok(None)
+    }
+
+    /// What a checkpoint holds besides the agent's network, optimiser and window (nothing by
+    /// default); [`OneAgent::save_more`] writes it.
+    fn load_more(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
+        let _ = ck;
+        Ok(())
+    }
+
+    /// Saves what [`OneAgent::load_more`] takes over.
+    fn save_more(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
+        let _ = ck;
+        Ok(())
+    }
+
+    /// One update ([`Learner::update`]).
+    fn learn(&mut self, u: Update<'_>) -> Result<Step, TrainError>;
+}
+
+/// A one-agent learner's run: one series, `policy`; its agent's envs, stage learning rate
+/// ([`stage_lr`]), segment resets, metrics row and network.
+impl<T: OneAgent> Learner for T {
+    fn schedule(&self) -> Schedule {
+        schedule(self.parts().1, self.pretrain_updates())
+    }
+
+    fn env(&self) -> &ocirl_sim::Env {
+        self.parts().0.envs.env()
+    }
+
+    fn start(&mut self) -> Result<Option<(State, PathBuf)>, TrainError> {
+        self.start_run()
+    }
+
+    fn load(&mut self, ck: &Loader<'_>) -> Result<(), TrainError> {
+        self.parts_mut().0.load(ck, "policy")?;
+        self.load_more(ck)
+    }
+
+    fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError> {
+        self.parts().0.save(ck, "policy")?;
+        self.save_more(ck)
+    }
+
+    fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
+        let (agent, config) = self.parts_mut();
+        agent.opt.set_lr(stage_lr(config, phase));
+        Ok(())
+    }
+
+    fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
+        self.parts_mut().0.envs.reset(env_seed)
+    }
+
+    fn update(&mut self, u: Update<'_>) -> Result<Step, TrainError> {
+        self.learn(u)
+    }
+
+    fn rows(&self, c: &Counters, losses: Losses, _: Eval) -> Result<Vec<MetricsRow>, TrainError> {
+        Ok(vec![self.parts().0.policy_row(c, losses)])
+    }
+
+    fn evaluated(&self) -> &Net {
+        &self.parts().0.net
     }
 }
 

@@ -41,7 +41,6 @@ use tch::{Device, Kind, Tensor};
 use crate::dataset::EnvSpec;
 use crate::eval::{EpisodeObserver, EvalConfig, evaluate, evaluate_observed};
 use crate::nets::{ActorCritic, ObsShape};
-use crate::train::agent::{Agent, stage_lr};
 use crate::train::checkpoint::{Loader, RunDir, STATE_FORMAT, Saver, State};
 use crate::train::metrics::{EpisodeWindow, LossMeans, MetricsFiles, MetricsRow};
 use crate::train::policy::{
@@ -179,32 +178,19 @@ pub(crate) trait Learner {
     /// Saves into a checkpoint.
     fn save(&self, ck: &mut Saver<'_>) -> Result<(), TrainError>;
 
-    /// The learner's one [`Agent`] and the run's config, for the learners that act and learn
-    /// through exactly one (A2C, A2CfD): the default `begin_stage` and `begin_segment` act on
-    /// it. `None` (BC, and A2CfDoC, which has two and says itself what each stage does).
-    fn agent(&mut self) -> Option<(&mut Agent, &TrainConfig)> {
-        None
-    }
-
     /// A stage starts (or continues after a resume); the last stage always starts, also when
-    /// it has no updates left. By default the [`agent`](Learner::agent)'s learning rate
-    /// becomes the stage's ([`stage_lr`]: `fd.pretrain_lr` in pre-training, `a2c.lr` after),
-    /// and nothing changes without one.
+    /// it has no updates left. By default nothing changes (a one-agent learner sets its
+    /// stage's learning rate: [`OneAgent`](crate::train::agent::OneAgent)).
     fn begin_stage(&mut self, phase: Phase) -> Result<(), TrainError> {
-        if let Some((agent, config)) = self.agent() {
-            agent.opt.set_lr(stage_lr(config, phase));
-        }
+        let _ = phase;
         Ok(())
     }
 
     /// A training segment starts: env `i` is reset with
-    /// [`ocirl_sim::episode_seed`]`(env_seed, i, 0)`. By default the
-    /// [`agent`](Learner::agent)'s envs are; without one (BC) nothing is played.
+    /// [`ocirl_sim::episode_seed`]`(env_seed, i, 0)`. By default nothing is played (BC).
     fn begin_segment(&mut self, env_seed: u64) -> Result<(), TrainError> {
-        match self.agent() {
-            Some((agent, _)) => agent.envs.reset(env_seed),
-            None => Ok(()),
-        }
+        let _ = env_seed;
+        Ok(())
     }
 
     /// One update.
