@@ -932,6 +932,74 @@ fn a_shared_pretraining_equals_pretraining_inline() {
     assert!(err(&c, &data).contains("config.toml"));
 }
 
+/// `fd.finetune`: in the critic's warm-up only `critic.*` moves (the actor, its log-std and
+/// the trunk keep the pre-trained values; the log-std set at the start); with the whole recipe
+/// on (re-initialised critic, both warm-ups, DAPG's decay) a run stopped mid-interaction
+/// resumes to the uninterrupted run's weights, for A2CfD and A2CfDoC.
+#[test]
+fn the_rl_recipe_freezes_the_actor_in_the_critic_warmup_and_resumes() {
+    let _torch = lock();
+    let data = demos(2, 340);
+    let pre = tempfile::tempdir().unwrap();
+    let mut p = tiny(Algo::A2cfd);
+    p.set("env_steps=0").unwrap();
+    train(&p, Some(&data), pre.path(), TrainOptions::default()).unwrap();
+    let pretrained = weights(pre.path());
+
+    let frozen = tempfile::tempdir().unwrap();
+    let mut c = tiny(Algo::A2cfd);
+    c.fd.pretrained = Some(pre.path().to_path_buf());
+    c.set("fd.finetune.critic_warmup_steps=400").unwrap();
+    c.set("fd.finetune.log_std={ set = -1.0 }").unwrap();
+    train(&c, Some(&data), frozen.path(), TrainOptions::default()).unwrap();
+    let after = weights(frozen.path());
+    for (k, t) in &after {
+        if k == "actor.log_std" {
+            assert!(t.equal(&t.full_like(-1.0)), "{t}");
+        } else if k.starts_with("critic.") {
+            assert!(!t.equal(&pretrained[k]), "{k} did not learn");
+        } else {
+            assert!(t.equal(&pretrained[k]), "{k} moved in the critic's warm-up");
+        }
+    }
+
+    for algo in [Algo::A2cfd, Algo::A2cfdoc] {
+        let mut c = tiny(algo);
+        c.set("log.eval_episodes=0").unwrap();
+        for s in [
+            "fd.finetune.critic_warmup_steps=100",
+            "fd.finetune.actor_warmup_steps=100",
+            "fd.finetune.reinit_critic=true",
+            "fd.finetune.log_std={ floor = -1.5 }",
+            "fd.finetune.imitation_decay=0.9",
+        ] {
+            c.set(s).unwrap();
+        }
+        let (a, r) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        train(&c, Some(&data), a.path(), TrainOptions::default()).unwrap();
+        let opts = |resume, stop| TrainOptions {
+            resume,
+            stop_after_updates: stop,
+            ..TrainOptions::default()
+        };
+        train(&c, Some(&data), r.path(), opts(false, Some(20))).unwrap();
+        train(&c, Some(&data), r.path(), opts(true, None)).unwrap();
+        assert_same_weights(a.path(), r.path());
+        // The recipe changed the run: the literal interaction ends elsewhere.
+        let literal = tempfile::tempdir().unwrap();
+        let mut l = tiny(algo);
+        l.set("log.eval_episodes=0").unwrap();
+        train(&l, Some(&data), literal.path(), TrainOptions::default()).unwrap();
+        assert!(!same(&weights(a.path()), &weights(literal.path())), "{algo}");
+    }
+    // A warm-up longer than the run is refused before anything runs.
+    let mut bad = tiny(Algo::A2cfdoc);
+    bad.set("fd.finetune.critic_warmup_steps=1000").unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let e = train(&bad, Some(&data), out.path(), TrainOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("longer than the run"), "{e}");
+}
+
 /// PER's importance-sampling exponent anneals over the interaction's env steps (not updates):
 /// `beta0` throughout pre-training, then `beta0 + (1 - beta0) * steps / beta_anneal_steps`.
 #[test]

@@ -1,6 +1,6 @@
 //! A2CfD: A2C from demonstrations (§5.1, eq. 6-8).
 //!
-//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, [`Agent::pretrain`]): the replay
+//! 1. **Pre-training** (`fd.pretrain_updates` = k updates, `Agent::pretrain`): the replay
 //!    holds only the demonstrations; each update samples a prioritized mini-batch and minimises
 //!    the A2C loss on one-step TD targets plus `lambda_E * L_E` ([`crate::train::replay`]), with
 //!    RMSprop at `fd.pretrain_lr` (by default falling linearly to 0 over the k updates:
@@ -23,6 +23,7 @@ use crate::losses::A2cTerms;
 use crate::train::agent::{self, Agent, OneAgent, onpolicy_terms};
 use crate::train::checkpoint::{CHECKPOINT_DIR, CONFIG_FILE, Loader, Saver, State, read_state};
 use crate::train::driver::{Learner, Step, Terms, Update, finite};
+use crate::train::finetune;
 use crate::train::replay::{Replay, ReplayedLoss, replayed_loss};
 use crate::train::{Algo, Phase, TrainConfig, TrainError};
 
@@ -89,14 +90,19 @@ impl OneAgent for A2cfd<'_> {
         if u.phase == Phase::Pretrain {
             return agent.pretrain(replay, config, u);
         }
+        if u.env_steps == 0 {
+            finetune::begin_rl(agent, config)?;
+        }
         // Act; store the segment; the on-policy loss plus a replayed mini-batch's; a
-        // norm-clipped step; the mini-batch's new priorities.
+        // norm-clipped step at the interaction's learning rates (the recipe's warm-ups, when
+        // set: `fd.finetune`); the mini-batch's new priorities.
         let noise = agent::noise(config, u.rng);
         let seg = agent.play(noise.as_deref(), config)?;
         let onpolicy = onpolicy_terms(&agent.net, &seg, config)?;
         replay.push_segment(&seg)?;
         let sampled = replay.sample(&agent.net.net, config, u.rng, u.env_steps)?;
-        let replayed = replayed_loss(&agent.net.net, &sampled, config)?;
+        let imitation = finetune::imitation_scale(config, u.env_steps);
+        let replayed = replayed_loss(&agent.net.net, &sampled, config, imitation)?;
         let (total, mut terms) = loss(&onpolicy, &replayed, config, u.number, "the loss")?;
         let norm = agent.interaction_step(&total, config, u.env_steps);
         replay.set_priorities(&sampled.slots, &replayed.td)?;

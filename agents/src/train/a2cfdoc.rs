@@ -8,7 +8,7 @@
 //!   demonstrations; the Explorer is an agent (envs, network, optimiser, episode window) with
 //!   the replay, the Expert a network in its own envs with its own episode window and no
 //!   optimiser, built from the same generator state (so equal).
-//! - **Lines 2-7, pre-training**: exactly A2CfD's ([`Agent::pretrain`]) on the
+//! - **Lines 2-7, pre-training**: exactly A2CfD's (`Agent::pretrain`) on the
 //!   Explorer's network and optimiser. The Expert equals the trained network throughout
 //!   (line 6: each pre-training checkpoint stores it under both names) and takes its weights
 //!   when the interaction starts (§5.4: "both explorer and expert critic networks are
@@ -53,7 +53,8 @@ use crate::dataset::Dataset;
 use crate::eval::{EpisodeObserver, evaluate_observed};
 use crate::nets::copy_weights;
 use crate::train::a2cfd;
-use crate::train::agent::{self, Agent, interaction_lr, onpolicy_terms, stage_lr};
+use crate::train::agent::{self, Agent, onpolicy_terms, stage_lr};
+use crate::train::finetune;
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
 use crate::train::driver::{
     Counters, Eval, Labelled, Learner, Losses, Net, Schedule, Step, Update, row, run_eval_config,
@@ -175,6 +176,12 @@ impl Learner for A2cfdoc<'_> {
             // Lines 2-7: A2CfD's pre-training update of the Explorer.
             return self.explorer.pretrain(&mut self.replay, config, u);
         }
+        if u.env_steps == 0 && !config.fd.finetune.is_default() {
+            // The RL phase's start (`fd.finetune`) on the Explorer; the Expert starts from the
+            // same network again (line 8).
+            finetune::begin_rl(&mut self.explorer, config)?;
+            copy_weights(&mut self.expert.net.vs, &self.explorer.net.vs)?;
+        }
         // Lines 9-12: the Explorer and the Expert act, each in its own envs.
         let (seg, expert_seg) = self.act(&mut u)?;
         // Lines 14-16: the on-policy loss of the Explorer's segment; its transitions go into
@@ -187,10 +194,13 @@ impl Learner for A2cfdoc<'_> {
         }
         let net = &self.explorer.net.net;
         let sampled = self.replay.sample(net, config, u.rng, u.env_steps)?;
-        let replayed = replayed_loss(net, &sampled, config)?;
+        let imitation = finetune::imitation_scale(config, u.env_steps);
+        let replayed = replayed_loss(net, &sampled, config, imitation)?;
         let what = "the Explorer's loss";
         let (total, mut terms) = a2cfd::loss(&onpolicy, &replayed, config, u.number, what)?;
-        // Line 17: a gradient step with value-clipped gradients (eq. 2).
+        // Line 17: a gradient step with value-clipped gradients (eq. 2), at the interaction's
+        // learning rates (with the recipe's warm-ups, when set).
+        self.explorer.set_interaction_lr(config, u.env_steps);
         let opt = &mut self.explorer.opt;
         opt.zero_grad();
         backward(&total);
@@ -200,7 +210,6 @@ impl Learner for A2cfdoc<'_> {
         terms.push(("grad_norm_clipped".into(), opt.grad_norm()));
         // How often eq. 2's clip binds: the fraction of gradient components it changed.
         terms.push(("clip_fraction".into(), clipped));
-        opt.set_lr(interaction_lr(config, u.env_steps));
         opt.step();
         self.replay.set_priorities(&sampled.slots, &replayed.td)?;
         terms.push((

@@ -4,8 +4,8 @@
 //! noise (`noise`) and the on-policy loss terms (`onpolicy_terms`, eq. 4-5).
 //!
 //! Each learner holds its own parts and calls these; none reaches into another learner. A2C
-//! and A2CfD act and learn through exactly one agent: they are [`OneAgent`]s, whose
-//! [`Learner`] plumbing (the env, the stage's learning rate, the segment resets, the metrics
+//! and A2CfD act and learn through exactly one agent: they are `OneAgent`s, whose
+//! `Learner` plumbing (the env, the stage's learning rate, the segment resets, the metrics
 //! row, the evaluated network) is written once, here.
 
 use std::path::PathBuf;
@@ -17,6 +17,7 @@ use crate::dataset::Dataset;
 use crate::losses::{A2cTerms, a2c_loss};
 use crate::returns::gae;
 use crate::train::checkpoint::{Loader, NET_FILE, Saver, State};
+use crate::train::finetune;
 use crate::train::driver::{
     Counters, Eval, Learner, Losses, Net, Schedule, Step, Terms, Update, finite, row,
 };
@@ -68,8 +69,18 @@ impl Agent {
     /// `env_steps` of the budget ([`interaction_lr`]), then a step with the gradient norm
     /// clipped at `a2c.max_grad_norm`; returns the norm before clipping.
     pub fn interaction_step(&mut self, loss: &Tensor, config: &TrainConfig, env_steps: u64) -> f64 {
-        self.opt.set_lr(interaction_lr(config, env_steps));
+        self.set_interaction_lr(config, env_steps);
         self.opt.descend(loss, config.a2c.max_grad_norm)
+    }
+
+    /// The learning rates of an interaction update after `env_steps` of the budget:
+    /// [`interaction_lr`] for the critic's own variables, times the actor's warm-up factor
+    /// ([`finetune::actor_lr_factor`], 1 by default) for the rest.
+    pub fn set_interaction_lr(&mut self, config: &TrainConfig, env_steps: u64) {
+        self.opt.set_lr(interaction_lr(config, env_steps));
+        let actor = finetune::actor_lr_factor(&config.fd.finetune, env_steps);
+        let factor = |name: &str| if finetune::is_critic(name) { 1.0 } else { actor };
+        self.opt.set_lr_factors(factor);
     }
 
     /// A pre-training update on `replay` (Algorithm 1's lines 2-7, A2CfD's and the
@@ -87,7 +98,7 @@ impl Agent {
             total: loss,
             mut terms,
             td,
-        } = replayed_loss(&self.net.net, &sampled, config)?;
+        } = replayed_loss(&self.net.net, &sampled, config, 1.0)?;
         let total = finite(u.number, "the pre-training loss", &loss)?;
         self.opt.set_lr(pretrain_lr(config, u.number));
         let norm = self.opt.descend(&loss, config.a2c.max_grad_norm);

@@ -32,6 +32,7 @@ use serde::{Deserialize, Serialize};
 use crate::losses::{A2cLossConfig, ImitationConfig};
 use crate::nets::{NetConfig, TrunkConfig};
 use crate::per::PerConfig;
+use crate::train::finetune::FinetuneConfig;
 use crate::train::TrainError;
 use crate::trust::TrustConfig;
 
@@ -278,6 +279,11 @@ pub struct FdConfig {
     /// Default none (pre-train in this run).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pretrained: Option<PathBuf>,
+    /// The RL phase's recipe (critic and actor warm-ups, the log-std at its start, DAPG's
+    /// decaying imitation term): [`FinetuneConfig`]. Default all off (the literal
+    /// interaction), and then left out of the TOML, so earlier configs keep their files.
+    #[serde(skip_serializing_if = "FinetuneConfig::is_default")]
+    pub finetune: FinetuneConfig,
 }
 
 impl Default for FdConfig {
@@ -290,6 +296,7 @@ impl Default for FdConfig {
             imitation: ImitationConfig::default(),
             onpolicy_coef: 1.0,
             pretrained: None,
+            finetune: FinetuneConfig::default(),
         }
     }
 }
@@ -508,6 +515,7 @@ impl TrainConfig {
             fd: FdConfig {
                 onpolicy_coef: d.fd.onpolicy_coef,
                 pretrained: None,
+                finetune: FinetuneConfig::default(),
                 ..self.fd.clone()
             },
             doc: d.doc,
@@ -625,6 +633,7 @@ impl TrainConfig {
         if matches!(self.algo, Algo::A2cfd | Algo::A2cfdoc) && self.per.capacity < 2 {
             return err("per.capacity", "must be at least 2");
         }
+        self.fd.finetune.validate(self.algo, self.env_steps)?;
         self.doc
             .trust
             .validate()

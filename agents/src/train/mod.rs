@@ -42,6 +42,7 @@ pub mod bc;
 pub mod checkpoint;
 pub mod config;
 pub mod driver;
+pub mod finetune;
 pub mod metrics;
 pub mod optim;
 pub mod optim_steps;

@@ -110,6 +110,9 @@ pub struct Optimizer {
     v: Tensor,
     /// Steps taken.
     steps: u64,
+    /// Each variable's learning-rate factor, in `names` order (`set_lr_factors`); empty: 1
+    /// for every variable.
+    factors: Vec<f64>,
 }
 
 impl Optimizer {
@@ -163,6 +166,7 @@ impl Optimizer {
             params,
             grads,
             steps: 0,
+            factors: Vec::new(),
         }
     }
 
@@ -175,6 +179,34 @@ impl Optimizer {
     /// Sets the learning rate.
     pub fn set_lr(&mut self, lr: f64) {
         self.lr = lr;
+    }
+
+    /// Sets each variable's learning-rate factor: its step uses `lr * factor(name)` (0
+    /// freezes it; its moments still follow its gradients). The RL phase's warm-ups use it
+    /// ([`crate::train::finetune`]).
+    pub fn set_lr_factors(&mut self, factor: impl Fn(&str) -> f64) {
+        self.factors = self.names.iter().map(|n| factor(n)).collect();
+        if self.factors.iter().all(|&f| f == 1.0) {
+            self.factors.clear();
+        }
+    }
+
+    /// The flat buffers' element ranges that share a learning-rate factor, in order, with it:
+    /// one range of everything at factor 1 unless `set_lr_factors` said otherwise.
+    fn lr_runs(&self) -> Vec<(i64, i64, f64)> {
+        let total = *self.offsets.last().expect("starts at 0");
+        if self.factors.is_empty() {
+            return vec![(0, total, 1.0)];
+        }
+        let mut runs: Vec<(i64, i64, f64)> = Vec::new();
+        for (i, &f) in self.factors.iter().enumerate() {
+            let (at, end) = (self.offsets[i], self.offsets[i + 1]);
+            match runs.last_mut() {
+                Some(last) if last.2 == f && last.1 == at => last.1 = end,
+                _ => runs.push((at, end, f)),
+            }
+        }
+        runs
     }
 
     /// Zeroes every gradient.
@@ -244,14 +276,22 @@ impl Optimizer {
         norm
     }
 
-    /// One update from the current gradients: on the CPU one fused pass ([`super::optim_steps`]),
-    /// elsewhere libtorch's op chain (the same arithmetic).
+    /// One update from the current gradients: on the CPU one fused pass ([`super::optim_steps`])
+    /// per range of equal learning-rate factor (one range by default), elsewhere libtorch's op
+    /// chain (the same arithmetic).
     pub fn step(&mut self) {
         let _s = span(Part::Optim);
         self.steps += 1;
+        for (at, end, factor) in self.lr_runs() {
+            self.step_range(at, end, self.lr * factor);
+        }
+    }
+
+    /// The update of elements `at..end` of the flat buffers at learning rate `lr`.
+    fn step_range(&mut self, at: i64, end: i64, lr: f64) {
         let t = self.steps as i32;
-        let lr = self.lr;
         if self.params.device() == Device::Cpu {
+            let r = at as usize..end as usize;
             // SAFETY: four distinct flat buffers, each its own allocation (`Tensor::zeros` in
             // `new`), owned by this optimiser (`&mut self`), so the four slices do not overlap;
             // their only other handles are the variables and their gradients (views into the
@@ -259,10 +299,10 @@ impl Optimizer {
             // the update below).
             let (p, g, m, v) = unsafe {
                 (
-                    cpu_slice(&self.params),
-                    cpu_slice(&self.grads),
-                    cpu_slice(&self.m),
-                    cpu_slice(&self.v),
+                    &mut cpu_slice(&self.params)[r.clone()],
+                    &mut cpu_slice(&self.grads)[r.clone()],
+                    &mut cpu_slice(&self.m)[r.clone()],
+                    &mut cpu_slice(&self.v)[r],
                 )
             };
             match self.kind {
@@ -271,26 +311,30 @@ impl Optimizer {
             }
             return;
         }
-        let (g, v) = (&self.grads, &mut self.v);
-        let mut p = self.params.shallow_clone();
+        let part = |flat: &Tensor| flat.narrow(0, at, end - at);
+        let (g, mut v, mut m, mut p) = (
+            part(&self.grads),
+            part(&self.v),
+            part(&self.m),
+            part(&self.params),
+        );
         tch::no_grad(|| match self.kind {
             OptimKind::RmsProp { alpha, eps } => {
                 let _ = v.g_mul_scalar_(alpha);
                 let _ = v.g_add_(&(g.square() * (1.0 - alpha)));
                 let denom = v.sqrt() + eps;
-                let _ = p.g_sub_(&(g / denom * lr));
+                let _ = p.g_sub_(&(&g / denom * lr));
             }
             OptimKind::Adam => {
                 let (b1, b2, eps) = ADAM;
-                let m = &mut self.m;
                 let _ = m.g_mul_scalar_(b1);
-                let _ = m.g_add_(&(g * (1.0 - b1)));
+                let _ = m.g_add_(&(&g * (1.0 - b1)));
                 let _ = v.g_mul_scalar_(b2);
                 let _ = v.g_add_(&(g.square() * (1.0 - b2)));
                 let bc1 = 1.0 - b1.powi(t);
                 let bc2 = 1.0 - b2.powi(t);
-                let denom = (&*v / bc2).sqrt() + eps;
-                let _ = p.g_sub_(&(&*m / denom * (lr / bc1)));
+                let denom = (&v / bc2).sqrt() + eps;
+                let _ = p.g_sub_(&(&m / denom * (lr / bc1)));
             }
         });
     }
@@ -488,5 +532,53 @@ mod tests {
             opt.load(&path),
             Err(TrainError::Checkpoint { .. })
         ));
+    }
+
+    /// Three variables `a`, `b`, `c` pulled towards 3 by one quadratic loss.
+    fn three() -> VarStore {
+        let vs = VarStore::new(Device::Cpu);
+        for k in ["a", "b", "c"] {
+            let _ = vs.root().var(k, &[2], nn::Init::Const(0.0));
+        }
+        vs
+    }
+
+    fn three_loss(vs: &VarStore) -> Tensor {
+        let v = vs.variables();
+        ["a", "b", "c"]
+            .iter()
+            .map(|k| (&v[*k] - 3.0).square().sum(Kind::Float))
+            .fold(Tensor::zeros([], (Kind::Float, Device::Cpu)), |x, y| x + y)
+    }
+
+    #[test]
+    fn lr_factors_freeze_and_scale_variables() {
+        for kind in [
+            OptimKind::RmsProp {
+                alpha: 0.99,
+                eps: 1e-5,
+            },
+            OptimKind::Adam,
+        ] {
+            let run = |factor: fn(&str) -> f64| {
+                let vs = three();
+                let mut opt = Optimizer::new(&vs, kind, 0.1);
+                opt.set_lr_factors(factor);
+                for _ in 0..5 {
+                    opt.descend(&three_loss(&vs), 1e9);
+                }
+                let v = vs.variables();
+                ["a", "b", "c"].map(|k| Vec::<f32>::try_from(&v[k]).unwrap())
+            };
+            let plain = run(|_| 1.0);
+            // `b` frozen: it stays at 0, the others move exactly as without factors (the
+            // update is elementwise, so splitting the fused pass changes nothing).
+            let frozen = run(|k| if k == "b" { 0.0 } else { 1.0 });
+            assert_eq!(frozen[1], vec![0.0, 0.0]);
+            assert_eq!((&frozen[0], &frozen[2]), (&plain[0], &plain[2]));
+            // Half the rate moves `c` less, but it moves.
+            let half = run(|k| if k == "c" { 0.5 } else { 1.0 });
+            assert!(half[2][0] > 0.0 && half[2][0] < plain[2][0], "{half:?} {plain:?}");
+        }
     }
 }

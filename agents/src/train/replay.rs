@@ -434,12 +434,15 @@ pub struct ReplayedLoss {
 }
 
 /// The loss of a replayed mini-batch (eq. 6-8, see the [module documentation](self)): A2C on
-/// one-step TD targets with the importance weights, plus `lambda_E` times the imitation terms
-/// on its demonstrations; with every term of it for logging and the TD errors.
+/// one-step TD targets with the importance weights, plus `imitation_scale * lambda_E` times
+/// the imitation terms on its demonstrations (`imitation_scale` is 1 but for DAPG's decay,
+/// [`crate::train::finetune::imitation_scale`]); with every term of it for logging and the TD
+/// errors.
 pub fn replayed_loss(
     net: &ActorCritic,
     sampled: &Sampled,
     config: &TrainConfig,
+    imitation_scale: f64,
 ) -> Result<ReplayedLoss, TrainError> {
     let (b, beta) = (&sampled.batch, sampled.beta);
     let _s = span(Part::LossBackward);
@@ -475,7 +478,14 @@ pub fn replayed_loss(
         Some(&b.weights),
         imit,
     )?;
-    let mut total = &a2c.total + &nll.weighted;
+    let imitation = |weighted: &Tensor| {
+        if imitation_scale == 1.0 {
+            weighted.shallow_clone()
+        } else {
+            weighted * imitation_scale
+        }
+    };
+    let mut total = &a2c.total + imitation(&nll.weighted);
     let mut values: Vec<(String, f64)> = a2c
         .values()
         .into_iter()
@@ -484,7 +494,7 @@ pub fn replayed_loss(
     values.extend(nll.values().into_iter().map(|(k, v)| (k.to_string(), v)));
     if let (Some(logits), Some(idx)) = (&e.logits, &b.grid_actions) {
         let m = margin_imitation(logits, idx, &b.is_demo, Some(&b.weights), imit)?;
-        total += &m.weighted;
+        total += imitation(&m.weighted);
         values.push(("margin_loss".into(), m.loss.double_value(&[])));
     }
     values.push(("per_beta".into(), beta));
