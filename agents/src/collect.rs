@@ -187,12 +187,8 @@ pub fn parse_tasks(list: &str) -> Result<Vec<RouteKind>, CollectError> {
 /// The reward's kind (with its parameters) and the names of its terms
 /// ([`RewardTerms::term_names`]), in the order [`reward_term_values`] gives them.
 pub fn reward_spec(kind: RewardKind, params: serde_json::Value) -> RewardSpec {
-    let name = match kind {
-        RewardKind::Carla => "carla",
-        RewardKind::CarRacing => "car_racing",
-    };
     RewardSpec {
-        kind: format!("{name} {params}"),
+        kind: format!("{} {params}", kind.name()),
         terms: RewardTerms::term_names(kind)
             .iter()
             .map(|s| s.to_string())
@@ -223,6 +219,7 @@ pub fn env_spec(env: &Env) -> EnvSpec {
     let params = match c.reward.kind {
         RewardKind::Carla => serde_json::to_value(c.reward.carla),
         RewardKind::CarRacing => serde_json::to_value(c.reward.car_racing),
+        RewardKind::Ranked => serde_json::to_value(c.reward.ranked),
     }
     .expect("reward parameters serialise");
     EnvSpec {

@@ -206,6 +206,33 @@ fn collection_is_deterministic_and_noise_records_the_experts_action() {
 }
 
 #[test]
+fn a_dataset_collected_under_the_ranked_reward_names_it_and_its_terms() {
+    let mut config = short_collect(1, 7);
+    config.env.reward.kind = ocirl_sim::RewardKind::Ranked;
+    let data = collect_demos(&config, |_| {}, None).unwrap();
+    let spec = &data.spec().reward;
+    let params = serde_json::to_string(&config.env.reward.ranked).unwrap();
+    assert_eq!(spec.kind, format!("ranked {params}"));
+    assert_eq!(
+        spec.terms,
+        [
+            "ranked_speed",
+            "ranked_other_lane",
+            "ranked_off_road",
+            "ranked_contact",
+            "ranked_failure"
+        ]
+    );
+    // Each transition's terms sum to its reward (the autopilot's drive has no failure).
+    let n = spec.terms.len();
+    for (terms, r) in data.reward_terms().chunks(n).zip(data.rewards()) {
+        let sum: f32 = terms.iter().sum();
+        assert!((sum - r).abs() < 1e-3, "{terms:?} vs {r}");
+        assert_eq!(terms[4], 0.0);
+    }
+}
+
+#[test]
 fn collection_refuses_evaluation_seeds_and_bad_settings_before_driving() {
     let mut seen = Applied::default();
     let err = collect_demos(

@@ -184,7 +184,7 @@ fn check_step_determinism(
             ));
         }
         let t = &sa.info.terms;
-        for kind in [RewardKind::Carla, RewardKind::CarRacing] {
+        for kind in RewardKind::ALL {
             let sum: f64 = t.term_values(kind).iter().sum();
             if (sum - t.total_of(kind)).abs() > 1e-9 {
                 return fail(format!(

@@ -328,6 +328,6 @@ impl EnvConfig {
                 return Err(SimError::Config(format!("`{key}` is out of range")));
             }
         }
-        Ok(())
+        self.reward.ranked.validate()
     }
 }

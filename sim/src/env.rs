@@ -28,7 +28,7 @@ use crate::sensors::{RayScene, RaySensor};
 use crate::world::{ContactReport, Pose2, PropBox, StaticScene, StaticWorld, World};
 use crate::{
     Action, EnvConfig, EpisodeConfig, EpisodeKind, Measurements, ObsField, RewardConfig,
-    RewardTerms, SimError, obs_dim, obs_layout, reward,
+    RewardTerms, SimError, obs_dim, obs_layout, reward, reward::EpisodeStatus,
 };
 
 /// Yaw added to every start pose, rad: exactly axis-aligned poses make ray casts much slower
@@ -63,6 +63,13 @@ impl EndReason {
     /// Whether this end is a termination of the MDP (else a truncation).
     pub fn is_termination(self) -> bool {
         !matches!(self, EndReason::TimeLimit | EndReason::RouteExhausted)
+    }
+
+    /// Whether this end is a failure of the drive: a termination other than the goal (a
+    /// blocking collision, off road, backwards, off the route). The time limit is not one
+    /// (it is outside the MDP), though a route not finished in time is no success either.
+    pub fn is_failure(self) -> bool {
+        self.is_termination() && self != EndReason::GoalReached
     }
 
     /// Lowercase name.
@@ -301,6 +308,8 @@ pub struct Env {
     /// The car's distance along the route at the last measurement, m.
     pub(crate) route_s: f64,
     pub(crate) time_limit: f64,
+    /// The most steps this episode can last ([`Env::step_limit`]).
+    step_limit: u32,
     started: bool,
     /// The physics diverged this episode ([`SimError::Diverged`]): only a reset continues.
     diverged: bool,
@@ -379,6 +388,7 @@ impl Env {
             route,
             route_s: 0.0,
             time_limit: 0.0,
+            step_limit: 0,
             started: false,
             diverged: false,
             ended: None,
@@ -437,6 +447,7 @@ impl Env {
                 route.length() / (e.time_limit_speed_kmh / 3.6) + 10.0
             }
         };
+        self.step_limit = step_limit(self.time_limit, self.config.world.control_dt);
         self.route = route;
         if k == self.town_index {
             self.world.reset(start);
@@ -458,9 +469,18 @@ impl Env {
         };
         self.check_diverged()?;
         self.measure(ContactReport::default(), Action::default(), 0.0);
-        self.info.terms = reward(&self.info.measurements, &self.config.reward);
+        self.info.terms = self.reward_terms();
         self.write_obs();
         Ok(())
+    }
+
+    /// Every reward term for the last measurements and episode end.
+    fn reward_terms(&self) -> RewardTerms {
+        let episode = EpisodeStatus {
+            failed: self.info.end.is_some_and(EndReason::is_failure),
+            step_limit: self.step_limit,
+        };
+        reward(&self.info.measurements, &episode, &self.config.reward)
     }
 
     /// [`SimError::Diverged`] if the physics state has blown up; the episode then needs a
@@ -549,7 +569,7 @@ impl Env {
         self.info.time = f64::from(self.info.steps) * dt;
         self.measure(contact, a, dt);
         let t2 = self.step_times.map(|_| Instant::now());
-        self.info.terms = reward(&self.info.measurements, &self.config.reward);
+        self.info.terms = self.reward_terms();
         let t3 = self.step_times.map(|_| Instant::now());
         let (rays, raster) = self.write_obs();
         if let (Some(p), Some(t0), Some(t1), Some(t2), Some(t3)) =
@@ -757,6 +777,13 @@ impl Env {
         self.time_limit
     }
 
+    /// The most steps the episode can last: the time limit over the control period, rounded
+    /// up (the step on which the time limit ends it). The ranked reward's failure cost is
+    /// counted in it.
+    pub fn step_limit(&self) -> u32 {
+        self.step_limit
+    }
+
     /// Why the current episode ended, if it did.
     pub fn ended(&self) -> Option<EndReason> {
         self.ended
@@ -785,6 +812,23 @@ impl Env {
     pub(crate) fn config_mut(&mut self) -> &mut EnvConfig {
         &mut self.config
     }
+}
+
+/// The step on which an episode with `time_limit` ends at the latest: the first `n` with
+/// `n · dt` at the limit, computed as the episode's own end test is (`Env::measure`), so no
+/// episode has more steps. At least 1.
+fn step_limit(time_limit: f64, dt: f64) -> u32 {
+    let reached = |n: u32| f64::from(n) * dt >= time_limit - 1e-9;
+    let mut n = ((time_limit - 1e-9) / dt)
+        .ceil()
+        .clamp(1.0, f64::from(u32::MAX)) as u32;
+    while n > 1 && reached(n - 1) {
+        n -= 1;
+    }
+    while !reached(n) {
+        n += 1;
+    }
+    n
 }
 
 /// Samples the episode's route for `seed`.

@@ -5,7 +5,7 @@ use ocirl_towns::{Area, Command};
 use serde::{Deserialize, Serialize};
 
 use crate::world::ContactReport;
-use crate::{Action, EndReason, Env, EpisodeKind};
+use crate::{Action, EndReason, Env, EpisodeKind, RewardKind};
 
 /// One step's measurements. The reward ([`crate::reward()`]) reads a few of them; the
 /// observation vector holds normalised copies ([`crate::obs_layout`]); `info` carries them all.
@@ -124,7 +124,8 @@ impl Env {
             self.stuck_time = 0.0;
         }
         let blocking = contact.any()
-            && (window_impulse >= e.blocking_impulse || self.stuck_time >= e.stuck_time_s - 1e-9);
+            && (window_impulse >= self.blocking_impulse()
+                || self.stuck_time >= e.stuck_time_s - 1e-9);
 
         if off_road_fraction >= e.off_road_threshold {
             self.off_road_time += dt;
@@ -193,6 +194,18 @@ impl Env {
                 )
         );
         self.ended = end;
+    }
+
+    /// The window impulse that makes a contact a blocking collision:
+    /// `episode.blocking_impulse`, or the ranked reward's `blocking_impulse` when that reward
+    /// is the env's and sets a lower one.
+    fn blocking_impulse(&self) -> f64 {
+        let e = self.config.episode.blocking_impulse;
+        let r = &self.config.reward;
+        match (r.kind, r.ranked.blocking_impulse) {
+            (RewardKind::Ranked, Some(x)) => x.min(e),
+            _ => e,
+        }
     }
 }
 
