@@ -211,7 +211,7 @@ fn a_dataset_collected_under_the_ranked_reward_names_it_and_its_terms() {
     config.env.reward.kind = ocirl_sim::RewardKind::Ranked;
     let data = collect_demos(&config, |_| {}, None).unwrap();
     let spec = &data.spec().reward;
-    let params = serde_json::to_string(&config.env.reward.ranked).unwrap();
+    let params = serde_json::to_value(config.env.reward.ranked).unwrap();
     assert_eq!(spec.kind, format!("ranked {params}"));
     assert_eq!(
         spec.terms,
