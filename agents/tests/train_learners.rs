@@ -990,7 +990,10 @@ fn the_rl_recipe_freezes_the_actor_in_the_critic_warmup_and_resumes() {
         let mut l = tiny(algo);
         l.set("log.eval_episodes=0").unwrap();
         train(&l, Some(&data), literal.path(), TrainOptions::default()).unwrap();
-        assert!(!same(&weights(a.path()), &weights(literal.path())), "{algo}");
+        assert!(
+            !same(&weights(a.path()), &weights(literal.path())),
+            "{algo}"
+        );
     }
     // A warm-up longer than the run is refused before anything runs.
     let mut bad = tiny(Algo::A2cfdoc);

@@ -54,11 +54,11 @@ use crate::eval::{EpisodeObserver, evaluate_observed};
 use crate::nets::copy_weights;
 use crate::train::a2cfd;
 use crate::train::agent::{self, Agent, onpolicy_terms, stage_lr};
-use crate::train::finetune;
 use crate::train::checkpoint::{CHECKS_FILE, EXPERT_FILE, Loader, NET_FILE, Saver, State};
 use crate::train::driver::{
     Counters, Eval, Labelled, Learner, Losses, Net, Schedule, Step, Update, row, run_eval_config,
 };
+use crate::train::finetune;
 use crate::train::metrics::{EpisodeWindow, MetricsRow, write_atomic};
 use crate::train::optim::backward;
 use crate::train::policy::{BorrowedPolicy, obs_shape};

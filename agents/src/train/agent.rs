@@ -17,10 +17,10 @@ use crate::dataset::Dataset;
 use crate::losses::{A2cTerms, a2c_loss};
 use crate::returns::gae;
 use crate::train::checkpoint::{Loader, NET_FILE, Saver, State};
-use crate::train::finetune;
 use crate::train::driver::{
     Counters, Eval, Learner, Losses, Net, Schedule, Step, Terms, Update, finite, row,
 };
+use crate::train::finetune;
 use crate::train::metrics::{EpisodeWindow, MetricsRow};
 use crate::train::optim::{OptimKind, Optimizer};
 use crate::train::policy::obs_shape;
@@ -79,7 +79,13 @@ impl Agent {
     pub fn set_interaction_lr(&mut self, config: &TrainConfig, env_steps: u64) {
         self.opt.set_lr(interaction_lr(config, env_steps));
         let actor = finetune::actor_lr_factor(&config.fd.finetune, env_steps);
-        let factor = |name: &str| if finetune::is_critic(name) { 1.0 } else { actor };
+        let factor = |name: &str| {
+            if finetune::is_critic(name) {
+                1.0
+            } else {
+                actor
+            }
+        };
         self.opt.set_lr_factors(factor);
     }
 

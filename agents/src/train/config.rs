@@ -32,8 +32,8 @@ use serde::{Deserialize, Serialize};
 use crate::losses::{A2cLossConfig, ImitationConfig};
 use crate::nets::{NetConfig, TrunkConfig};
 use crate::per::PerConfig;
-use crate::train::finetune::FinetuneConfig;
 use crate::train::TrainError;
+use crate::train::finetune::FinetuneConfig;
 use crate::trust::TrustConfig;
 
 /// The four learners of the paper.

@@ -215,7 +215,10 @@ mod tests {
         for s in [0, 1, 1000] {
             assert_eq!(actor_lr_factor(&f, s), 1.0);
         }
-        assert_eq!(imitation_scale(&TrainConfig::defaults(Algo::A2cfd), 1000), 1.0);
+        assert_eq!(
+            imitation_scale(&TrainConfig::defaults(Algo::A2cfd), 1000),
+            1.0
+        );
         assert!(f.is_default());
         // A ramp without a critic warm-up starts at 0 too.
         assert_eq!(actor_lr_factor(&warmups(0, 10), 0), 0.0);
@@ -238,7 +241,10 @@ mod tests {
             f.validate(algo, steps).unwrap_err().to_string()
         };
         let m = msg(warmups(600, 500), Algo::A2cfd, 1000);
-        assert!(m.contains("longer than the run") && m.contains("1100"), "{m}");
+        assert!(
+            m.contains("longer than the run") && m.contains("1100"),
+            "{m}"
+        );
         assert!(msg(warmups(1, 0), Algo::A2c, 1000).contains("not to a2c"));
         let decay = |d| FinetuneConfig {
             imitation_decay: Some(d),

@@ -578,7 +578,10 @@ mod tests {
             assert_eq!((&frozen[0], &frozen[2]), (&plain[0], &plain[2]));
             // Half the rate moves `c` less, but it moves.
             let half = run(|k| if k == "c" { 0.5 } else { 1.0 });
-            assert!(half[2][0] > 0.0 && half[2][0] < plain[2][0], "{half:?} {plain:?}");
+            assert!(
+                half[2][0] > 0.0 && half[2][0] < plain[2][0],
+                "{half:?} {plain:?}"
+            );
         }
     }
 }
