@@ -437,6 +437,8 @@ fn share_pretraining(dir: &Path, runs: &mut [TrainingRun]) -> Vec<TrainingRun> {
                 job.algo = Algo::A2cfd;
                 job.config.algo = Algo::A2cfd;
                 job.config.env_steps = 0;
+                // The RL phase's recipe is not part of pre-training (nor of its view).
+                job.config.fd.finetune = Default::default();
                 job.run_dir = dir.join("runs").join(id.to_string());
                 shared.push((
                     TrainingRun {
