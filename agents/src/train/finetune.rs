@@ -108,8 +108,9 @@ impl FinetuneConfig {
         {
             return err(format!("log_std = {v} must be finite"));
         }
+        let fraction = |d: f64| d > 0.0 && d <= 1.0;
         if let Some(d) = self.imitation_decay
-            && !(d > 0.0 && d <= 1.0)
+            && !fraction(d)
         {
             return err(format!("imitation_decay = {d} must lie in (0, 1]"));
         }

@@ -574,7 +574,7 @@ mod tests {
             // `b` frozen: it stays at 0, the others move exactly as without factors (the
             // update is elementwise, so splitting the fused pass changes nothing).
             let frozen = run(|k| if k == "b" { 0.0 } else { 1.0 });
-            assert_eq!(frozen[1], vec![0.0, 0.0]);
+            assert_eq!(frozen[1], [0.0, 0.0]);
             assert_eq!((&frozen[0], &frozen[2]), (&plain[0], &plain[2]));
             // Half the rate moves `c` less, but it moves.
             let half = run(|k| if k == "c" { 0.5 } else { 1.0 });
